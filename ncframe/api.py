@@ -1,0 +1,214 @@
+"""The public interfaces plugins implement: simulators, trainers, growth strategies, executors.
+
+Each is a small abstract class with a tiny verb set. Plugins register *classes*; ncframe
+constructs them with keyword settings (from a pipeline file or the CLI), so constructors
+must validate their settings and raise :class:`ncframe.errors.ConfigError` naming the key.
+Randomness comes only from the ``seed``/``rng`` arguments: no global RNG anywhere.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+from .errors import SimulationError
+from .network import Network
+
+SeedLike = int | np.random.SeedSequence
+
+
+def as_seed_sequence(seed: SeedLike) -> np.random.SeedSequence:
+    """Accept an int or a SeedSequence; everything random in ncframe starts here."""
+    if isinstance(seed, np.random.SeedSequence):
+        return seed
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0:
+        return np.random.SeedSequence(int(seed))
+    raise TypeError(f"seed must be a non-negative int or numpy.random.SeedSequence, got {seed!r}")
+
+
+# --------------------------------------------------------------------- simulators
+@runtime_checkable
+class Policy(Protocol):
+    """A batch of controllers. ``act`` maps observations of individuals ``rows`` to outputs."""
+
+    size: int
+    n_inputs: int
+    n_outputs: int
+
+    def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray: ...
+
+
+@dataclass
+class Evaluation:
+    """What a simulator returns for a batch: one fitness per individual plus per-episode details.
+
+    ``details`` maps a column name to an array of length ``len(fitness)`` (e.g. racecar's
+    sections, laps, time, reason). ``trajectories`` holds, when recording was asked for, one
+    mapping of column -> array per individual.
+    """
+
+    fitness: np.ndarray
+    details: dict[str, np.ndarray] = field(default_factory=dict)
+    trajectories: list[dict[str, np.ndarray]] | None = None
+
+    def row(self, i: int) -> dict[str, Any]:
+        """Individual ``i``'s fitness and details as plain Python values."""
+        out: dict[str, Any] = {"fitness": float(self.fitness[i])}
+        for key, values in self.details.items():
+            value = values[i]
+            out[key] = value.item() if hasattr(value, "item") else value
+        return out
+
+
+class Simulator(ABC):
+    """A task: evaluates a batch of controllers, one episode each.
+
+    ``seeds[i]`` drives every random draw of individual ``i``'s episode, so an individual's
+    result does not depend on what else is in the batch.
+    """
+
+    name: ClassVar[str]
+    description: ClassVar[str] = ""
+    n_inputs: ClassVar[int]
+    n_outputs: ClassVar[int]
+    input_labels: ClassVar[tuple[str, ...]] = ()
+    output_labels: ClassVar[tuple[str, ...]] = ()
+
+    @abstractmethod
+    def evaluate(
+        self, policy: Policy, *, seeds: Sequence[np.random.SeedSequence], record: bool = False
+    ) -> Evaluation:
+        """Run one episode per individual of ``policy`` and return their :class:`Evaluation`."""
+
+    def settings(self) -> dict[str, Any]:
+        """The resolved settings (recorded in manifests); override to expose them."""
+        return {}
+
+    def check_network(self, network: Network) -> None:
+        """Refuse a network whose inputs/outputs do not fit this task, naming the expected numbers."""
+        if network.n_inputs != self.n_inputs or network.n_outputs != self.n_outputs:
+            raise SimulationError(
+                f"simulator {self.name!r} needs a network with {self.n_inputs} inputs and "
+                f"{self.n_outputs} outputs; this one has {network.n_inputs} inputs and "
+                f"{network.n_outputs} outputs"
+            )
+
+
+# ----------------------------------------------------------------------- trainers
+@dataclass
+class GenerationRecord:
+    """One generation of training: fitness statistics and the evaluations spent so far."""
+
+    generation: int
+    best: float
+    mean: float
+    sd: float
+    evaluations: int
+
+
+@dataclass
+class TrainingResult:
+    """A trained network, its history and its final (re-evaluated) fitness."""
+
+    network: Network
+    history: list[GenerationRecord]
+    training_best_fitness: float
+    final_fitness: float
+    final_evaluation: Evaluation
+    evaluations: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+ProgressCallback = Callable[[GenerationRecord], None]
+
+
+class Trainer(ABC):
+    """Trains the weights and biases of one fixed topology on a simulator."""
+
+    name: ClassVar[str]
+    description: ClassVar[str] = ""
+
+    @abstractmethod
+    def train(
+        self,
+        network: Network,
+        simulator: Simulator,
+        *,
+        seed: SeedLike,
+        warm_start: bool = False,
+        progress: ProgressCallback | None = None,
+    ) -> TrainingResult:
+        """Train ``network``'s parameters; ``warm_start`` keeps its weights as the starting point."""
+
+    def settings(self) -> dict[str, Any]:
+        return {}
+
+
+# -------------------------------------------------------------- growth strategies
+@dataclass
+class GrowthResult:
+    """One growth step: the new network (the old one when ``accepted`` is false) and its record.
+
+    ``record`` is JSON-serialisable: e.g. C_N before/after, attempts, operators applied.
+    """
+
+    network: Network
+    accepted: bool
+    record: dict[str, Any] = field(default_factory=dict)
+
+
+class GrowthStrategy(ABC):
+    """Changes a topology between training stages (the paper's randomised and complexity growth)."""
+
+    name: ClassVar[str]
+    description: ClassVar[str] = ""
+
+    @abstractmethod
+    def grow(self, network: Network, *, rng: np.random.Generator) -> GrowthResult:
+        """Return a grown copy of ``network``; keep inputs and outputs unchanged."""
+
+    def settings(self) -> dict[str, Any]:
+        return {}
+
+
+class TopologyEvolver(ABC):
+    """A strategy that searches topology and weights together (NEAT), registered like growth strategies."""
+
+    name: ClassVar[str]
+    description: ClassVar[str] = ""
+
+    @abstractmethod
+    def evolve(
+        self,
+        simulator: Simulator,
+        *,
+        seed: SeedLike,
+        max_evaluations: int,
+        progress: ProgressCallback | None = None,
+    ) -> TrainingResult:
+        """Evolve networks for ``simulator`` within ``max_evaluations`` episodes."""
+
+    def settings(self) -> dict[str, Any]:
+        return {}
+
+
+# ---------------------------------------------------------------------- executors
+class Executor(ABC):
+    """Runs independent tasks (pipeline lineages) somewhere: local processes, a Dask cluster."""
+
+    name: ClassVar[str]
+    description: ClassVar[str] = ""
+
+    @abstractmethod
+    def run(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Any]:
+        """Apply picklable ``fn`` to every item and yield the results as they finish (any order)."""
+
+    def close(self) -> None:
+        """Release workers; called once when the pipeline is done."""
+
+    def settings(self) -> dict[str, Any]:
+        return {}

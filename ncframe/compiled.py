@@ -1,0 +1,143 @@
+"""The compiled form of a network: one topology, a whole population of weight vectors.
+
+The GA trains many parameter vectors of one topology at once, and the simulator steps
+all of them together, so evaluation is one vectorised call per layer per control step:
+each layer of the topological order is a batched matrix product over the population.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .activations import get_activation
+from .errors import NetworkError
+from .network import Network
+
+
+@dataclass(frozen=True)
+class _Layer:
+    targets: np.ndarray  # column indices of the neurons this layer computes
+    groups: tuple[tuple[object, np.ndarray], ...]  # (activation fn, positions within targets)
+
+
+class CompiledNetwork:
+    """A feed-forward topology prepared for batched evaluation.
+
+    Parameter vectors follow :meth:`ncframe.network.Network.parameters`: enabled connection
+    weights in connection order, then the biases of the non-input neurons in neuron order.
+    """
+
+    def __init__(self, network: Network):
+        if not network.feed_forward:
+            raise NetworkError("the compiled form evaluates feed-forward networks only; this one is recurrent")
+        self.network = network
+        index = network.index_of()
+        self.n_neurons = len(network.neurons)
+        self.n_inputs = network.n_inputs
+        self.n_outputs = network.n_outputs
+        self.input_columns = np.array([index[i] for i in network.inputs], dtype=np.intp)
+        self.output_columns = np.array([index[i] for i in network.outputs], dtype=np.intp)
+        enabled = network.enabled_connections
+        self.n_weights = len(enabled)
+        self._weight_rows = np.array([index[c.target] for c in enabled], dtype=np.intp)
+        self._weight_cols = np.array([index[c.source] for c in enabled], dtype=np.intp)
+        self._bias_columns = np.array(
+            [index[n.id] for n in network.neurons if n.kind != "input"], dtype=np.intp
+        )
+        self.n_params = self.n_weights + len(self._bias_columns)
+        self.layers = self._layers(network, index)
+
+    @staticmethod
+    def _layers(network: Network, index: dict[int, int]) -> tuple[_Layer, ...]:
+        depth = {i: 0 for i in network.inputs}
+        order = network.topological_order()
+        incoming: dict[int, list[int]] = {i: [] for i in network.neuron_ids}
+        for c in network.enabled_connections:
+            incoming[c.target].append(c.source)
+        for node in order:
+            if network.neuron(node).kind == "input":
+                continue
+            depth[node] = 1 + max((depth[s] for s in incoming[node]), default=0)
+        by_depth: dict[int, list[int]] = {}
+        for node, d in depth.items():
+            if d > 0:
+                by_depth.setdefault(d, []).append(node)
+        layers = []
+        for d in sorted(by_depth):
+            ids = sorted(by_depth[d], key=lambda i: index[i])
+            names = [network.neuron(i).activation for i in ids]
+            groups = tuple(
+                (get_activation(name), np.array([k for k, n in enumerate(names) if n == name], dtype=np.intp))
+                for name in dict.fromkeys(names)
+            )
+            layers.append(_Layer(np.array([index[i] for i in ids], dtype=np.intp), groups))
+        return tuple(layers)
+
+    def bind(self, params: np.ndarray) -> "PopulationPolicy":
+        """Prepare ``params`` (shape ``(population, n_params)`` or ``(n_params,)``) for evaluation."""
+        params = np.atleast_2d(np.asarray(params, dtype=float))
+        if params.ndim != 2 or params.shape[1] != self.n_params:
+            raise NetworkError(
+                f"parameters have shape {params.shape}; this topology needs (population, {self.n_params})"
+            )
+        return PopulationPolicy(self, params)
+
+
+class PopulationPolicy:
+    """A compiled network bound to a population of parameter vectors: the simulator's policy.
+
+    ``act(observations, rows)`` evaluates individuals ``rows`` (all when ``None``) on their
+    own observations in one vectorised call.
+    """
+
+    def __init__(self, compiled: CompiledNetwork, params: np.ndarray):
+        self.compiled = compiled
+        self.params = params
+        self.size = params.shape[0]
+        self.n_inputs = compiled.n_inputs
+        self.n_outputs = compiled.n_outputs
+        n = compiled.n_neurons
+        weights = np.zeros((self.size, n, n))
+        weights[:, compiled._weight_rows, compiled._weight_cols] = params[:, : compiled.n_weights]
+        biases = np.zeros((self.size, n))
+        biases[:, compiled._bias_columns] = params[:, compiled.n_weights :]
+        # Per layer: (P, n_sources, n_targets) so that activations @ W gives the layer's inputs.
+        self._layer_weights = [np.ascontiguousarray(weights[:, layer.targets, :].transpose(0, 2, 1))
+                               for layer in compiled.layers]
+        self._layer_biases = [biases[:, layer.targets] for layer in compiled.layers]
+
+    def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """Outputs for ``observations`` of shape ``(k, n_inputs)`` or ``(k, batch, n_inputs)``.
+
+        ``rows`` (length ``k``) says which individuals the observations belong to; ``None``
+        means all of them, in order (``k`` must then equal the population size).
+        """
+        obs = np.asarray(observations, dtype=float)
+        squeeze = obs.ndim == 2
+        if squeeze:
+            obs = obs[:, None, :]
+        if obs.ndim != 3 or obs.shape[-1] != self.n_inputs:
+            raise NetworkError(f"observations have shape {observations.shape}; expected (k, {self.n_inputs})")
+        k, batch, _ = obs.shape
+        if rows is None:
+            if k != self.size:
+                raise NetworkError(f"got {k} observation rows for a population of {self.size}; pass rows=")
+            select = slice(None)
+        else:
+            select = np.asarray(rows, dtype=np.intp)
+        compiled = self.compiled
+        values = np.zeros((k, batch, compiled.n_neurons))
+        values[:, :, compiled.input_columns] = obs
+        for layer, w, b in zip(compiled.layers, self._layer_weights, self._layer_biases):
+            z = np.matmul(values, w[select]) + b[select][:, None, :]
+            for fn, positions in layer.groups:
+                values[:, :, layer.targets[positions]] = fn(z[:, :, positions])
+        out = values[:, :, compiled.output_columns]
+        return out[:, 0, :] if squeeze else out
+
+    def evaluate_all(self, inputs: np.ndarray) -> np.ndarray:
+        """Every individual on the same inputs ``(batch, n_inputs)``: returns ``(P, batch, n_outputs)``."""
+        inputs = np.asarray(inputs, dtype=float)
+        return self.act(np.broadcast_to(inputs, (self.size, *inputs.shape)))

@@ -1,0 +1,54 @@
+"""One error tree for ncframe.
+
+Library code raises these; only the CLI turns them into ``click.ClickException``.
+Every message names the offending thing and says what to do about it.
+"""
+
+from __future__ import annotations
+
+
+class NcframeError(Exception):
+    """Base of every error ncframe raises on purpose."""
+
+
+class ConfigError(NcframeError, ValueError):
+    """A configuration value (pipeline file, trainer or strategy settings) is invalid."""
+
+
+class NetworkError(NcframeError, ValueError):
+    """A network is malformed: unknown ids, duplicate connections, cycles, bad JSON."""
+
+
+class NetworkFormatError(NetworkError):
+    """A network JSON document cannot be read (wrong format name, version, or fields)."""
+
+
+class ComplexityError(NcframeError, ValueError):
+    """Neural complexity cannot be computed for this input (e.g. no stationary covariance)."""
+
+
+class SimulationError(NcframeError):
+    """A simulator was asked to do something it cannot (wrong network shape, bad settings)."""
+
+
+class PluginError(NcframeError):
+    """Base for plugin loading and lookup failures."""
+
+
+class PluginLoadError(PluginError):
+    """A plugin's entry point failed to import or its hook raised."""
+
+
+class DuplicatePluginError(PluginError):
+    """Two plugins registered the same name for the same kind."""
+
+
+class UnknownPluginError(PluginError, KeyError):
+    """A name was asked for that no loaded plugin registered."""
+
+    def __str__(self) -> str:  # KeyError would otherwise quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class PluginTypeError(PluginError, TypeError):
+    """A plugin registered something that is not the expected kind of class."""

@@ -1,0 +1,251 @@
+"""The plugin manager: lazy, once-only loading and typed getters.
+
+Built-ins (``DEFAULT_PLUGINS``) are registered exactly like third-party plugins, which
+load from the entry-point group ``ncframe``. Every ``pm.hook.*`` call goes through this
+module. A plugin that fails to import or whose hook raises is recorded as broken (and
+shown by ``ncframe plugins``) while the healthy ones keep working.
+"""
+
+from __future__ import annotations
+
+import importlib
+import traceback
+from dataclasses import dataclass, field
+from importlib.metadata import entry_points
+from typing import Any
+
+import pluggy
+
+from . import hookspecs
+from .api import Executor, GrowthStrategy, Simulator, TopologyEvolver, Trainer
+from .errors import DuplicatePluginError, PluginLoadError, PluginTypeError, UnknownPluginError
+
+ENTRY_POINT_GROUP = "ncframe"
+
+DEFAULT_PLUGINS: tuple[str, ...] = (
+    "ncframe.default_simulators",
+    "ncframe.default_trainers",
+    "ncframe.default_executors",
+)
+
+# kind -> (hook name, accepted base classes, human name)
+KINDS: dict[str, tuple[str, tuple[type, ...], str]] = {
+    "growth_strategy": ("register_growth_strategies", (GrowthStrategy, TopologyEvolver), "growth strategy"),
+    "simulator": ("register_simulators", (Simulator,), "simulator"),
+    "trainer": ("register_trainers", (Trainer,), "trainer"),
+    "executor": ("register_executors", (Executor,), "executor"),
+}
+
+
+@dataclass(frozen=True)
+class PluginEntry:
+    """One registered class and where it came from."""
+
+    kind: str
+    name: str
+    cls: type
+    description: str
+    distribution: str
+    version: str
+    plugin: str
+
+
+@dataclass(frozen=True)
+class BrokenPlugin:
+    """A plugin that could not be used, and why."""
+
+    plugin: str
+    distribution: str
+    version: str
+    error: str
+
+
+@dataclass
+class Registry:
+    entries: dict[str, dict[str, PluginEntry]] = field(default_factory=lambda: {k: {} for k in KINDS})
+    broken: list[BrokenPlugin] = field(default_factory=list)
+
+    def all_entries(self) -> list[PluginEntry]:
+        return [e for kind in KINDS for e in sorted(self.entries[kind].values(), key=lambda e: e.name)]
+
+
+@dataclass(frozen=True)
+class _Source:
+    plugin: str
+    distribution: str
+    version: str
+
+
+_registry: Registry | None = None
+_manager: pluggy.PluginManager | None = None
+
+
+def get_plugin_manager() -> pluggy.PluginManager:
+    """The loaded plugin manager (loads plugins on first use)."""
+    registry()
+    assert _manager is not None
+    return _manager
+
+
+def registry() -> Registry:
+    """The registry of every plugin class, built once on first use."""
+    global _registry, _manager
+    if _registry is None:
+        _manager, _registry = load_plugins()
+    return _registry
+
+
+def reset(extra_plugins: tuple[tuple[object, str], ...] = ()) -> Registry:
+    """Reload everything (for tests): ``extra_plugins`` are (module-or-object, name) pairs to add."""
+    global _registry, _manager
+    _manager, _registry = load_plugins(extra_plugins=extra_plugins)
+    return _registry
+
+
+def load_plugins(
+    *, extra_plugins: tuple[tuple[object, str], ...] = (), include_entry_points: bool = True
+) -> tuple[pluggy.PluginManager, Registry]:
+    """Build a fresh plugin manager and registry (defaults, entry points, then ``extra_plugins``)."""
+    pm = pluggy.PluginManager(hookspecs.PROJECT_NAME)
+    pm.add_hookspecs(hookspecs)
+    reg = Registry()
+    sources: dict[int, _Source] = {}
+    from . import __version__
+
+    for module_name in DEFAULT_PLUGINS:
+        source = _Source(module_name, "ncframe", __version__)
+        try:
+            module = importlib.import_module(module_name)
+        except Exception as exc:  # a built-in that cannot import (missing dependency)
+            reg.broken.append(BrokenPlugin(module_name, "ncframe", __version__, _describe(exc)))
+            continue
+        _register(pm, module, module_name, source, sources, reg)
+
+    if include_entry_points:
+        for ep in entry_points(group=ENTRY_POINT_GROUP):
+            dist = ep.dist.name if ep.dist is not None else "unknown"
+            ver = ep.dist.version if ep.dist is not None else "unknown"
+            source = _Source(f"{ep.name} = {ep.value}", dist, ver)
+            try:
+                obj = ep.load()
+            except Exception as exc:
+                reg.broken.append(
+                    BrokenPlugin(
+                        source.plugin,
+                        dist,
+                        ver,
+                        f"entry point {ep.name!r} of distribution {dist} {ver} failed to import: {_describe(exc)}",
+                    )
+                )
+                continue
+            _register(pm, obj, f"ep:{ep.name}", source, sources, reg)
+
+    for obj, name in extra_plugins:
+        _register(pm, obj, name, _Source(name, "(registered in-process)", ""), sources, reg)
+
+    for kind, (hook_name, bases, human) in KINDS.items():
+        hook = getattr(pm.hook, hook_name)
+        for impl in hook.get_hookimpls():
+            source = sources[id(impl.plugin)]
+            register = _make_register(kind, bases, human, source, reg)
+            try:
+                impl.function(register=register)
+            except PluginTypeError as exc:
+                reg.broken.append(BrokenPlugin(source.plugin, source.distribution, source.version, str(exc)))
+            except DuplicatePluginError:
+                raise
+            except Exception as exc:
+                reg.broken.append(
+                    BrokenPlugin(
+                        source.plugin,
+                        source.distribution,
+                        source.version,
+                        f"hook {hook_name} of {source.plugin} ({source.distribution}) raised: {_describe(exc)}",
+                    )
+                )
+    return pm, reg
+
+
+def _register(
+    pm: pluggy.PluginManager,
+    obj: object,
+    name: str,
+    source: _Source,
+    sources: dict[int, _Source],
+    reg: Registry,
+) -> None:
+    try:
+        pm.register(obj, name=name)
+    except Exception as exc:  # pluggy validates hook signatures here
+        reg.broken.append(BrokenPlugin(source.plugin, source.distribution, source.version, _describe(exc)))
+        return
+    sources[id(obj)] = source
+
+
+def _make_register(kind: str, bases: tuple[type, ...], human: str, source: _Source, reg: Registry):
+    def register(cls: Any) -> None:
+        where = f"plugin {source.plugin} ({source.distribution})"
+        if not isinstance(cls, type) or not issubclass(cls, bases):
+            expected = " or ".join(f"ncframe.api.{b.__name__}" for b in bases)
+            raise PluginTypeError(
+                f"{where} registered {cls!r} as a {human}; expected a subclass of {expected}"
+            )
+        name = getattr(cls, "name", None)
+        if not isinstance(name, str) or not name:
+            raise PluginTypeError(f"{where} registered {cls.__name__} without a non-empty string 'name'")
+        existing = reg.entries[kind].get(name)
+        if existing is not None:
+            raise DuplicatePluginError(
+                f"two plugins register the {human} {name!r}: {existing.plugin} ({existing.distribution} "
+                f"{existing.version}) and {source.plugin} ({source.distribution} {source.version}); "
+                f"uninstall or rename one of them"
+            )
+        description = (getattr(cls, "description", "") or (cls.__doc__ or "").strip()).splitlines()
+        reg.entries[kind][name] = PluginEntry(
+            kind, name, cls, description[0] if description else "", source.distribution, source.version,
+            source.plugin,
+        )
+
+    return register
+
+
+def _describe(exc: BaseException) -> str:
+    return "".join(traceback.format_exception_only(type(exc), exc)).strip()
+
+
+# ------------------------------------------------------------------ typed getters
+def get_entry(kind: str, name: str) -> PluginEntry:
+    """The entry for ``name`` of ``kind``; unknown names list the known ones (and broken plugins)."""
+    reg = registry()
+    try:
+        return reg.entries[kind][name]
+    except KeyError:
+        human = KINDS[kind][2]
+        known = ", ".join(sorted(reg.entries[kind])) or "(none)"
+        message = f"unknown {human} {name!r}; known {human}s: {known}"
+        if reg.broken:
+            names = ", ".join(b.plugin for b in reg.broken)
+            message += f". Broken plugins that may have provided it: {names} (see `ncframe plugins`)"
+        raise UnknownPluginError(message) from None
+
+
+def get_growth_strategy(name: str) -> type[GrowthStrategy] | type[TopologyEvolver]:
+    return get_entry("growth_strategy", name).cls
+
+
+def get_simulator(name: str) -> type[Simulator]:
+    return get_entry("simulator", name).cls
+
+
+def get_trainer(name: str) -> type[Trainer]:
+    return get_entry("trainer", name).cls
+
+
+def get_executor(name: str) -> type[Executor]:
+    return get_entry("executor", name).cls
+
+
+def plugin_versions() -> dict[str, str]:
+    """Distribution -> version for every distribution that provided a plugin (for manifests)."""
+    reg = registry()
+    return {e.distribution: e.version for e in reg.all_entries()}
