@@ -1,0 +1,163 @@
+"""The network model: validation messages, the JSON format, parameters and the compiled form."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ncframe import CompiledNetwork, Connection, Network, Neuron, layered_network
+from ncframe.errors import NetworkError, NetworkFormatError
+
+
+def small() -> Network:
+    neurons = [Neuron(0, "input"), Neuron(1, "input"), Neuron(2, "output"), Neuron(3, "hidden", bias=0.5)]
+    connections = [
+        Connection(0, 3, 0.5, True, 0),
+        Connection(1, 3, -1.0, True, 1),
+        Connection(3, 2, 2.0, True, 2),
+        Connection(0, 2, 0.25, False, 3),
+    ]
+    return Network(neurons, connections)
+
+
+def test_json_round_trips_exactly(tmp_path):
+    net = layered_network(5, [3], 2, input_labels=list("abcde"), output_labels=["speed", "steering"])
+    rng = np.random.default_rng(1)
+    net = net.with_parameters(rng.normal(size=len(net.parameters())))
+    path = net.save(tmp_path / "net.json")
+    again = Network.load(path)
+    assert again == net
+    assert again.to_dict() == net.to_dict()
+    assert json.loads(path.read_text())["format"] == "ncframe.network"
+    assert [n.label for n in again.neurons[:5]] == list("abcde")
+
+
+def test_round_trip_keeps_disabled_connections_and_metadata():
+    net = Network(small().neurons, small().connections, metadata={"origin": "test", "step": 2})
+    again = Network.from_json(net.to_json())
+    assert again == net and again.connections[3].enabled is False
+
+
+@pytest.mark.parametrize(
+    ("connections", "message"),
+    [
+        ([Connection(0, 9, 1.0, True, 0)], "unknown neuron id(s) 9"),
+        ([Connection(0, 2, 1.0, True, 0), Connection(0, 2, 1.0, True, 1)], "duplicate connection 0->2"),
+        ([Connection(2, 1, 1.0, True, 0)], "runs into input neuron 1"),
+        ([Connection(0, 3, 1.0, True, 0), Connection(3, 3, 1.0, True, 1)], "cycle: 3 -> 3"),
+        (
+            [Connection(0, 3, 1.0, True, 0), Connection(3, 2, 1.0, True, 1), Connection(2, 3, 1.0, True, 2)],
+            "cycle: 3 -> 2 -> 3",
+        ),
+        ([Connection(0, 2, 1.0, True, 0), Connection(1, 2, 1.0, True, 0)], "share innovation id 0"),
+        ([Connection(0, 2, float("nan"), True, 0)], "non-finite weight"),
+    ],
+)
+def test_validation_names_the_offending_ids(connections, message):
+    neurons = [Neuron(0, "input"), Neuron(1, "input"), Neuron(2, "output"), Neuron(3, "hidden")]
+    with pytest.raises(NetworkError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        Network(neurons, connections)
+
+
+def test_recurrent_network_allowed_when_declared():
+    neurons = [Neuron(0, "input"), Neuron(1, "output"), Neuron(2, "hidden")]
+    conns = [Connection(0, 2, 1.0, True, 0), Connection(2, 1, 1.0, True, 1), Connection(1, 2, 1.0, True, 2)]
+    net = Network(neurons, conns, feed_forward=False)
+    with pytest.raises(NetworkError, match="recurrent"):
+        CompiledNetwork(net)
+
+
+def test_duplicate_neuron_and_unknown_activation():
+    with pytest.raises(NetworkError, match="duplicate neuron id 0"):
+        Network([Neuron(0, "input"), Neuron(0, "output")], [])
+    with pytest.raises(NetworkError, match="unknown activation 'softsign'"):
+        Network([Neuron(0, "input"), Neuron(1, "output", activation="softsign")], [])
+
+
+@pytest.mark.parametrize(
+    ("doc_change", "message"),
+    [
+        ({"format": "other"}, "'format' must be"),
+        ({"version": 99}, "unsupported version 99"),
+        ({"extra": 1}, "unknown top-level key"),
+        ({"neurons": "x"}, "'neurons' must be a list"),
+    ],
+)
+def test_bad_documents_are_refused_with_the_field(doc_change, message):
+    doc = small().to_dict()
+    doc.update(doc_change)
+    with pytest.raises(NetworkFormatError, match=message):
+        Network.from_dict(doc, source="net.json")
+
+
+def test_bad_neuron_field_names_its_position():
+    doc = small().to_dict()
+    doc["neurons"][2]["bias"] = "high"
+    with pytest.raises(NetworkFormatError, match=r"neurons\[2\]: 'bias' must be"):
+        Network.from_dict(doc)
+
+
+def test_load_reports_unreadable_and_invalid_files(tmp_path):
+    with pytest.raises(NetworkFormatError, match="cannot read network file"):
+        Network.load(tmp_path / "missing.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(NetworkFormatError, match="not valid JSON"):
+        Network.load(bad)
+
+
+def test_parameters_round_trip_and_length_check():
+    net = small()
+    params = np.arange(len(net.parameters()), dtype=float)
+    assert np.array_equal(net.with_parameters(params).parameters(), params)
+    assert net.parameter_names == ["w0->3", "w1->3", "w3->2", "b2", "b3"]
+    with pytest.raises(NetworkError, match="needs 5"):
+        net.with_parameters([1.0])
+
+
+def reference_forward(net: Network, inputs: np.ndarray) -> np.ndarray:
+    """A plain per-neuron evaluation, written independently of the compiled form."""
+    values = {i: float(x) for i, x in zip(net.inputs, inputs)}
+    for node in net.topological_order():
+        neuron = net.neuron(node)
+        if neuron.kind == "input":
+            continue
+        total = neuron.bias + sum(values[c.source] * c.weight for c in net.enabled_connections if c.target == node)
+        values[node] = {"tanh": np.tanh, "identity": lambda x: x}[neuron.activation](total)
+    return np.array([values[o] for o in net.outputs])
+
+
+def test_compiled_matches_per_neuron_evaluation_for_every_individual():
+    net = layered_network(5, [3, 2], 2)
+    compiled = CompiledNetwork(net)
+    rng = np.random.default_rng(7)
+    params = rng.normal(size=(6, compiled.n_params))
+    obs = rng.uniform(-1, 1, size=(6, 5))
+    out = compiled.bind(params).act(obs)
+    for i in range(6):
+        expected = reference_forward(net.with_parameters(params[i]), obs[i])
+        np.testing.assert_allclose(out[i], expected, rtol=1e-12, atol=1e-12)
+
+
+def test_compiled_rows_select_individuals_and_batches_broadcast():
+    net = small()
+    compiled = CompiledNetwork(net)
+    rng = np.random.default_rng(3)
+    policy = compiled.bind(rng.normal(size=(5, compiled.n_params)))
+    obs = rng.normal(size=(5, 2))
+    full = policy.act(obs)
+    np.testing.assert_allclose(policy.act(obs[[4, 1]], rows=np.array([4, 1])), full[[4, 1]])
+    batch = rng.normal(size=(4, 2))
+    all_out = policy.evaluate_all(batch)
+    assert all_out.shape == (5, 4, 1)
+    np.testing.assert_allclose(all_out[2, 3], policy.act(np.tile(batch[3], (5, 1)))[2])
+
+
+def test_compiled_refuses_wrong_shapes():
+    compiled = CompiledNetwork(small())
+    with pytest.raises(NetworkError, match="needs \\(population, 5\\)"):
+        compiled.bind(np.zeros((3, 4)))
+    with pytest.raises(NetworkError, match="expected \\(k, 2\\)"):
+        compiled.bind(np.zeros((3, 5))).act(np.zeros((3, 3)))

@@ -1,0 +1,149 @@
+"""The plugin system: registration through hooks, loud failures that name the culprit."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import types
+
+import pytest
+from click.testing import CliRunner
+
+import ncframe
+from ncframe import plugins
+from ncframe.api import GrowthResult, GrowthStrategy, Simulator
+from ncframe.cli import main
+from ncframe.errors import DuplicatePluginError, UnknownPluginError
+from ncframe.xor import XorSimulator
+
+
+class Grow(GrowthStrategy):
+    """Keeps the network as it is (a test strategy)."""
+
+    name = "noop"
+
+    def grow(self, network, *, rng):
+        return GrowthResult(network, True, {})
+
+
+def plugin_module(name: str, **hooks) -> types.ModuleType:
+    module = types.ModuleType(name)
+    for hook_name, fn in hooks.items():
+        setattr(module, hook_name, ncframe.hookimpl(fn))
+    return module
+
+
+@pytest.fixture(autouse=True)
+def fresh_registry():
+    yield
+    plugins.reset()
+
+
+def test_builtins_are_registered_like_plugins():
+    reg = plugins.registry()
+    entry = reg.entries["simulator"]["xor"]
+    assert entry.cls is XorSimulator and entry.distribution == "ncframe"
+    assert entry.plugin == "ncframe.default_simulators"
+    assert plugins.get_executor("local").name == "local"
+
+
+def test_third_party_registration_records_its_source():
+    module = plugin_module("my_plugin", register_growth_strategies=lambda register: register(Grow))
+    plugins.reset(extra_plugins=((module, "my_plugin"),))
+    entry = plugins.get_entry("growth_strategy", "noop")
+    assert entry.cls is Grow and entry.plugin == "my_plugin"
+    assert entry.description == "Keeps the network as it is (a test strategy)."
+
+
+def test_unknown_name_lists_the_known_ones():
+    with pytest.raises(UnknownPluginError, match=r"unknown simulator 'nope'; known simulators: .*xor"):
+        plugins.get_simulator("nope")
+
+
+def test_duplicate_names_name_both_plugins():
+    module = plugin_module("copycat", register_simulators=lambda register: register(XorSimulator))
+    with pytest.raises(DuplicatePluginError, match=r"ncframe.default_simulators .*and copycat"):
+        plugins.reset(extra_plugins=((module, "copycat"),))
+
+
+def test_wrong_type_marks_the_plugin_broken_and_keeps_the_rest():
+    module = plugin_module("wrongtype", register_simulators=lambda register: register(Grow))
+    reg = plugins.reset(extra_plugins=((module, "wrongtype"),))
+    assert any("wrongtype" in b.plugin and "expected a subclass of ncframe.api.Simulator" in b.error
+               for b in reg.broken)
+    assert "xor" in reg.entries["simulator"]
+
+
+def test_nameless_class_and_raising_hook_are_reported():
+    class Nameless(Simulator):
+        def evaluate(self, policy, *, seeds, record=False):
+            raise NotImplementedError
+
+    def boom(register):
+        raise RuntimeError("kaput")
+
+    bad = plugin_module("nameless", register_simulators=lambda register: register(Nameless))
+    raising = plugin_module("raising", register_trainers=boom)
+    reg = plugins.reset(extra_plugins=((bad, "nameless"), (raising, "raising")))
+    errors = {b.plugin: b.error for b in reg.broken}
+    assert "without a non-empty string 'name'" in errors["nameless"]
+    assert "raised: RuntimeError: kaput" in errors["raising"]
+    with pytest.raises(UnknownPluginError, match="Broken plugins that may have provided it"):
+        plugins.get_trainer("whatever")
+
+
+def write_distribution(root, name: str, entry_point: str) -> None:
+    info = root / f"{name}-1.2.3.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 1.2.3\n")
+    (info / "entry_points.txt").write_text(f"[ncframe]\n{entry_point}\n")
+
+
+def test_import_failure_names_entry_point_and_distribution(tmp_path, monkeypatch):
+    write_distribution(tmp_path, "broken_dist", "broken = no_such_module_for_ncframe_tests")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    reg = plugins.reset()
+    [broken] = [b for b in reg.broken if b.distribution == "broken_dist"]
+    assert "entry point 'broken' of distribution broken_dist 1.2.3 failed to import" in broken.error
+    assert "ModuleNotFoundError" in broken.error
+
+
+def test_entry_point_plugin_loads_from_a_distribution(tmp_path, monkeypatch):
+    (tmp_path / "ncframe_test_plugin.py").write_text(
+        "import ncframe\n"
+        "from ncframe.api import GrowthResult, GrowthStrategy\n"
+        "class Keep(GrowthStrategy):\n"
+        "    name = 'keep'\n"
+        "    description = 'keeps everything'\n"
+        "    def grow(self, network, *, rng):\n"
+        "        return GrowthResult(network, True, {})\n"
+        "@ncframe.hookimpl\n"
+        "def register_growth_strategies(register):\n"
+        "    register(Keep)\n"
+    )
+    write_distribution(tmp_path, "ncframe_test_plugin", "keep = ncframe_test_plugin")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    plugins.reset()
+    entry = plugins.get_entry("growth_strategy", "keep")
+    assert (entry.distribution, entry.version, entry.description) == ("ncframe_test_plugin", "1.2.3",
+                                                                     "keeps everything")
+
+
+def test_plugins_command_lists_healthy_and_marks_broken(tmp_path, monkeypatch):
+    write_distribution(tmp_path, "broken_dist", "broken = no_such_module_for_ncframe_tests")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    plugins.reset()
+    result = CliRunner().invoke(main, ["plugins", "--json"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert any(p["kind"] == "simulator" and p["name"] == "xor" for p in doc["plugins"])
+    assert any(b["distribution"] == "broken_dist" for b in doc["broken"])
+    table = CliRunner().invoke(main, ["plugins"])
+    assert "xor" in table.stdout and "BROKEN" in table.stderr and "broken_dist" in table.stderr
+
+
+def test_no_hook_runs_at_import_time():
+    code = "import ncframe, ncframe.plugins, ncframe.cli; print(ncframe.plugins._registry is None)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "True"
