@@ -7,4 +7,6 @@ from .hookspecs import Register, hookimpl
 
 @hookimpl
 def register_trainers(register: Register) -> None:
-    del register  # the GA trainer registers here once it lands
+    from .ga import GATrainer
+
+    register(GATrainer)

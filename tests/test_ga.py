@@ -1,0 +1,223 @@
+"""The GA trainer: learning, operator rates, elitism, warm start, determinism, validation."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import ClassVar
+
+import numpy as np
+import pytest
+
+from ncframe import plugins
+from ncframe.api import Evaluation, Policy, Simulator
+from ncframe.compiled import CompiledNetwork
+from ncframe.errors import ConfigError, SimulationError
+from ncframe.executors import LocalExecutor
+from ncframe.ga import (
+    DEFAULTS,
+    GATrainer,
+    gaussian_mutation,
+    next_generation,
+    tournament_select,
+    uniform_crossover,
+)
+from ncframe.network import layered_network
+from ncframe.topologies import load_topology
+from ncframe.xor import XorSimulator
+
+TARGET = np.array([[1.5, -1.0, 0.5, 0.0, 0.8], [-0.5, 0.7, -1.2, 1.0, 0.0]])
+
+
+class LinearTarget(Simulator):
+    """Regression onto tanh(TARGET x): fitness = -mean squared error, 5 inputs, 2 outputs.
+
+    ``noisy``: each episode draws its own observations from its seed (noisy fitness);
+    otherwise every episode uses the same fixed observations (a deterministic objective).
+    """
+
+    name: ClassVar[str] = "linear-target"
+    n_inputs: ClassVar[int] = 5
+    n_outputs: ClassVar[int] = 2
+
+    def __init__(self, noisy: bool = True):
+        self.noisy = noisy
+        self.fixed = np.random.default_rng(0).uniform(-1, 1, size=(32, 5))
+
+    def evaluate(self, policy: Policy, *, seeds: Sequence[np.random.SeedSequence], record: bool = False) -> Evaluation:
+        if self.noisy:
+            obs = np.stack([np.random.default_rng(s).uniform(-1, 1, size=(32, 5)) for s in seeds])
+        else:
+            obs = np.broadcast_to(self.fixed, (policy.size, 32, 5))
+        out = policy.act(obs)
+        err = ((out - np.tanh(obs @ TARGET.T)) ** 2).mean(axis=(1, 2))
+        return Evaluation(fitness=-err, details={"mse": err})
+
+
+def test_defaults_are_the_papers() -> None:
+    ga = GATrainer()
+    assert (ga.population, ga.generations, ga.crossover, ga.mutation) == (25, 500, 0.8, 0.05)
+    assert ga.elitism >= 1
+    assert ga.settings() == {k: getattr(ga, k) for k in DEFAULTS}
+
+
+def test_ga_is_registered_as_built_in_trainer() -> None:
+    assert plugins.get_trainer("ga") is GATrainer
+
+
+def test_ga_learns_a_linear_controller() -> None:
+    net = load_topology("start")
+    result = GATrainer(generations=60, population=20).train(net, LinearTarget(), seed=3)
+    start = result.history[0].mean
+    assert result.history[-1].best > result.history[0].best
+    # Error falls to a small fraction of the random population's mean error.
+    assert -result.final_fitness < 0.15 * -start
+    assert len(result.history) == 61
+    assert result.evaluations == 20 * 61 + result.extra["final_episodes"]
+    assert len(result.final_evaluation.fitness) == 5
+
+
+def test_ga_solves_xor_with_a_hidden_layer() -> None:
+    net = layered_network(3, [3], 1, activation="sigmoid")
+    result = GATrainer(generations=200, population=50, mutation=0.1).train(net, XorSimulator(), seed=0)
+    assert result.final_evaluation.details["solved"].all()
+    assert result.final_fitness > 15.0
+
+
+def test_crossover_rate_is_honoured() -> None:
+    rng = np.random.default_rng(1)
+    a, b = np.zeros((20000, 8)), np.ones((20000, 8))
+    c1, c2, crossed = uniform_crossover(a, b, 0.8, rng)
+    assert abs(crossed.mean() - 0.8) < 0.01
+    # Copies are untouched; crossed pairs swap about half their genes, children complementary.
+    assert (c1[~crossed] == 0).all() and (c2[~crossed] == 1).all()
+    assert abs(c1[crossed].mean() - 0.5) < 0.01
+    assert np.array_equal(c1 + c2, np.ones_like(c1))
+    for rate in (0.0, 1.0):
+        _, _, crossed = uniform_crossover(a, b, rate, rng)
+        assert crossed.mean() == rate
+
+
+def test_mutation_rate_is_honoured_and_clipped() -> None:
+    rng = np.random.default_rng(2)
+    genes = np.zeros((4000, 50))
+    mutated, mask = gaussian_mutation(genes, 0.05, 0.5, 10.0, rng)
+    assert abs(mask.mean() - 0.05) < 0.003
+    assert (mutated[~mask] == 0).all()
+    assert abs(mutated[mask].std() - 0.5) < 0.02
+    clipped, _ = gaussian_mutation(genes, 1.0, 100.0, 2.0, rng)
+    assert clipped.min() >= -2.0 and clipped.max() <= 2.0 and (np.abs(clipped) == 2.0).mean() > 0.9
+
+
+def test_tournament_prefers_fitter() -> None:
+    rng = np.random.default_rng(3)
+    fitness = np.arange(10.0)
+    picks = tournament_select(fitness, 50000, 3, rng)
+    # P(winner = best of 10 with 3 draws with replacement) = 1 - 0.9^3
+    assert abs((picks == 9).mean() - (1 - 0.9**3)) < 0.01
+    assert (tournament_select(fitness, 1000, 1, rng) == 0).any()  # size 1 = uniform random
+
+
+def test_elitism_never_loses_the_best() -> None:
+    result = GATrainer(generations=40, population=8, mutation=0.5, sigma=2.0, elitism=1).train(
+        load_topology("start"), LinearTarget(noisy=False), seed=5
+    )
+    best = [r.best for r in result.history]
+    assert all(b2 >= b1 for b1, b2 in zip(best, best[1:]))
+    assert result.final_fitness == pytest.approx(best[-1])
+
+
+def test_next_generation_keeps_elites_first() -> None:
+    rng = np.random.default_rng(4)
+    pop = rng.normal(size=(10, 6))
+    fit = rng.normal(size=10)
+    new = next_generation(pop, fit, crossover=1.0, mutation=1.0, sigma=1.0, bound=10.0, elitism=3,
+                          tournament=2, rng=rng)
+    assert new.shape == pop.shape
+    assert np.array_equal(new[:3], pop[np.argsort(-fit)[:3]])
+
+
+def test_warm_start_keeps_the_networks_weights() -> None:
+    net = load_topology("benchmark1")
+    params = np.random.default_rng(7).normal(size=len(net.parameter_names))
+    net = net.with_parameters(params)
+    ga = GATrainer(population=10, warm_sigma=0.1)
+    pop = ga.initial_population(net, warm_start=True, rng=np.random.default_rng(0))
+    assert np.array_equal(pop[0], params)
+    assert not np.array_equal(pop[1], params)
+    assert np.abs(pop[1:] - params).max() < 1.0  # seeded around it (sd 0.1)
+    cold = ga.initial_population(net, warm_start=False, rng=np.random.default_rng(0))
+    assert not any(np.array_equal(row, params) for row in cold)
+    # Through train(): with zero generations, the warm network itself is in the evaluated population.
+    result = GATrainer(population=10, generations=0).train(net, LinearTarget(noisy=False), seed=0,
+                                                           warm_start=True)
+    direct = LinearTarget(noisy=False).evaluate(
+        CompiledNetwork(net).bind(params), seeds=[np.random.SeedSequence(0)]
+    ).fitness[0]
+    assert result.history[0].best >= direct
+
+
+def test_same_seed_same_result_different_seed_different() -> None:
+    ga = GATrainer(generations=10, population=6)
+    a = ga.train(load_topology("start"), LinearTarget(), seed=11)
+    b = ga.train(load_topology("start"), LinearTarget(), seed=11)
+    c = ga.train(load_topology("start"), LinearTarget(), seed=12)
+    assert a.network == b.network and a.history == b.history and a.final_fitness == b.final_fitness
+    assert a.history != c.history
+
+
+def _train_xor(seed: int) -> tuple[int, list[float], list[float]]:
+    """Module-level so spawned worker processes can import it."""
+    result = GATrainer(generations=5, population=6).train(layered_network(3, [2], 1), XorSimulator(), seed=seed)
+    return seed, result.network.parameters().tolist(), [r.best for r in result.history]
+
+
+def test_determinism_across_worker_counts() -> None:
+    seeds = [1, 2, 3]
+    results = {}
+    for workers in (1, 2):
+        executor = LocalExecutor(workers=workers)
+        try:
+            results[workers] = {out[0]: out[1:] for out in executor.run(_train_xor, seeds)}
+        finally:
+            executor.close()
+    assert results[1] == results[2]
+    assert results[1][1] != results[1][2]
+
+
+def test_progress_called_each_generation() -> None:
+    seen = []
+    GATrainer(generations=4, population=4).train(load_topology("start"), LinearTarget(), seed=0,
+                                                 progress=seen.append)
+    assert [r.generation for r in seen] == [0, 1, 2, 3, 4]
+    assert [r.evaluations for r in seen] == [4, 8, 12, 16, 20]
+
+
+@pytest.mark.parametrize(
+    "settings, key",
+    [
+        ({"population": 1}, "population"),
+        ({"population": 2.5}, "population"),
+        ({"generations": -1}, "generations"),
+        ({"crossover": 1.2}, "crossover"),
+        ({"mutation": -0.01}, "mutation"),
+        ({"mutation": "lots"}, "mutation"),
+        ({"sigma": -1.0}, "sigma"),
+        ({"bound": 0.0}, "bound"),
+        ({"elitism": 25}, "elitism"),
+        ({"tournament": 0}, "tournament"),
+        ({"final_episodes": 0}, "final_episodes"),
+        ({"popsize": 10}, "popsize"),
+    ],
+)
+def test_bad_settings_refused_naming_the_key(settings: dict, key: str) -> None:
+    with pytest.raises(ConfigError, match=key):
+        GATrainer(**settings)
+
+
+def test_tournament_larger_than_population_is_allowed() -> None:
+    assert GATrainer(population=2, tournament=3).tournament == 3
+
+
+def test_wrong_network_shape_refused() -> None:
+    with pytest.raises(SimulationError, match="3 inputs"):
+        GATrainer(generations=1, population=2).train(load_topology("start"), XorSimulator(), seed=0)
