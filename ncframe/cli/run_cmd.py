@@ -1,0 +1,380 @@
+"""``ncframe run``: train one network, one growth lineage, or one topology-evolver (NEAT) run.
+
+Everything is looked up and validated before any training starts (task, topology, trainer
+settings, strategy, output folder), so a bad command costs nothing and writes nothing.
+Every output file is written atomically; a lineage writes each stage as soon as it is done.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import click
+import pyarrow as pa
+
+from ..api import (
+    GenerationRecord,
+    GrowthResult,
+    GrowthStrategy,
+    Simulator,
+    TopologyEvolver,
+    Trainer,
+    TrainingResult,
+)
+from ..errors import ConfigError
+from ..lineage import Stage, run_lineage
+from ..network import Network, atomic_write_text
+from ..plugins import get_growth_strategy, get_simulator, get_trainer
+from ..storage import detail_means, evaluation_rows, history_rows, json_text, write_rows
+from ..topologies import load_topology
+
+DEFAULT_EVALUATIONS = 15_000  # NEAT's XOR budget: 100 generations of 150
+DEFAULT_STEPS = 3  # the paper's lineages: start network plus three growth steps
+
+
+# ------------------------------------------------------------------ progress
+class Progress:
+    """A progress bar with ETA on a terminal; a plain line every ~10 % otherwise (logs, CI)."""
+
+    def __init__(self, total: int, label: str, *, quiet: bool = False):
+        self.total = max(int(total), 1)
+        self.label = label
+        self.quiet = quiet
+        self.tty = not quiet and sys.stderr.isatty()
+        self.done = 0
+        self.next_mark = 0
+        self.start = time.monotonic()
+        self._bar: Any = None
+
+    def __enter__(self) -> Progress:
+        if self.tty:
+            self._bar = click.progressbar(
+                length=self.total, label=self.label, show_eta=True, show_pos=True,
+                item_show_func=lambda text: text, file=sys.stderr,
+            )
+            self._bar.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._bar is not None:
+            self._bar.__exit__(*exc)
+
+    def advance(self, n: int, text: str) -> None:
+        n = max(0, min(n, self.total - self.done))
+        self.done += n
+        if self.quiet:
+            return
+        if self._bar is not None:
+            self._bar.update(n, text)
+            return
+        if self.done >= self.next_mark or self.done == self.total:
+            elapsed = time.monotonic() - self.start
+            eta = elapsed / self.done * (self.total - self.done) if self.done else math.nan
+            click.echo(
+                f"{self.label}: {self.done}/{self.total} {text} elapsed {elapsed:.0f}s eta {eta:.0f}s", err=True
+            )
+            self.next_mark = self.done + max(1, self.total // 10)
+
+
+# ------------------------------------------------------------------ the plan
+@dataclass
+class Plan:
+    """Everything resolved and checked before training starts."""
+
+    task: str
+    simulator: Simulator
+    seed: int
+    out: Path
+    outputs: list[Path]
+    topology: str | None = None
+    network: Network | None = None
+    trainer: Trainer | None = None
+    strategy_name: str | None = None
+    strategy: GrowthStrategy | TopologyEvolver | None = None
+    steps: int = 0
+    evaluations: int | None = None
+
+    @property
+    def mode(self) -> str:
+        if isinstance(self.strategy, TopologyEvolver):
+            return "evolve"
+        return "lineage" if self.strategy is not None else "train"
+
+
+def make_plan(
+    *,
+    task: str,
+    topology: str | None,
+    trainer_name: str,
+    generations: int | None,
+    population: int | None,
+    seed: int,
+    out: Path | None,
+    strategy: str | None,
+    steps: int | None,
+    evaluations: int | None,
+    overwrite: bool,
+) -> Plan:
+    """Resolve names, build every object and check the output folder; raise before any work."""
+    simulator = get_simulator(task)()
+    if seed < 0:
+        raise ConfigError(f"--seed must be a non-negative integer, got {seed}")
+    strategy_obj: GrowthStrategy | TopologyEvolver | None = None
+    if strategy is not None:
+        strategy_obj = get_growth_strategy(strategy)()
+    if isinstance(strategy_obj, TopologyEvolver):
+        given = [flag for flag, value in (("--topology", topology), ("--generations", generations),
+                                          ("--population", population), ("--steps", steps)) if value is not None]
+        if given:
+            raise ConfigError(
+                f"strategy {strategy!r} is a topology evolver (it builds its own networks); "
+                f"{', '.join(given)} do not apply to it: give --evaluations instead"
+            )
+        evaluations = DEFAULT_EVALUATIONS if evaluations is None else evaluations
+        if evaluations < 1:
+            raise ConfigError(f"--evaluations must be a positive integer, got {evaluations}")
+        out = out or Path("runs") / f"{task}-{strategy}-seed{seed}"
+        plan = Plan(task, simulator, seed, out, _single_outputs(out), strategy_name=strategy,
+                    strategy=strategy_obj, evaluations=evaluations)
+    else:
+        if evaluations is not None:
+            raise ConfigError("--evaluations applies to topology evolvers (e.g. --strategy neat) only")
+        if steps is not None and strategy_obj is None:
+            raise ConfigError("--steps needs --strategy NAME (the growth strategy that makes each step)")
+        if steps is not None and steps < 0:
+            raise ConfigError(f"--steps must be a non-negative integer, got {steps}")
+        topology = topology or "start"
+        network = load_topology(topology)
+        simulator.check_network(network)
+        settings = {k: v for k, v in (("generations", generations), ("population", population)) if v is not None}
+        trainer = get_trainer(trainer_name)(**settings)
+        label = Path(topology).stem if topology.endswith(".json") else topology
+        if strategy_obj is None:
+            out = out or Path("runs") / f"{task}-{label}-seed{seed}"
+            outputs = _single_outputs(out)
+            n_steps = 0
+        else:
+            n_steps = DEFAULT_STEPS if steps is None else steps
+            out = out or Path("runs") / f"{task}-{label}-{strategy}-seed{seed}"
+            outputs = [out / name for name in ("networks", "history", "final_evaluation", "stages", "summary.json")]
+        plan = Plan(task, simulator, seed, out, outputs, topology=topology, network=network, trainer=trainer,
+                    strategy_name=strategy, strategy=strategy_obj, steps=n_steps)
+    _prepare_out(plan, overwrite)
+    return plan
+
+
+def _single_outputs(out: Path) -> list[Path]:
+    return [out / name for name in ("network.json", "history.parquet", "final_evaluation.parquet", "summary.json")]
+
+
+def _prepare_out(plan: Plan, overwrite: bool) -> None:
+    if plan.out.exists() and not plan.out.is_dir():
+        raise ConfigError(f"--out {plan.out} exists and is not a folder; choose another --out")
+    existing = [p for p in plan.outputs if p.exists()]
+    if existing and not overwrite:
+        names = ", ".join(p.name for p in existing)
+        raise ConfigError(
+            f"{plan.out} already holds outputs of a run ({names}); pass --overwrite to replace them "
+            "or choose another --out"
+        )
+    try:
+        plan.out.mkdir(parents=True, exist_ok=True)
+        probe = plan.out / ".ncframe-write-check.tmp"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigError(f"cannot write to --out {plan.out}: {exc.strerror or exc}") from None
+    for path in existing:  # only our own output names, and only with --overwrite
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+
+
+# ------------------------------------------------------------------ summaries and files
+STAGE_TYPES = {"accepted": pa.bool_(), "growth": pa.string()}  # null at stage 0, typed in every part file
+
+
+def stage_summary(step: int, result: TrainingResult, growth: GrowthResult | None = None) -> dict[str, Any]:
+    """The one-row record of a trained network: fitness, cost, size, growth record."""
+    network = result.network
+    return {
+        "stage": step,
+        "final_fitness": result.final_fitness,
+        "final_fitness_sd": float(result.final_evaluation.fitness.std()),
+        "training_best_fitness": result.training_best_fitness,
+        "evaluations": result.evaluations,
+        "generations": len(result.history),
+        "hidden": len(network.hidden),
+        "connections": len(network.enabled_connections),
+        "accepted": None if growth is None else bool(growth.accepted),
+        "growth": None if growth is None else growth.record,
+        **detail_means(result.final_evaluation),
+    }
+
+
+def run_summary(result: TrainingResult) -> dict[str, Any]:
+    """:func:`stage_summary` of a run that is not part of a lineage (no stage, no growth)."""
+    row = stage_summary(0, result)
+    for key in ("stage", "accepted", "growth"):
+        del row[key]
+    return row
+
+
+def write_single(out: Path, result: TrainingResult, constants: dict[str, Any]) -> None:
+    result.network.save(out / "network.json")
+    write_rows(history_rows(result.history, **constants), out / "history.parquet")
+    write_rows(evaluation_rows(result.final_evaluation, **constants), out / "final_evaluation.parquet")
+
+
+def write_stage(out: Path, stage: Stage, constants: dict[str, Any]) -> None:
+    """A finished stage's four files; the ``stages`` row is written last, so it marks a complete stage."""
+    name = f"stage-{stage.step:02d}"
+    keys = {**constants, "stage": stage.step}
+    stage.network.save(out / "networks" / f"{name}.json")
+    write_rows(history_rows(stage.result.history, **keys), out / "history" / f"{name}.parquet")
+    write_rows(evaluation_rows(stage.result.final_evaluation, **keys), out / "final_evaluation" / f"{name}.parquet")
+    row = {**constants, **stage_summary(stage.step, stage.result, stage.growth)}
+    row["growth"] = json_text(row["growth"])
+    row["network"] = stage.network.to_json(indent=None)
+    write_rows([row], out / "stages" / f"{name}.parquet", types=STAGE_TYPES)
+
+
+def solved_of(result: TrainingResult) -> bool | None:
+    """``extra["solved"]`` when the evolver reports it, else all final episodes' ``solved`` detail."""
+    if "solved" in result.extra:
+        return bool(result.extra["solved"])
+    solved = result.final_evaluation.details.get("solved")
+    return None if solved is None else bool(all(solved))
+
+
+def _jsonable(value: Any) -> Any:
+    return json.loads(json_text(value)) if value is not None else None
+
+
+# ------------------------------------------------------------------ execution
+def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
+    """Run the plan, write its files, and return the summary (also written to summary.json)."""
+    started = time.monotonic()
+    constants = {"task": plan.task, "seed": plan.seed}
+    summary: dict[str, Any] = {"task": plan.task, "seed": plan.seed, "mode": plan.mode, "out": str(plan.out),
+                               "simulator_settings": _jsonable(plan.simulator.settings())}
+    if plan.mode == "evolve":
+        assert isinstance(plan.strategy, TopologyEvolver) and plan.evaluations is not None
+        with Progress(plan.evaluations, f"{plan.strategy_name} on {plan.task}", quiet=quiet) as bar:
+            def on_generation(record: GenerationRecord) -> None:
+                bar.advance(record.evaluations - bar.done, f"gen {record.generation} best {record.best:.3f}")
+
+            result = plan.strategy.evolve(plan.simulator, seed=plan.seed, max_evaluations=plan.evaluations,
+                                          progress=on_generation)
+        constants["strategy"] = plan.strategy_name
+        write_single(plan.out, result, constants)
+        summary.update(
+            strategy=plan.strategy_name,
+            strategy_settings=_jsonable(plan.strategy.settings()),
+            solved=solved_of(result),
+            hidden_neurons=len(result.network.hidden),
+            **run_summary(result),
+            extra=_jsonable({k: v for k, v in result.extra.items() if k != "final_details"}),
+        )
+    else:
+        assert plan.trainer is not None and plan.network is not None
+        generations = getattr(plan.trainer, "generations", None)
+        per_stage = (generations + 1) if isinstance(generations, int) else 1
+        total = per_stage * (plan.steps + 1)
+        summary.update(topology=plan.topology, trainer=plan.trainer.name,
+                       trainer_settings=_jsonable(plan.trainer.settings()))
+        constants["topology"] = plan.topology
+        assert plan.topology is not None
+        label = Path(plan.topology).stem if plan.topology.endswith(".json") else plan.topology
+        with Progress(total, f"{plan.task}/{label}", quiet=quiet) as bar:
+            if plan.mode == "train":
+                def on_generation(record: GenerationRecord) -> None:
+                    bar.advance(1, f"gen {record.generation} best {record.best:.3f} mean {record.mean:.3f}")
+
+                result = plan.trainer.train(plan.network, plan.simulator, seed=plan.seed, progress=on_generation)
+                write_single(plan.out, result, constants)
+                summary.update(run_summary(result))
+            else:
+                assert isinstance(plan.strategy, GrowthStrategy)
+                constants["strategy"] = plan.strategy_name
+                summary.update(strategy=plan.strategy_name, steps=plan.steps,
+                               strategy_settings=_jsonable(plan.strategy.settings()))
+
+                def on_stage_generation(step: int, record: GenerationRecord) -> None:
+                    bar.advance(1, f"stage {step} gen {record.generation} best {record.best:.3f}")
+
+                stages = run_lineage(
+                    plan.network, plan.simulator, plan.trainer, plan.strategy, steps=plan.steps, seed=plan.seed,
+                    on_stage=lambda stage: write_stage(plan.out, stage, constants), progress=on_stage_generation,
+                )
+                summary["stages"] = [_jsonable(stage_summary(s.step, s.result, s.growth)) for s in stages]
+    summary["wall_s"] = round(time.monotonic() - started, 3)
+    atomic_write_text(plan.out / "summary.json", json.dumps(_jsonable(summary), indent=2) + "\n")
+    return summary
+
+
+def _print_human(summary: dict[str, Any]) -> None:
+    if summary["mode"] == "lineage":
+        for s in summary["stages"]:
+            accepted = "" if s["accepted"] is None else f" accepted={s['accepted']}"
+            click.echo(
+                f"stage {s['stage']}: final fitness {s['final_fitness']:.4f} (training best "
+                f"{s['training_best_fitness']:.4f}), {s['hidden']} hidden, {s['connections']} connections{accepted}"
+            )
+    else:
+        line = (f"final fitness {summary['final_fitness']:.4f} (training best "
+                f"{summary['training_best_fitness']:.4f}), {summary['hidden']} hidden, "
+                f"{summary['connections']} connections, {summary['evaluations']} evaluations")
+        if summary["mode"] == "evolve":
+            line += f", solved={summary['solved']}"
+        click.echo(line)
+    click.echo(f"wrote {summary['out']} in {summary['wall_s']:.1f}s")
+
+
+@click.command("run")
+@click.option("--task", required=True, help="Simulator name (see `ncframe plugins`), e.g. racecar or xor.")
+@click.option("--topology", default=None,
+              help="start | benchmark1 | benchmark2 | path of a network JSON file (default: start).")
+@click.option("--trainer", "trainer_name", default="ga", show_default=True, help="Weight trainer name.")
+@click.option("--generations", type=int, default=None, help="GA generations per stage (default 500).")
+@click.option("--population", type=int, default=None, help="GA population size (default 25).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the whole run.")
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Output folder (default: runs/<task>-<topology>[-<strategy>]-seed<N>).")
+@click.option("--strategy", default=None,
+              help="Growth strategy (runs a lineage) or topology evolver such as neat (see `ncframe plugins`).")
+@click.option("--steps", type=int, default=None, help=f"Growth steps of a lineage (default {DEFAULT_STEPS}).")
+@click.option("--evaluations", type=int, default=None,
+              help=f"Episode budget of a topology evolver (default {DEFAULT_EVALUATIONS}).")
+@click.option("--overwrite", is_flag=True, help="Replace the outputs of an earlier run in --out.")
+@click.option("--json", "as_json", is_flag=True, help="Print a machine-readable JSON summary on stdout.")
+@click.option("--quiet", is_flag=True, help="No progress output.")
+def command(
+    task: str,
+    topology: str | None,
+    trainer_name: str,
+    generations: int | None,
+    population: int | None,
+    seed: int,
+    out: Path | None,
+    strategy: str | None,
+    steps: int | None,
+    evaluations: int | None,
+    overwrite: bool,
+    as_json: bool,
+    quiet: bool,
+) -> None:
+    """Train one network (or one lineage / one NEAT run) and write network, history and final evaluation."""
+    plan = make_plan(task=task, topology=topology, trainer_name=trainer_name, generations=generations,
+                     population=population, seed=seed, out=out, strategy=strategy, steps=steps,
+                     evaluations=evaluations, overwrite=overwrite)
+    summary = execute(plan, quiet=quiet)
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    else:
+        _print_human(summary)

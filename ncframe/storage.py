@@ -1,0 +1,113 @@
+"""Atomic Parquet writing: a reader never sees a half-written file.
+
+Every table goes to a temporary file in the destination folder and is then renamed over
+the destination with :func:`os.replace` (atomic on one file system). The table builders
+here turn trainer output into flat columns that pandas, polars and duckdb read as they are.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .api import Evaluation, GenerationRecord
+
+
+def write_table(table: pa.Table, path: str | os.PathLike[str]) -> Path:
+    """Write ``table`` to ``path`` atomically (temporary file in the same folder, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs are for everyone to read
+        pq.write_table(table, tmp)
+        with open(tmp, "rb") as handle:
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def write_rows(
+    rows: Sequence[Mapping[str, Any]],
+    path: str | os.PathLike[str],
+    types: Mapping[str, pa.DataType] | None = None,
+) -> Path:
+    """Write flat records (same keys in each) as one Parquet file, atomically.
+
+    Column types are inferred, except those named in ``types``: give them where a value may
+    be missing (None), so every part file of a dataset has the same schema.
+    """
+    if not rows:
+        raise ValueError(f"cannot infer a schema for {path} from zero rows")
+    table = pa.Table.from_pylist([dict(r) for r in rows])
+    for name, dtype in (types or {}).items():
+        if name in table.column_names:
+            index = table.column_names.index(name)
+            table = table.set_column(index, pa.field(name, dtype), table.column(name).cast(dtype))
+    return write_table(table, path)
+
+
+def history_rows(history: Iterable[GenerationRecord], **constants: Any) -> list[dict[str, Any]]:
+    """One row per generation, with ``constants`` (e.g. stage, seed) repeated in every row."""
+    return [
+        {
+            **constants,
+            "generation": int(r.generation),
+            "best": float(r.best),
+            "mean": float(r.mean),
+            "sd": float(r.sd),
+            "evaluations": int(r.evaluations),
+        }
+        for r in history
+    ]
+
+
+def evaluation_rows(evaluation: Evaluation, **constants: Any) -> list[dict[str, Any]]:
+    """One row per episode: ``episode``, ``fitness`` and every detail column, plus ``constants``."""
+    rows = []
+    for i in range(len(evaluation.fitness)):
+        row: dict[str, Any] = {**constants, "episode": i, "fitness": float(evaluation.fitness[i])}
+        row.update({key: _plain(values[i]) for key, values in evaluation.details.items()})
+        rows.append(row)
+    return rows
+
+
+def detail_means(evaluation: Evaluation) -> dict[str, float]:
+    """Mean of every numeric (or boolean) detail column, keyed ``final_<name>``, for one-row summaries."""
+    means: dict[str, float] = {}
+    for key, values in evaluation.details.items():
+        array = np.asarray(values)
+        if array.ndim == 1 and (np.issubdtype(array.dtype, np.number) or array.dtype == bool):
+            means[f"final_{key}"] = float(array.astype(float).mean())
+    return means
+
+
+def json_text(value: Any) -> str:
+    """Compact JSON for a nested record stored in one string column (growth records, settings)."""
+    return json.dumps(value, sort_keys=True, default=_plain)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value

@@ -1,0 +1,257 @@
+"""``ncframe run``: files written (real Parquet, real JSON), lineages stage by stage, refusals before work."""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Iterator, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from click.testing import CliRunner
+
+from ncframe import hookimpl, plugins
+from ncframe.api import (
+    Evaluation,
+    GenerationRecord,
+    GrowthResult,
+    GrowthStrategy,
+    Policy,
+    Simulator,
+    TopologyEvolver,
+    TrainingResult,
+)
+from ncframe.cli import main
+from ncframe.ga import GATrainer
+from ncframe.lineage import run_lineage, stage_seeds
+from ncframe.network import Connection, Network, Neuron, layered_network
+from ncframe.topologies import load_topology
+from ncframe.xor import XorSimulator
+
+
+class Steer(Simulator):
+    """A fast 5-in/2-out task standing in for the racecar: outputs should track a linear map of the inputs."""
+
+    name: ClassVar[str] = "steer"
+    n_inputs: ClassVar[int] = 5
+    n_outputs: ClassVar[int] = 2
+
+    def evaluate(self, policy: Policy, *, seeds: Sequence[np.random.SeedSequence], record: bool = False) -> Evaluation:
+        obs = np.stack([np.random.default_rng(s).uniform(-1, 1, size=(8, 5)) for s in seeds])
+        target = np.tanh(obs[..., :2] - obs[..., 2:4])
+        err = ((policy.act(obs) - target) ** 2).mean(axis=(1, 2))
+        laps = (err < 0.1).astype(int)
+        reason = np.where(laps > 0, "finished", "timeout")
+        return Evaluation(fitness=1.0 / (0.1 + err), details={"laps": laps, "reason": reason, "mse": err})
+
+
+class SplitFirst(GrowthStrategy):
+    """Tiny test strategy: replace the first enabled connection by a new hidden neuron."""
+
+    name: ClassVar[str] = "split-first"
+    fail_at: ClassVar[int | None] = None  # hidden count at which grow() raises (to test crash safety)
+
+    def grow(self, network: Network, *, rng: np.random.Generator) -> GrowthResult:
+        if self.fail_at is not None and len(network.hidden) >= self.fail_at:
+            raise RuntimeError("deliberate failure while growing")
+        old = network.enabled_connections[0]
+        new_id = network.next_neuron_id()
+        innov = network.next_innovation()
+        conns = [replace(c, enabled=False) if c == old else c for c in network.connections]
+        conns += [Connection(old.source, new_id, 1.0, True, innov),
+                  Connection(new_id, old.target, old.weight, True, innov + 1)]
+        neurons = list(network.neurons) + [Neuron(new_id, "hidden", bias=float(rng.normal(0, 0.01)))]
+        grown = Network(neurons, conns, metadata=network.metadata)
+        return GrowthResult(grown, True, {"split": [old.source, old.target], "hidden": len(grown.hidden)})
+
+
+class FakeNeat(TopologyEvolver):
+    """A stand-in topology evolver: trains a fixed 3-hidden XOR net with the GA and reports extra['solved']."""
+
+    name: ClassVar[str] = "fake-neat"
+
+    def evolve(self, simulator, *, seed, max_evaluations, progress=None) -> TrainingResult:
+        generations = max(0, max_evaluations // 50 - 1)
+        result = GATrainer(population=50, generations=generations, mutation=0.1).train(
+            layered_network(3, [3], 1, activation="sigmoid"), simulator, seed=seed, progress=progress)
+        result.extra["solved"] = bool(result.final_evaluation.details["solved"].all())
+        return result
+
+
+class _TestPlugins:
+    @hookimpl
+    def register_simulators(self, register):
+        register(Steer)
+
+    @hookimpl
+    def register_growth_strategies(self, register):
+        register(SplitFirst)
+        register(FakeNeat)
+
+
+@pytest.fixture(autouse=True)
+def test_plugins() -> Iterator[None]:
+    plugins.reset(extra_plugins=((_TestPlugins(), "run-cmd-test-plugins"),))
+    yield
+    SplitFirst.fail_at = None
+    plugins.reset()
+
+
+def run(*args: str) -> tuple[int, str]:
+    result = CliRunner().invoke(main, ["run", *args])
+    return result.exit_code, result.output
+
+
+def run_json(*args: str) -> dict:
+    result = CliRunner().invoke(main, ["run", *args, "--json", "--quiet"])
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout)
+
+
+def no_temporaries(folder: Path) -> bool:
+    return not [p for p in folder.rglob("*") if p.name.endswith(".tmp")]
+
+
+def test_single_run_writes_network_history_and_final_evaluation(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    summary = run_json("--task", "steer", "--topology", "benchmark1", "--generations", "6", "--population", "5",
+                       "--seed", "3", "--out", str(out))
+    net = Network.load(out / "network.json")
+    assert len(net.hidden) == 3 and summary["hidden"] == 3
+    history = pq.read_table(out / "history.parquet").to_pandas()
+    assert list(history["generation"]) == list(range(7))
+    assert {"best", "mean", "sd", "evaluations", "seed", "task", "topology"} <= set(history.columns)
+    assert (history["best"] >= history["mean"]).all()
+    final = pd.read_parquet(out / "final_evaluation.parquet")
+    assert len(final) == 5 and {"fitness", "laps", "reason", "mse"} <= set(final.columns)
+    assert final["fitness"].mean() == pytest.approx(summary["final_fitness"])
+    assert json.loads((out / "summary.json").read_text())["final_fitness"] == summary["final_fitness"]
+    assert summary["evaluations"] == 7 * 5 + 5
+    assert no_temporaries(out)
+
+
+def test_same_seed_same_files(tmp_path: Path) -> None:
+    args = ["--task", "steer", "--generations", "3", "--population", "4", "--seed", "9"]
+    a = run_json(*args, "--out", str(tmp_path / "a"))
+    b = run_json(*args, "--out", str(tmp_path / "b"))
+    assert a["final_fitness"] == b["final_fitness"]
+    assert (tmp_path / "a" / "network.json").read_text() == (tmp_path / "b" / "network.json").read_text()
+
+
+def test_topology_file_and_xor(tmp_path: Path) -> None:
+    path = layered_network(3, [2], 1).save(tmp_path / "xor.json")
+    summary = run_json("--task", "xor", "--topology", str(path), "--generations", "2", "--population", "3",
+                       "--out", str(tmp_path / "out"))
+    assert summary["hidden"] == 2 and summary["topology"] == str(path)
+
+
+def test_plain_progress_when_not_a_terminal(tmp_path: Path) -> None:
+    code, output = run("--task", "steer", "--generations", "20", "--population", "3", "--out", str(tmp_path / "o"))
+    assert code == 0, output
+    assert "21/21" in output and "eta" in output and "final fitness" in output
+
+
+def test_lineage_writes_every_stage(tmp_path: Path) -> None:
+    out = tmp_path / "lineage"
+    summary = run_json("--task", "steer", "--topology", "start", "--strategy", "split-first", "--steps", "2",
+                       "--generations", "3", "--population", "4", "--seed", "1", "--out", str(out))
+    assert [s["hidden"] for s in summary["stages"]] == [0, 1, 2]
+    for step in range(3):
+        assert Network.load(out / "networks" / f"stage-{step:02d}.json").hidden.__len__() == step
+    history = pd.read_parquet(out / "history")  # the folder reads as one dataset
+    assert sorted(history["stage"].unique()) == [0, 1, 2] and len(history) == 3 * 4
+    stages = pd.read_parquet(out / "stages").sort_values("stage")
+    assert list(stages["hidden"]) == [0, 1, 2]
+    assert stages["accepted"].tolist()[1:] == [True, True]
+    assert json.loads(stages["growth"].iloc[1])["split"] == [0, 5]
+    assert Network.from_json(stages["network"].iloc[2]).hidden == [7, 8]
+    assert len(pd.read_parquet(out / "final_evaluation")) == 3 * 5
+    assert no_temporaries(out)
+
+
+def test_lineage_stage_is_on_disk_before_the_next_step_runs(tmp_path: Path) -> None:
+    SplitFirst.fail_at = 1  # growing the stage-1 network (1 hidden) raises
+    out = tmp_path / "crash"
+    code, output = run("--task", "steer", "--strategy", "split-first", "--steps", "3", "--generations", "2",
+                       "--population", "3", "--out", str(out), "--quiet")
+    assert code != 0
+    assert sorted(p.name for p in (out / "stages").iterdir()) == ["stage-00.parquet", "stage-01.parquet"]
+    assert len(pd.read_parquet(out / "stages")) == 2
+    assert not (out / "summary.json").exists()
+    assert no_temporaries(out)
+
+
+def test_lineage_warm_starts_from_grown_network(tmp_path: Path) -> None:
+    trainer = GATrainer(population=4, generations=0, final_episodes=1)
+    seen: list[tuple[int, bool]] = []
+
+    class Spy(GATrainer):
+        def train(self, network, simulator, *, seed, warm_start=False, progress=None):
+            seen.append((len(network.hidden), warm_start))
+            return trainer.train(network, simulator, seed=seed, warm_start=warm_start, progress=progress)
+
+    stages = run_lineage(load_topology("start"), Steer(), Spy(), SplitFirst(), steps=2, seed=4)
+    assert seen == [(0, False), (1, True), (2, True)]
+    # The grown network keeps every trained weight of the previous stage's network.
+    before = {(c.source, c.target): c.weight for c in stages[0].network.enabled_connections}
+    grown = {(c.source, c.target): c.weight for c in stages[1].growth.network.connections}
+    assert all(grown[k] == w for k, w in before.items())
+    assert stage_seeds(4, 1) != stage_seeds(4, 2)
+
+
+def test_lineage_resume_matches_uninterrupted() -> None:
+    trainer = GATrainer(population=4, generations=2)
+    full = run_lineage(load_topology("start"), Steer(), trainer, SplitFirst(), steps=2, seed=8)
+    resumed = run_lineage(full[0].network, Steer(), trainer, SplitFirst(), steps=2, seed=8, start_step=1)
+    assert [s.network for s in resumed] == [s.network for s in full[1:]]
+
+
+def test_topology_evolver_json(tmp_path: Path) -> None:
+    summary = run_json("--task", "xor", "--strategy", "fake-neat", "--evaluations", "10000", "--seed", "0",
+                       "--out", str(tmp_path / "neat"))
+    assert summary["solved"] is True
+    assert summary["hidden_neurons"] == 3
+    assert summary["evaluations"] == 10000 + 5
+    assert (tmp_path / "neat" / "network.json").exists()
+    assert len(pd.read_parquet(tmp_path / "neat" / "history.parquet")) == 200
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--task", "nosuchtask"], "known simulators: .*steer.*xor"),
+        (["--task", "steer", "--strategy", "nosuch"], "known growth strateg.*split-first"),
+        (["--task", "steer", "--population", "1"], "population"),
+        (["--task", "steer", "--generations", "-1"], "generations"),
+        (["--task", "steer", "--topology", "benchmark9"], "benchmark1"),
+        (["--task", "xor", "--topology", "start"], "3 inputs"),
+        (["--task", "steer", "--steps", "2"], "--strategy"),
+        (["--task", "steer", "--strategy", "split-first", "--steps", "-1"], "steps"),
+        (["--task", "xor", "--strategy", "fake-neat", "--topology", "start"], "--topology"),
+        (["--task", "steer", "--evaluations", "10"], "topology evolver"),
+        (["--task", "steer", "--seed", "-3"], "seed"),
+    ],
+)
+def test_bad_commands_refused_before_any_work(tmp_path: Path, args: list[str], message: str) -> None:
+    out = tmp_path / "never"
+    code, output = run(*args, "--out", str(out))
+    assert code != 0
+    assert re.search(message, output), output
+    assert not out.exists()
+
+
+def test_existing_outputs_kept_unless_overwrite(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    args = ["--task", "steer", "--generations", "1", "--population", "2", "--out", str(out), "--quiet"]
+    assert run(*args)[0] == 0
+    before = (out / "network.json").read_text()
+    code, output = run(*args, "--seed", "5")
+    assert code != 0 and "--overwrite" in output
+    assert (out / "network.json").read_text() == before
+    assert run(*args, "--seed", "5", "--overwrite")[0] == 0
+    assert (out / "network.json").read_text() != before
