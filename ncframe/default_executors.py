@@ -7,6 +7,7 @@ from .hookspecs import Register, hookimpl
 
 @hookimpl
 def register_executors(register: Register) -> None:
-    from .executors import LocalExecutor
+    from .executors import DaskExecutor, LocalExecutor
 
     register(LocalExecutor)
+    register(DaskExecutor)

@@ -51,3 +51,66 @@ class LocalExecutor(Executor):
 
     def settings(self) -> dict[str, Any]:
         return {"workers": self.workers}
+
+
+class DaskExecutor(Executor):
+    """A Dask cluster: ``scheduler`` is an existing scheduler's address; without one a local cluster starts.
+
+    Installed with the ``dask`` extra (``pip install 'ncframe[dask]'``). The local cluster
+    uses one single-threaded worker process per core (``workers``), bound to 127.0.0.1.
+    """
+
+    name: ClassVar[str] = "dask"
+    description: ClassVar[str] = "a Dask cluster (an existing scheduler, or a local cluster on 127.0.0.1)"
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None):
+        if scheduler is not None and not isinstance(scheduler, str):
+            raise ConfigError(f"executor 'dask': scheduler must be an address string, got {scheduler!r}")
+        if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool) or workers < 1):
+            raise ConfigError(f"executor 'dask': workers must be a positive integer, got {workers!r}")
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise ConfigError(
+                "executor 'dask' needs dask.distributed: pip install 'ncframe[dask]'"
+            ) from None
+        self.scheduler = scheduler
+        self.workers = workers or (None if scheduler else os.cpu_count() or 1)
+        self._client = None
+        self._cluster = None
+
+    def _connect(self):
+        from distributed import Client, LocalCluster
+
+        if self._client is None:
+            if self.scheduler:
+                self._client = Client(self.scheduler)
+            else:
+                self._cluster = LocalCluster(
+                    n_workers=self.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address=None,
+                )
+                self._client = Client(self._cluster)
+        return self._client
+
+    def run(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Any]:
+        from distributed import as_completed
+
+        client = self._connect()
+        futures = client.map(fn, list(items), pure=False)
+        for future in as_completed(futures):
+            yield future.result()
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None
+
+    def settings(self) -> dict[str, Any]:
+        return {"scheduler": self.scheduler, "workers": self.workers}

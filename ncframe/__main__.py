@@ -1,0 +1,5 @@
+"""``python -m ncframe`` is the ``ncframe`` command."""
+
+from .cli import main
+
+main()

@@ -1,0 +1,90 @@
+"""``ncframe pipeline NAME``: run a pipeline file into a resumable Parquet dataset."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from ..errors import ConfigError
+from ..pipeline import list_pipelines, load_pipeline, run_pipeline
+from ..plugins import get_executor
+
+DEFAULT_RUNS = Path("data") / "runs"
+
+
+@click.command("pipeline")
+@click.argument("name", required=False)
+@click.option("--list", "list_only", is_flag=True, help="List the pipeline files in pipelines/ and their presets.")
+@click.option("--preset", help="Preset of the pipeline file (default: the file's default_preset).")
+@click.option("--repeats", type=int, help="Override pipeline.repeats.")
+@click.option("--generations", type=int, help="Override trainer.generations.")
+@click.option("--seed", type=int, help="Override pipeline.seed (the root seed).")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Run folder (default data/runs/NAME-PRESET).")
+@click.option("--executor", "executor_name", default="local", show_default=True, help="Executor plugin.")
+@click.option("--workers", type=int, help="Worker processes (local executor; default one per core).")
+@click.option("--scheduler", help="Dask scheduler address (dask executor; default: a local cluster).")
+@click.option("--resume/--no-resume", default=None, help="Resume a run of the same config (the default when DIR holds one).")
+@click.option("--fresh", is_flag=True, help="Discard whatever DIR holds and start over.")
+@click.option("--report/--no-report", default=True, show_default=True, help="Write the report when the run ends.")
+@click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary.")
+def command(name, list_only, preset, repeats, generations, seed, out, executor_name, workers, scheduler,
+            resume, fresh, report, as_json) -> None:
+    """Run pipeline NAME (a file in pipelines/ or a .toml path) and write DIR/manifest.json plus Parquet."""
+    if list_only:
+        for stem, path, presets, description in list_pipelines():
+            click.echo(f"{stem}  presets: {', '.join(presets) or '-'}  ({path})")
+            if description:
+                click.echo(f"    {description}")
+        return
+    if not name:
+        raise click.UsageError("give a pipeline NAME (see `ncframe pipeline --list`)")
+    for flag, value in (("--repeats", repeats), ("--generations", generations), ("--workers", workers)):
+        if value is not None and value < 1:
+            raise ConfigError(f"{flag} must be a positive integer, got {value}")
+    if seed is not None and seed < 0:
+        raise ConfigError(f"--seed must be a non-negative integer, got {seed}")
+    config = load_pipeline(
+        name,
+        preset=preset,
+        overrides={"pipeline.repeats": repeats, "trainer.generations": generations, "pipeline.seed": seed},
+    )
+    out = out or DEFAULT_RUNS / f"{config.name}-{config.preset}"
+    settings = {}
+    if executor_name == "local" and workers is not None:
+        settings["workers"] = workers
+    if executor_name == "dask":
+        settings = {"scheduler": scheduler, "workers": workers}
+    elif scheduler is not None:
+        raise ConfigError("--scheduler applies to --executor dask only")
+    executor = get_executor(executor_name)(**settings)
+    try:
+        summary = run_pipeline(config, out, executor, fresh=fresh, resume=resume, stream=sys.stderr)
+    finally:
+        executor.close()
+    result = {
+        "out": str(summary.out),
+        "config_hash": config.config_hash,
+        "resumed": summary.resumed,
+        "stages_total": summary.total_stages,
+        "stages_skipped": summary.skipped,
+        "stages_run": summary.ran,
+        "wall_seconds": round(summary.wall_seconds, 3),
+    }
+    if report:
+        try:
+            from ..report import write_report
+        except ImportError:
+            result["report"] = None
+        else:
+            result["report"] = str(write_report(summary.out))
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+    else:
+        verb = "resumed" if summary.resumed else "ran"
+        click.echo(
+            f"{verb} {config.name} ({config.preset}): {summary.ran} stages run, {summary.skipped} already done, "
+            f"{summary.wall_seconds:.1f} s -> {summary.out}"
+        )

@@ -1,0 +1,368 @@
+"""Pipeline definitions: TOML files with presets, validated before anything runs.
+
+A pipeline file has a ``[pipeline]`` table (task, trainer, repeats, seed), ``[simulator]``
+and ``[trainer]`` settings tables, an ``[[arms]]`` list and ``[presets.NAME]`` tables that
+are deep-merged over the base (arms are addressed by name: ``[presets.quick.arms.neat]``).
+Every error names the file, the key and the reason.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..api import GrowthStrategy, TopologyEvolver
+from ..errors import ConfigError, NcframeError
+from ..plugins import get_growth_strategy, get_simulator, get_trainer
+
+PIPELINE_DIR = Path(__file__).resolve().parents[2] / "pipelines"
+
+PIPELINE_KEYS = {"name", "description", "task", "trainer", "repeats", "seed", "default_preset"}
+ARM_KEYS = {"name", "label", "topology", "strategy", "steps", "strategy_settings", "evaluations", "paper_label"}
+TOP_KEYS = {"pipeline", "simulator", "trainer", "arms", "presets"}
+PRESET_KEYS = {"description", "pipeline", "simulator", "trainer", "arms"}
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One arm of the experiment: a fixed topology, a growth lineage, or a topology evolver."""
+
+    name: str
+    label: str
+    kind: str  # "fixed" | "growth" | "evolver"
+    topology: str | None
+    strategy: str | None
+    steps: int
+    strategy_settings: dict[str, Any]
+    evaluations: int | None  # evolver budget
+    paper_label: str | None
+
+    @property
+    def stages(self) -> int:
+        return self.steps + 1 if self.kind == "growth" else 1
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """A fully resolved pipeline: what ran is exactly this, and its hash identifies the run."""
+
+    source: str
+    name: str
+    preset: str
+    description: str
+    task: str
+    trainer: str
+    repeats: int
+    seed: int
+    simulator_settings: dict[str, Any]
+    trainer_settings: dict[str, Any]
+    arms: tuple[Arm, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "preset": self.preset,
+            "description": self.description,
+            "task": self.task,
+            "trainer": self.trainer,
+            "repeats": self.repeats,
+            "seed": self.seed,
+            "simulator": self.simulator_settings,
+            "trainer_settings": self.trainer_settings,
+            "arms": [
+                {
+                    "name": a.name,
+                    "label": a.label,
+                    "kind": a.kind,
+                    "topology": a.topology,
+                    "strategy": a.strategy,
+                    "steps": a.steps,
+                    "strategy_settings": a.strategy_settings,
+                    "evaluations": a.evaluations,
+                    "paper_label": a.paper_label,
+                }
+                for a in self.arms
+            ],
+        }
+
+    @property
+    def config_hash(self) -> str:
+        """SHA-256 of the canonical JSON of the resolved config (the source path is not part of it)."""
+        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def arm(self, name: str) -> Arm:
+        for a in self.arms:
+            if a.name == name:
+                return a
+        raise KeyError(name)
+
+
+def list_pipelines(folder: Path = PIPELINE_DIR) -> list[tuple[str, Path, list[str], str]]:
+    """(name, path, preset names, description) of every pipeline file in ``folder``."""
+    out = []
+    for path in sorted(folder.glob("*.toml")):
+        try:
+            doc = _read(path)
+        except ConfigError as exc:
+            out.append((path.stem, path, [], f"unreadable: {exc}"))
+            continue
+        presets = sorted(doc.get("presets", {}))
+        out.append((path.stem, path, presets, str(doc.get("pipeline", {}).get("description", ""))))
+    return out
+
+
+def resolve_path(name_or_path: str) -> Path:
+    """A pipeline by name (a file in ``pipelines/``) or by path."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ConfigError(f"pipeline file {path} does not exist")
+        return path
+    candidate = PIPELINE_DIR / f"{name_or_path}.toml"
+    if candidate.is_file():
+        return candidate
+    known = ", ".join(p.stem for p in sorted(PIPELINE_DIR.glob("*.toml"))) or "(none)"
+    raise ConfigError(f"unknown pipeline {name_or_path!r}; known pipelines: {known} (or give a .toml path)")
+
+
+def load_pipeline(
+    name_or_path: str,
+    *,
+    preset: str | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> PipelineConfig:
+    """Read, merge the preset and the command-line overrides, validate (plugins included)."""
+    path = resolve_path(name_or_path)
+    doc = _read(path)
+    where = str(path)
+    _check_keys(doc, TOP_KEYS, where, "top level")
+    presets = doc.get("presets", {})
+    _check_table(presets, where, "presets")
+    base_pipeline = doc.get("pipeline", {})
+    _check_table(base_pipeline, where, "pipeline")
+    preset = preset or base_pipeline.get("default_preset")
+    merged = {k: copy.deepcopy(v) for k, v in doc.items() if k != "presets"}
+    if preset is not None:
+        if preset not in presets:
+            known = ", ".join(sorted(presets)) or "(none)"
+            raise ConfigError(f"{where}: unknown preset {preset!r}; presets in this file: {known}")
+        merged = _apply_preset(merged, presets[preset], where, f"presets.{preset}")
+    for key, value in (overrides or {}).items():
+        if value is None:
+            continue
+        section, _, field = key.partition(".")
+        merged.setdefault(section, {})[field] = value
+    return _validate(merged, where, preset or "default")
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        with path.open("rb") as handle:
+            return tomllib.load(handle)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read pipeline file {path}: {exc.strerror or exc}") from None
+
+
+def _apply_preset(merged: dict[str, Any], preset: Any, where: str, key: str) -> dict[str, Any]:
+    _check_table(preset, where, key)
+    _check_keys(preset, PRESET_KEYS, where, key)
+    for section in ("pipeline", "simulator", "trainer"):
+        if section in preset:
+            _check_table(preset[section], where, f"{key}.{section}")
+            merged.setdefault(section, {}).update(copy.deepcopy(preset[section]))
+    arm_overrides = preset.get("arms", {})
+    _check_table(arm_overrides, where, f"{key}.arms")
+    arms_by_name = {a.get("name"): a for a in merged.get("arms", []) if isinstance(a, dict)}
+    for arm_name, values in arm_overrides.items():
+        if arm_name not in arms_by_name:
+            raise ConfigError(
+                f"{where}: {key}.arms.{arm_name}: no arm named {arm_name!r}; arms: {', '.join(map(str, arms_by_name))}"
+            )
+        _check_table(values, where, f"{key}.arms.{arm_name}")
+        for field, value in values.items():
+            if field == "strategy_settings" and isinstance(value, dict):
+                arms_by_name[arm_name].setdefault("strategy_settings", {}).update(copy.deepcopy(value))
+            else:
+                arms_by_name[arm_name][field] = copy.deepcopy(value)
+    return merged
+
+
+def _validate(doc: dict[str, Any], where: str, preset: str) -> PipelineConfig:
+    pipeline = doc.get("pipeline", {})
+    _check_keys(pipeline, PIPELINE_KEYS, where, "pipeline")
+    name = _str(pipeline, "name", where, "pipeline", default=Path(where).stem)
+    task = _str(pipeline, "task", where, "pipeline")
+    trainer = _str(pipeline, "trainer", where, "pipeline", default="ga")
+    repeats = _int(pipeline, "repeats", where, "pipeline", minimum=1)
+    seed = _int(pipeline, "seed", where, "pipeline", minimum=0)
+    simulator_settings = doc.get("simulator", {})
+    trainer_settings = doc.get("trainer", {})
+    _check_table(simulator_settings, where, "simulator")
+    _check_table(trainer_settings, where, "trainer")
+    _construct(lambda: get_simulator(task), simulator_settings, where, "pipeline.task / [simulator]")
+    trainer_obj = _construct(lambda: get_trainer(trainer), trainer_settings, where, "pipeline.trainer / [trainer]")
+
+    raw_arms = doc.get("arms")
+    if not isinstance(raw_arms, list) or not raw_arms:
+        raise ConfigError(f"{where}: 'arms' must be a non-empty list of [[arms]] tables")
+    arms: list[Arm] = []
+    seen: set[str] = set()
+    for i, raw in enumerate(raw_arms):
+        key = f"arms[{i}]"
+        _check_table(raw, where, key)
+        _check_keys(raw, ARM_KEYS, where, key)
+        arm_name = _str(raw, "name", where, key)
+        key = f"arms[{i}] ({arm_name})"
+        if arm_name in seen:
+            raise ConfigError(f"{where}: {key}: duplicate arm name {arm_name!r}")
+        seen.add(arm_name)
+        arms.append(_arm(raw, arm_name, where, key, trainer_obj))
+    return PipelineConfig(
+        source=where,
+        name=name,
+        preset=preset,
+        description=str(pipeline.get("description", "")),
+        task=task,
+        trainer=trainer,
+        repeats=repeats,
+        seed=seed,
+        simulator_settings=dict(simulator_settings),
+        trainer_settings=dict(trainer_settings),
+        arms=tuple(arms),
+    )
+
+
+def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any) -> Arm:
+    label = _str(raw, "label", where, key, default=name)
+    strategy = raw.get("strategy")
+    settings = raw.get("strategy_settings", {})
+    _check_table(settings, where, f"{key}.strategy_settings")
+    topology = raw.get("topology")
+    steps = 0
+    evaluations = None
+    if strategy is None:
+        kind = "fixed"
+        if topology is None:
+            raise ConfigError(f"{where}: {key}: an arm without 'strategy' needs a 'topology'")
+        for field in ("steps", "evaluations"):
+            if field in raw:
+                raise ConfigError(f"{where}: {key}.{field}: only arms with a 'strategy' take {field!r}")
+    else:
+        if not isinstance(strategy, str):
+            raise ConfigError(f"{where}: {key}.strategy must be a string")
+        cls = _lookup(lambda: get_growth_strategy(strategy), where, f"{key}.strategy")
+        _construct(lambda: cls, settings, where, f"{key}.strategy_settings")
+        if issubclass(cls, TopologyEvolver):
+            kind = "evolver"
+            if "steps" in raw:
+                raise ConfigError(f"{where}: {key}.steps: strategy {strategy!r} evolves topology itself; use 'evaluations'")
+            evaluations = _evaluations(raw, where, key, trainer_obj)
+        elif issubclass(cls, GrowthStrategy):
+            kind = "growth"
+            steps = _int(raw, "steps", where, key, minimum=0)
+            if topology is None:
+                raise ConfigError(f"{where}: {key}: a growth arm needs the 'topology' it starts from")
+        else:  # pragma: no cover - the registry only holds these two kinds
+            raise ConfigError(f"{where}: {key}.strategy: {strategy!r} is not a usable strategy")
+    if topology is not None:
+        if not isinstance(topology, str):
+            raise ConfigError(f"{where}: {key}.topology must be a string (a shipped name or a JSON path)")
+        from ..topologies import load_topology
+
+        try:
+            load_topology(_topology_path(topology, where))
+        except NcframeError as exc:
+            raise ConfigError(f"{where}: {key}.topology: {exc}") from None
+        topology = _topology_path(topology, where)
+    paper_label = raw.get("paper_label")
+    if paper_label is not None and not isinstance(paper_label, str):
+        raise ConfigError(f"{where}: {key}.paper_label must be a string")
+    return Arm(name, label, kind, topology, strategy, steps, dict(settings), evaluations, paper_label)
+
+
+def _evaluations(raw: dict[str, Any], where: str, key: str, trainer_obj: Any) -> int:
+    """An evolver's budget: an integer, or "match_lineage" = the episodes of one growth lineage."""
+    value = raw.get("evaluations", "match_lineage")
+    if isinstance(value, str) and value.startswith("match_lineage"):
+        stages = 4
+        if ":" in value:
+            try:
+                stages = int(value.split(":", 1)[1])
+            except ValueError:
+                raise ConfigError(f"{where}: {key}.evaluations: 'match_lineage:N' needs an integer N") from None
+        population = getattr(trainer_obj, "population", None)
+        generations = getattr(trainer_obj, "generations", None)
+        if not isinstance(population, int) or not isinstance(generations, int):
+            raise ConfigError(
+                f"{where}: {key}.evaluations: 'match_lineage' needs a trainer with population and generations"
+            )
+        return stages * generations * population
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"{where}: {key}.evaluations must be a positive integer or 'match_lineage', got {value!r}")
+    return value
+
+
+def _topology_path(topology: str, where: str) -> str:
+    """Relative JSON paths are relative to the pipeline file."""
+    if topology.endswith(".json") and not Path(topology).is_absolute():
+        return str((Path(where).parent / topology).resolve())
+    return topology
+
+
+def _lookup(get: Any, where: str, key: str) -> Any:
+    try:
+        return get()
+    except NcframeError as exc:
+        raise ConfigError(f"{where}: {key}: {exc}") from None
+
+
+def _construct(get: Any, settings: dict[str, Any], where: str, key: str) -> Any:
+    cls = _lookup(get, where, key)
+    try:
+        return cls(**settings)
+    except NcframeError as exc:
+        raise ConfigError(f"{where}: {key}: {exc}") from None
+    except TypeError as exc:
+        raise ConfigError(f"{where}: {key}: bad settings for {cls.name!r}: {exc}") from None
+
+
+def _check_table(value: Any, where: str, key: str) -> None:
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where}: {key} must be a table, got {type(value).__name__}")
+
+
+def _check_keys(table: Mapping[str, Any], allowed: set[str], where: str, key: str) -> None:
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ConfigError(f"{where}: {key}: unknown key(s) {unknown}; allowed: {sorted(allowed)}")
+
+
+def _str(table: Mapping[str, Any], field: str, where: str, key: str, default: Any = ...) -> str:
+    if field not in table:
+        if default is ...:
+            raise ConfigError(f"{where}: {key}.{field} is missing")
+        return default
+    value = table[field]
+    if not isinstance(value, str) or not value:
+        raise ConfigError(f"{where}: {key}.{field} must be a non-empty string, got {value!r}")
+    return value
+
+
+def _int(table: Mapping[str, Any], field: str, where: str, key: str, *, minimum: int) -> int:
+    if field not in table:
+        raise ConfigError(f"{where}: {key}.{field} is missing")
+    value = table[field]
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{where}: {key}.{field} must be an integer, got {value!r}")
+    if value < minimum:
+        raise ConfigError(f"{where}: {key}.{field} must be >= {minimum}, got {value}")
+    return value

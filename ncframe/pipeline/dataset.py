@@ -1,0 +1,157 @@
+"""The run folder: manifest.json plus one Parquet part file per finished stage and table.
+
+Layout::
+
+    DIR/manifest.json
+    DIR/stages/<arm>-r<repeat>-s<step>.parquet
+    DIR/generations/<arm>-r<repeat>-s<step>.parquet
+    DIR/growth/<arm>-r<repeat>-s<step>.parquet      (growth steps only)
+
+Every file is written to a hidden temporary file in its folder and renamed into place.
+The ``stages`` part is written last: it is the stage's commit mark, so a stage counts as
+finished exactly when its ``stages`` part exists. Hidden (``.``-prefixed) files are never
+read as results by pyarrow, pandas, polars or duckdb globs of ``*.parquet``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ..errors import ConfigError
+from ..network import atomic_write_text
+from ..storage import write_table
+from .config import PipelineConfig
+from .schema import TABLES
+
+MANIFEST = "manifest.json"
+MAIN_DEPENDENCIES = ("numpy", "scipy", "mujoco", "pluggy", "click", "pyarrow", "rerun-sdk", "statsmodels", "dask")
+
+
+def part_name(arm: str, repeat: int, step: int) -> str:
+    return f"{arm}-r{repeat:03d}-s{step}.parquet"
+
+
+@dataclass
+class RunFolder:
+    root: Path
+
+    @property
+    def manifest_path(self) -> Path:
+        return self.root / MANIFEST
+
+    def table_dir(self, table: str) -> Path:
+        return self.root / table
+
+    def read_manifest(self) -> dict[str, Any] | None:
+        if not self.manifest_path.exists():
+            return None
+        try:
+            return json.loads(self.manifest_path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ConfigError(f"{self.manifest_path} is unreadable ({exc}); move it away or use --fresh") from None
+
+    def has_results(self) -> bool:
+        return any(self.table_dir(t).glob("*.parquet") for t in TABLES)
+
+    def prepare(self, config: PipelineConfig, *, fresh: bool, resume: bool | None) -> bool:
+        """Check the folder against ``config``; returns True when resuming earlier work.
+
+        A folder holding another config is refused unless ``fresh`` (then its results are
+        removed). Nothing on disk changes before this check passes.
+        """
+        manifest = self.read_manifest()
+        existing = manifest is not None or (self.root.exists() and self.has_results())
+        if existing and not fresh:
+            old_hash = (manifest or {}).get("config_hash")
+            if old_hash != config.config_hash:
+                raise ConfigError(
+                    f"{self.root} holds a run of a different config (hash {str(old_hash)[:12]}, this one "
+                    f"{config.config_hash[:12]}); choose another --out DIR, or pass --fresh to discard it"
+                )
+            if resume is False:
+                raise ConfigError(f"{self.root} already holds this run; resume it (the default) or pass --fresh")
+            self._remove_temporaries()
+            return True
+        if existing and fresh:
+            self._remove_results()
+        return False
+
+    def _remove_temporaries(self) -> None:
+        for table in TABLES:
+            for tmp in self.table_dir(table).glob(".*.tmp"):
+                tmp.unlink(missing_ok=True)
+
+    def _remove_results(self) -> None:
+        for table in TABLES:
+            folder = self.table_dir(table)
+            for path in list(folder.glob("*.parquet")) + list(folder.glob(".*.tmp")):
+                path.unlink()
+        self.manifest_path.unlink(missing_ok=True)
+
+    def finished(self) -> dict[tuple[str, int, int], str]:
+        """(arm, repeat, step) -> trained network JSON of every finished stage."""
+        done: dict[tuple[str, int, int], str] = {}
+        for path in sorted(self.table_dir("stages").glob("*.parquet")):
+            table = pq.read_table(path, columns=["arm", "repeat", "step", "network_json"])
+            for row in table.to_pylist():
+                done[(row["arm"], row["repeat"], row["step"])] = row["network_json"]
+        return done
+
+    def write_stage(self, arm: str, repeat: int, step: int, rows: dict[str, list[dict[str, Any]]]) -> None:
+        """Write one stage's tables; ``stages`` last, as the commit mark."""
+        name = part_name(arm, repeat, step)
+        for table in ("growth", "generations", "stages"):
+            if rows.get(table):
+                data = pa.Table.from_pylist(rows[table], schema=TABLES[table])
+                write_table(data, self.table_dir(table) / name)
+
+    def write_manifest(self, config: PipelineConfig, *, started: str, finished: str | None, extra: dict[str, Any]) -> None:
+        doc = {
+            "ncframe_run": 1,
+            "pipeline": config.name,
+            "preset": config.preset,
+            "source": config.source,
+            "config_hash": config.config_hash,
+            "root_seed": config.seed,
+            "config": config.to_dict(),
+            "versions": versions(),
+            "platform": {
+                "python": sys.version.split()[0],
+                "system": platform.platform(),
+                "machine": platform.machine(),
+                "cpus": os.cpu_count(),
+            },
+            "started": started,
+            "finished": finished,
+            **extra,
+        }
+        atomic_write_text(self.manifest_path, json.dumps(doc, indent=2, sort_keys=True) + "\n")
+
+
+def versions() -> dict[str, str | None]:
+    """ncframe, every plugin distribution and the main dependencies."""
+    from ..plugins import plugin_versions
+
+    out: dict[str, str | None] = {}
+    for dist in MAIN_DEPENDENCIES:
+        try:
+            out[dist] = version(dist)
+        except PackageNotFoundError:
+            out[dist] = None
+    out.update(plugin_versions())
+    return out
+
+
+def now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")

@@ -1,0 +1,148 @@
+"""The pipeline driver: schedules stages on an executor and writes each as it finishes.
+
+Stages run in waves: wave k holds the k-th stage of every unfinished lineage (fixed arms
+and evolvers have one stage). Each stage's rows are written the moment it returns, so an
+interrupted run loses only the stages in flight, and a resumed run picks up each lineage
+after its last finished stage — with the same seeds, hence the same results.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TextIO
+
+from ..api import Executor
+from .config import PipelineConfig
+from .dataset import RunFolder, now
+from .stage import StageOutput, StageTask, run_stage
+
+
+@dataclass
+class RunSummary:
+    out: Path
+    resumed: bool
+    total_stages: int
+    skipped: int
+    ran: int
+    wall_seconds: float
+    stage_seconds: dict[str, list[float]] = field(default_factory=dict)
+
+
+class Progress:
+    """Stages done / running and an ETA: a live line on a terminal, periodic lines otherwise."""
+
+    def __init__(self, total: int, done: int, stream: TextIO | None = None, interval: float = 10.0):
+        self.stream = stream or sys.stderr
+        self.live = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.total, self.done, self.start_done = total, done, done
+        self.running = 0
+        self.interval = interval
+        self.started = time.monotonic()
+        self.last = -1e9
+
+    def update(self, *, done: int | None = None, running: int | None = None, force: bool = False) -> None:
+        if done is not None:
+            self.done = done
+        if running is not None:
+            self.running = running
+        now_t = time.monotonic()
+        if not (self.live or force or now_t - self.last >= self.interval):
+            return
+        self.last = now_t
+        elapsed = now_t - self.started
+        finished_here = self.done - self.start_done
+        remaining = self.total - self.done
+        eta = elapsed / finished_here * remaining if finished_here else float("nan")
+        eta_text = "--:--" if eta != eta else _clock(eta)
+        line = (
+            f"stages {self.done}/{self.total} done, {self.running} running, "
+            f"elapsed {_clock(elapsed)}, ETA {eta_text}"
+        )
+        if self.live:
+            self.stream.write("\r" + line.ljust(78))
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        self.update(force=True)
+        if self.live:
+            self.stream.write("\n")
+
+
+def _clock(seconds: float) -> str:
+    seconds = int(seconds)
+    return f"{seconds // 3600}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
+
+
+def run_pipeline(
+    config: PipelineConfig,
+    out: Path,
+    executor: Executor,
+    *,
+    fresh: bool = False,
+    resume: bool | None = None,
+    stream: TextIO | None = None,
+    on_stage: Callable[[StageOutput], None] | None = None,
+) -> RunSummary:
+    """Run (or resume) ``config`` into ``out``; returns what was run and what was skipped."""
+    folder = RunFolder(Path(out))
+    resumed = folder.prepare(config, fresh=fresh, resume=resume)
+    previous = folder.read_manifest() or {}
+    started = previous.get("started", now()) if resumed else now()
+    extra = {"executor": executor.name, "executor_settings": executor.settings()}
+    folder.write_manifest(config, started=started, finished=None, extra=extra)
+
+    finished = folder.finished()
+    total = sum(arm.stages * config.repeats for arm in config.arms)
+    skipped = len(finished)
+    progress = Progress(total, skipped, stream)
+    begin = time.monotonic()
+    ran = 0
+    stage_seconds: dict[str, list[float]] = {}
+    while True:
+        wave = _next_wave(config, finished)
+        if not wave:
+            break
+        in_flight = len(wave)
+        progress.update(running=min(in_flight, _workers(executor)), force=True)
+        for output in executor.run(run_stage, wave):
+            arm, repeat, step = output.task_key
+            folder.write_stage(arm, repeat, step, {
+                "stages": output.stages, "generations": output.generations, "growth": output.growth,
+            })
+            finished[output.task_key] = output.stages[0]["network_json"]
+            stage_seconds.setdefault(arm, []).append(output.stages[0]["wall_seconds"])
+            ran += 1
+            in_flight -= 1
+            if on_stage is not None:
+                on_stage(output)
+            progress.update(done=len(finished), running=min(in_flight, _workers(executor)))
+    progress.close()
+    folder.write_manifest(config, started=started, finished=now(), extra=extra)
+    return RunSummary(Path(out), resumed, total, skipped, ran, time.monotonic() - begin, stage_seconds)
+
+
+def _next_wave(config: PipelineConfig, finished: dict[tuple[str, int, int], str]) -> list[StageTask]:
+    """The next unfinished stage of every lineage whose previous stage is done; long arms first."""
+    tasks = []
+    for arm in config.arms:
+        for repeat in range(config.repeats):
+            for step in range(arm.stages):
+                if (arm.name, repeat, step) in finished:
+                    continue
+                previous = finished.get((arm.name, repeat, step - 1)) if step > 0 else None
+                if step == 0 or previous is not None:
+                    tasks.append(StageTask(config, arm.name, repeat, step, previous))
+                break
+    # Evolvers spend a whole lineage's budget in one stage: start them first.
+    tasks.sort(key=lambda t: config.arm(t.arm).kind != "evolver")
+    return tasks
+
+
+def _workers(executor: Executor) -> int:
+    return int(executor.settings().get("workers") or 1)

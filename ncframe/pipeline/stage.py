@@ -1,0 +1,215 @@
+"""One pipeline stage, run wherever the executor puts it.
+
+A stage is (arm, repeat, step): stage 0 trains the arm's topology (or runs the evolver),
+stage k > 0 grows stage k-1's trained network and retrains it. Its seeds are pure functions
+of the root seed and the stage's identity, never of scheduling order, so any executor and
+any worker count give the same rows. The function returns rows; the driver writes them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..api import GrowthResult, TrainingResult
+from ..lineage import run_lineage
+from ..network import Network
+from ..plugins import get_growth_strategy, get_simulator, get_trainer
+from .config import Arm, PipelineConfig
+
+
+@dataclass(frozen=True)
+class StageTask:
+    """Everything a worker needs: the resolved config and, for step > 0, the previous network."""
+
+    config: PipelineConfig
+    arm: str
+    repeat: int
+    step: int
+    previous_network: str | None = None  # JSON of stage step-1's trained network
+
+    @property
+    def key(self) -> tuple[str, int, int]:
+        return (self.arm, self.repeat, self.step)
+
+
+@dataclass
+class StageOutput:
+    task_key: tuple[str, int, int]
+    stages: list[dict[str, Any]]
+    generations: list[dict[str, Any]]
+    growth: list[dict[str, Any]]
+
+
+def lineage_seed(config: PipelineConfig, arm: str, repeat: int) -> np.random.SeedSequence:
+    """The seed of one lineage: the root seed and the lineage's identity (arm name, repeat)."""
+    digest = hashlib.sha256(arm.encode("utf-8")).digest()
+    arm_key = int.from_bytes(digest[:4], "little")
+    return np.random.SeedSequence(config.seed, spawn_key=(arm_key, repeat))
+
+
+def seed_label(seed: np.random.SeedSequence) -> str:
+    """A readable, reproducible name of a seed: entropy and spawn key."""
+    return f"{seed.entropy}:{'/'.join(map(str, seed.spawn_key))}"
+
+
+_COMPONENTS: dict[tuple[str, str], tuple[Any, Any, Any]] = {}
+
+
+def _components(config: PipelineConfig, arm_name: str) -> tuple[Any, Any, Any]:
+    """Simulator, trainer and strategy of an arm, built once per worker process."""
+    key = (config.config_hash, arm_name)
+    if key not in _COMPONENTS:
+        arm = config.arm(arm_name)
+        simulator = get_simulator(config.task)(**config.simulator_settings)
+        trainer = get_trainer(config.trainer)(**config.trainer_settings)
+        strategy = get_growth_strategy(arm.strategy)(**arm.strategy_settings) if arm.strategy else None
+        _COMPONENTS[key] = (simulator, trainer, strategy)
+    return _COMPONENTS[key]
+
+
+def run_stage(task: StageTask) -> StageOutput:
+    """Run one stage and return its rows (picklable, top-level: executors ship it to workers)."""
+    config = task.config
+    arm = config.arm(task.arm)
+    simulator, trainer, strategy = _components(config, task.arm)
+    seed = lineage_seed(config, task.arm, task.repeat)
+    started = time.perf_counter()
+    growth: GrowthResult | None = None
+    if arm.kind == "evolver":
+        result = strategy.evolve(simulator, seed=seed, max_evaluations=arm.evaluations)
+    else:
+        from ..topologies import load_topology
+
+        if task.step == 0:
+            network = load_topology(arm.topology)
+        else:
+            network = Network.from_json(task.previous_network, source=f"stage {task.step - 1} of {task.key}")
+        if arm.kind == "fixed":
+            result = trainer.train(network, simulator, seed=seed)
+        else:
+            [stage] = run_lineage(
+                network, simulator, trainer, strategy, steps=task.step, start_step=task.step, seed=seed
+            )
+            result, growth = stage.result, stage.growth
+    wall = time.perf_counter() - started
+    return _rows(task, arm, result, growth, seed, wall)
+
+
+def _rows(
+    task: StageTask,
+    arm: Arm,
+    result: TrainingResult,
+    growth: GrowthResult | None,
+    seed: np.random.SeedSequence,
+    wall: float,
+) -> StageOutput:
+    config = task.config
+    key = {"arm": task.arm, "step": task.step, "repeat": task.repeat}
+    details = result.final_evaluation.details
+    network = result.network
+    generations_per_stage = len(result.history)
+    stage_row = {
+        **key,
+        "label": arm.label,
+        "kind": arm.kind,
+        "strategy": arm.strategy,
+        "seed": seed_label(seed),
+        "final_fitness": float(result.final_fitness),
+        "final_fitness_sd": float(np.std(result.final_evaluation.fitness)),
+        "training_best_fitness": float(result.training_best_fitness),
+        "sections": _mean(details.get("sections")),
+        "laps": _mean(details.get("laps")),
+        "time": _mean(details.get("time")),
+        "reason": _mode(details.get("reason")),
+        "neurons": len(network.neurons),
+        "hidden": len(network.hidden),
+        "connections": len(network.enabled_connections),
+        "complexity": _complexity(network),
+        "evaluations": int(result.evaluations),
+        "generations": generations_per_stage,
+        "wall_seconds": float(wall),
+        "network_json": network.to_json(indent=None),
+        "extra_json": json.dumps(_jsonable(result.extra), sort_keys=True),
+        "config_hash": config.config_hash,
+    }
+    offset = task.step * (generations_per_stage if arm.kind == "growth" else 0)
+    generation_rows = [
+        {
+            **key,
+            "generation": int(r.generation),
+            "lineage_generation": int(offset + r.generation),
+            "best": float(r.best),
+            "mean": float(r.mean),
+            "sd": float(r.sd),
+            "evaluations": int(r.evaluations),
+        }
+        for r in result.history
+    ]
+    growth_rows = []
+    if growth is not None:
+        record = growth.record
+        growth_rows.append(
+            {
+                **key,
+                "strategy": arm.strategy,
+                "accepted": bool(growth.accepted),
+                "complexity_before": _float(record.get("complexity_before")),
+                "complexity_after": _float(record.get("complexity_after")),
+                "increase_pct": _float(record.get("increase_pct")),
+                "attempts": _int_or_none(record.get("attempts")),
+                "operators": json.dumps(_jsonable(record.get("operators", [])), sort_keys=True),
+                "record_json": json.dumps(_jsonable(record), sort_keys=True),
+            }
+        )
+    return StageOutput(task.key, [stage_row], generation_rows, growth_rows)
+
+
+def _complexity(network: Network) -> float | None:
+    try:
+        from ..complexity import network_complexity
+    except ImportError:  # pragma: no cover - the module ships with ncframe
+        return None
+    value = network_complexity(network)
+    return float(getattr(value, "value", value))
+
+
+def _mean(values: Any) -> float | None:
+    if values is None or len(values) == 0:
+        return None
+    return float(np.mean(np.asarray(values, dtype=float)))
+
+
+def _mode(values: Any) -> str | None:
+    if values is None or len(values) == 0:
+        return None
+    return str(Counter(str(v) for v in values).most_common(1)[0][0])
+
+
+def _float(value: Any) -> float | None:
+    return None if value is None else float(value)
+
+
+def _int_or_none(value: Any) -> int | None:
+    return None if value is None else int(value)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

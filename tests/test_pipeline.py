@@ -1,0 +1,180 @@
+"""The pipeline machinery on a fast task (xor): config checks, determinism, resume, atomic parts."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from click.testing import CliRunner
+
+from ncframe import layered_network
+from ncframe.cli import main
+from ncframe.errors import ConfigError
+from ncframe.executors import DaskExecutor, LocalExecutor
+from ncframe.pipeline import load_pipeline, run_pipeline
+from ncframe.pipeline.schema import NONDETERMINISTIC_COLUMNS, TABLES
+
+PIPELINE = """
+[pipeline]
+name = "xortest"
+task = "xor"
+trainer = "ga"
+repeats = {repeats}
+seed = 7
+
+[trainer]
+population = 8
+generations = {generations}
+final_episodes = 2
+
+[[arms]]
+name = "fixed"
+topology = "xor.json"
+
+[[arms]]
+name = "wide"
+topology = "wide.json"
+
+[presets.tiny]
+trainer = {{ generations = 1 }}
+"""
+
+
+def write_pipeline(folder: Path, *, repeats: int = 2, generations: int = 3, text: str | None = None) -> Path:
+    layered_network(3, [2], 1).save(folder / "xor.json")
+    layered_network(3, [4], 1).save(folder / "wide.json")
+    path = folder / "xortest.toml"
+    path.write_text(text or PIPELINE.format(repeats=repeats, generations=generations))
+    return path
+
+
+def read(out: Path, table: str) -> pd.DataFrame:
+    frame = pd.read_parquet(out / table)
+    frame = frame.drop(columns=NONDETERMINISTIC_COLUMNS.get(table, []))
+    return frame.sort_values(["arm", "repeat", "step"] + (["generation"] if table == "generations" else []))\
+        .reset_index(drop=True)
+
+
+def test_runs_write_every_stage_and_a_manifest(tmp_path):
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    summary = run_pipeline(config, tmp_path / "out", LocalExecutor(workers=1))
+    assert (summary.total_stages, summary.ran, summary.skipped) == (4, 4, 0)
+    stages = read(tmp_path / "out", "stages")
+    assert list(stages["arm"]) == ["fixed", "fixed", "wide", "wide"]
+    assert stages["final_fitness"].notna().all() and (stages["hidden"] == [2, 2, 4, 4]).all()
+    gens = read(tmp_path / "out", "generations")
+    assert len(gens) == 4 * 4  # generation 0 plus 3 bred generations per stage
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert manifest["config_hash"] == config.config_hash and manifest["finished"]
+    assert manifest["versions"]["ncframe"] and manifest["root_seed"] == 7
+    for table in ("stages", "generations"):
+        for part in (tmp_path / "out" / table).glob("*.parquet"):
+            assert pq.read_schema(part).equals(TABLES[table], check_metadata=False)
+
+
+def test_same_results_with_one_worker_two_workers_and_dask(tmp_path):
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    run_pipeline(config, tmp_path / "one", LocalExecutor(workers=1))
+    two = LocalExecutor(workers=2)
+    try:
+        run_pipeline(config, tmp_path / "two", two)
+    finally:
+        two.close()
+    dask = DaskExecutor(workers=2)
+    try:
+        run_pipeline(config, tmp_path / "dask", dask)
+    finally:
+        dask.close()
+    for table in ("stages", "generations"):
+        one = read(tmp_path / "one", table)
+        pd.testing.assert_frame_equal(one, read(tmp_path / "two", table))
+        pd.testing.assert_frame_equal(one, read(tmp_path / "dask", table))
+
+
+def test_resume_skips_finished_stages_and_refuses_other_configs(tmp_path):
+    path = write_pipeline(tmp_path)
+    out = tmp_path / "out"
+    run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1))
+    before = {p: p.stat().st_mtime_ns for p in (out / "stages").glob("*.parquet")}
+    again = run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1))
+    assert (again.resumed, again.ran, again.skipped) == (True, 0, 4)
+    assert before == {p: p.stat().st_mtime_ns for p in (out / "stages").glob("*.parquet")}
+    other = load_pipeline(str(path), overrides={"pipeline.repeats": 3})
+    with pytest.raises(ConfigError, match="holds a run of a different config"):
+        run_pipeline(other, out, LocalExecutor(workers=1))
+    assert before == {p: p.stat().st_mtime_ns for p in (out / "stages").glob("*.parquet")}
+    fresh = run_pipeline(other, out, LocalExecutor(workers=1), fresh=True)
+    assert (fresh.ran, fresh.total_stages) == (6, 6)
+
+
+def test_interrupted_part_files_are_never_read(tmp_path):
+    path = write_pipeline(tmp_path)
+    out = tmp_path / "out"
+    run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1))
+    (out / "stages" / "fixed-r000-s0.parquet").unlink()  # as if killed before its commit mark
+    half = out / "stages" / ".fixed-r000-s0.parquet.abc.tmp"
+    half.write_bytes(b"PAR1 half a file")
+    assert len(pd.read_parquet(out / "stages")) == 3  # readers skip hidden temporaries
+    summary = run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1))
+    assert (summary.ran, summary.skipped) == (1, 3) and not half.exists()
+
+
+def test_kill_minus_nine_then_resume_equals_an_uninterrupted_run(tmp_path):
+    path = write_pipeline(tmp_path, repeats=4, generations=150)
+    reference = tmp_path / "reference"
+    run_pipeline(load_pipeline(str(path)), reference, LocalExecutor(workers=1))
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "ncframe", "pipeline", str(path), "--out", str(out), "--workers", "1", "--no-report"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while not list((out / "stages").glob("*.parquet")) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = len(list((out / "stages").glob("*.parquet")))
+    assert 1 <= done < 8, "the kill should land mid-run; make the stages slower if this fails"
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    for table in ("stages", "generations"):
+        pd.testing.assert_frame_equal(read(reference, table), read(out, table))
+    assert len(read(out, "stages")) == 8
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (("[pipeline]", "[pipeline]\ncolour = 'red'"), r"pipeline: unknown key\(s\) \['colour'\]"),
+        (('task = "xor"', 'task = "nosuchtask"'), r"unknown simulator 'nosuchtask'; known simulators: .*xor"),
+        (("repeats = 2", "repeats = -1"), r"pipeline.repeats must be >= 1"),
+        (("generations = 3", "generations = -5"), r"trainer 'ga'.*generations"),
+        (('topology = "xor.json"', 'topology = "xor.json"\nstrategy = "nosuch"'), r"arms\[0\] \(fixed\).strategy: unknown growth strategy 'nosuch'"),
+        (('topology = "wide.json"', 'topology = "missing.json"'), r"arms\[1\] \(wide\).topology: cannot read network file"),
+    ],
+)
+def test_bad_pipeline_files_are_refused_before_anything_runs(tmp_path, change, message):
+    text = PIPELINE.format(repeats=2, generations=3).replace(*change, 1)
+    path = write_pipeline(tmp_path, text=text)
+    result = CliRunner().invoke(main, ["pipeline", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code != 0
+    assert str(path) in result.output
+    import re
+
+    assert re.search(message, result.output), result.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_presets_overrides_and_listing(tmp_path):
+    path = write_pipeline(tmp_path)
+    assert load_pipeline(str(path), preset="tiny").trainer_settings["generations"] == 1
+    assert load_pipeline(str(path), overrides={"trainer.generations": 9}).trainer_settings["generations"] == 9
+    with pytest.raises(ConfigError, match="unknown preset 'huge'; presets in this file: tiny"):
+        load_pipeline(str(path), preset="huge")
+    listing = CliRunner().invoke(main, ["pipeline", "--list"])
+    assert listing.exit_code == 0 and "table1" in listing.output and "smoke" in listing.output
