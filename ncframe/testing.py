@@ -1,0 +1,313 @@
+"""Conformance checks a plugin author runs in their own CI (``from ncframe.testing import ...``).
+
+Each ``check_*`` function exercises a registered class the way ncframe will and raises
+``AssertionError`` with a message naming the class and the broken rule; it returns
+nothing when the class conforms. Keep the settings you pass *tiny* (a few generations,
+a short episode): the checks construct and run the class several times.
+
+    from ncframe.testing import check_growth_strategy
+    from my_plugin import MyGrowth
+
+    def test_conforms():
+        check_growth_strategy(MyGrowth, max_new_neurons=2)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .api import Evaluation, Executor, GrowthResult, GrowthStrategy, Simulator, Trainer, TrainingResult
+from .compiled import CompiledNetwork
+from .errors import ConfigError, NcframeError, SimulationError
+from .network import Connection, Network, Neuron, layered_network
+
+BOGUS_KEY = "ncframe_conformance_bogus_setting"
+
+
+# ---------------------------------------------------------------- shared helpers
+def _fail(cls: type, message: str) -> AssertionError:
+    return AssertionError(f"{getattr(cls, '__name__', cls)!r}: {message}")
+
+
+def _check_class(cls: Any, base: type) -> None:
+    if not isinstance(cls, type) or not issubclass(cls, base):
+        raise AssertionError(f"{cls!r} is not a subclass of ncframe.api.{base.__name__}")
+    name = getattr(cls, "name", None)
+    if not isinstance(name, str) or not name.strip() or name != name.strip() or any(c.isspace() for c in name):
+        raise _fail(cls, f"class attribute 'name' must be a non-empty string without spaces, got {name!r}")
+    description = getattr(cls, "description", None)
+    if not isinstance(description, str) or not description.strip():
+        raise _fail(cls, "class attribute 'description' must be a non-empty string (shown by `ncframe plugins`)")
+
+
+def _construct(cls: type, settings: dict[str, Any]) -> Any:
+    try:
+        return cls(**settings)
+    except Exception as exc:
+        raise _fail(cls, f"construction with settings {settings!r} failed: {type(exc).__name__}: {exc}") from exc
+
+
+def _check_refuses_unknown_setting(cls: type, settings: dict[str, Any]) -> None:
+    try:
+        cls(**settings, **{BOGUS_KEY: 1})
+    except ConfigError as exc:
+        if BOGUS_KEY not in str(exc):
+            raise _fail(cls, f"the ConfigError for an unknown setting must name the key {BOGUS_KEY!r}; got: {exc}")
+        return
+    except Exception as exc:
+        raise _fail(
+            cls, f"an unknown setting must raise ncframe.errors.ConfigError, got {type(exc).__name__}: {exc}"
+        ) from exc
+    raise _fail(cls, f"an unknown setting {BOGUS_KEY!r} was accepted silently; raise ncframe.errors.ConfigError")
+
+
+def _check_settings_json(cls: type, instance: Any) -> dict[str, Any]:
+    resolved = instance.settings()
+    if not isinstance(resolved, dict):
+        raise _fail(cls, f"settings() must return a dict, got {type(resolved).__name__}")
+    _json(cls, resolved, "settings()")
+    return resolved
+
+
+def _json(cls: type, value: Any, what: str) -> str:
+    try:
+        return json.dumps(value, sort_keys=True, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise _fail(cls, f"{what} must be JSON-serialisable (plain dicts, lists, str, finite numbers, None): {exc}")
+
+
+def _disturb_global_rngs(k: int) -> None:
+    """Reseed the global RNGs differently before each of two same-seed runs: results must not change."""
+    np.random.seed(1000 + k)  # noqa: NPY002 - deliberately: a plugin must not depend on this
+    random.seed(1000 + k)
+
+
+# -------------------------------------------------------------- growth strategies
+def sample_networks() -> list[Network]:
+    """The networks growth strategies are checked on: the paper's 5x2 start, a layered net, a trained-looking one."""
+    start = layered_network(5, [], 2)
+    layered = layered_network(3, [2], 1)
+    rng = np.random.default_rng(12345)
+    weighted = layered.with_parameters(rng.normal(0.0, 1.0, size=len(layered.parameter_names)))
+    labelled = Network(
+        [
+            Neuron(0, "input", label="a"),
+            Neuron(1, "input", label="b"),
+            Neuron(7, "output", bias=0.5, label="y"),
+            Neuron(3, "hidden", bias=-0.2),
+        ],
+        [Connection(0, 3, 0.7, True, 4), Connection(1, 3, -0.3, True, 9), Connection(3, 7, 1.1, True, 2),
+         Connection(0, 7, 0.2, False, 5)],
+        metadata={"origin": "conformance"},
+    )
+    return [start, weighted, labelled]
+
+
+def _io_signature(network: Network) -> list[tuple[int, str, str | None]]:
+    return [(n.id, n.kind, n.label) for n in network.neurons if n.kind in ("input", "output")]
+
+
+def check_growth_strategy(cls: type, **settings: Any) -> None:
+    """Check a :class:`ncframe.api.GrowthStrategy` class constructed with ``settings``.
+
+    Checks: ``name``/``description``; construction; an unknown setting raises ConfigError
+    naming it; ``settings()`` is JSON; ``grow(network, rng=...)`` returns a GrowthResult
+    whose network is a valid :class:`Network` with the inputs and outputs (ids, kinds,
+    labels, order) unchanged and the same ``feed_forward`` flag; a refused step returns the
+    old network, an accepted one a changed one; the record is JSON; the input network is
+    not modified; the same seed gives the same result even when the global RNGs differ.
+    """
+    _check_class(cls, GrowthStrategy)
+    strategy = _construct(cls, settings)
+    _check_settings_json(cls, strategy)
+    _check_refuses_unknown_setting(cls, settings)
+    accepted_any = False
+    for n_index, network in enumerate(sample_networks()):
+        before = network.to_dict()
+        for seed in (0, 1, 2):
+            where = f"grow(sample network {n_index}, rng=default_rng({seed}))"
+            outcomes = []
+            for k in range(2):
+                _disturb_global_rngs(k)
+                fresh = _construct(cls, settings) if k else strategy
+                try:
+                    result = fresh.grow(network, rng=np.random.default_rng(seed))
+                except Exception as exc:
+                    raise _fail(cls, f"{where} raised {type(exc).__name__}: {exc}") from exc
+                outcomes.append(_check_growth_result(cls, where, network, result))
+            if outcomes[0] != outcomes[1]:
+                raise _fail(
+                    cls,
+                    f"{where} is not deterministic: two runs with the same seed gave different networks or "
+                    f"records. Draw every random number from the rng argument, never from numpy's or Python's "
+                    f"global RNG.",
+                )
+            accepted_any = accepted_any or outcomes[0][2]
+            if network.to_dict() != before:
+                raise _fail(cls, f"{where} modified its input network")
+    if not accepted_any:
+        raise _fail(cls, "no growth step on any sample network was accepted; a strategy must be able to grow")
+
+
+def _check_growth_result(cls: type, where: str, network: Network, result: Any) -> tuple[str, str, bool]:
+    if not isinstance(result, GrowthResult):
+        raise _fail(cls, f"{where} must return ncframe.api.GrowthResult, got {type(result).__name__}")
+    if not isinstance(result.accepted, (bool, np.bool_)):
+        raise _fail(cls, f"{where}: GrowthResult.accepted must be a bool, got {result.accepted!r}")
+    grown = result.network
+    if not isinstance(grown, Network):
+        raise _fail(cls, f"{where}: GrowthResult.network must be an ncframe.network.Network, got {type(grown).__name__}")
+    try:
+        doc = grown.to_dict()
+        Network.from_dict(json.loads(json.dumps(doc)), source=where)
+    except NcframeError as exc:
+        raise _fail(cls, f"{where} returned an invalid network: {exc}") from exc
+    if _io_signature(grown) != _io_signature(network):
+        raise _fail(
+            cls, f"{where} changed the inputs or outputs: {_io_signature(network)} became {_io_signature(grown)}"
+        )
+    if grown.feed_forward != network.feed_forward:
+        raise _fail(cls, f"{where} changed feed_forward from {network.feed_forward} to {grown.feed_forward}")
+    if not isinstance(result.record, dict):
+        raise _fail(cls, f"{where}: GrowthResult.record must be a dict, got {type(result.record).__name__}")
+    record = _json(cls, result.record, f"{where}: GrowthResult.record")
+    network_json = json.dumps(doc, sort_keys=True)
+    if not result.accepted and doc != network.to_dict():
+        raise _fail(cls, f"{where} refused the step (accepted=False) but returned a different network; return the old one")
+    if result.accepted and doc == network.to_dict():
+        raise _fail(cls, f"{where} reported accepted=True but the network did not change")
+    return network_json, record, bool(result.accepted)
+
+
+# -------------------------------------------------------------------- simulators
+def check_simulator(cls: type, **settings: Any) -> None:
+    """Check a :class:`ncframe.api.Simulator` class constructed with ``settings`` (keep episodes short).
+
+    Checks: name/description, positive ``n_inputs``/``n_outputs`` with matching labels;
+    construction; unknown setting -> ConfigError; ``evaluate`` on a small random population
+    returns an Evaluation with one finite fitness per individual and details of that length;
+    same seeds -> same results; an individual's result does not depend on the rest of the
+    batch; ``check_network`` refuses a network of the wrong shape with SimulationError.
+    """
+    _check_class(cls, Simulator)
+    for attr in ("n_inputs", "n_outputs"):
+        value = getattr(cls, attr, None)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise _fail(cls, f"class attribute {attr!r} must be a positive int, got {value!r}")
+    for attr, size in (("input_labels", cls.n_inputs), ("output_labels", cls.n_outputs)):
+        labels = getattr(cls, attr, ())
+        if labels and len(labels) != size:
+            raise _fail(cls, f"{attr} has {len(labels)} entries; expected {size} (or none)")
+    simulator = _construct(cls, settings)
+    _check_settings_json(cls, simulator)
+    _check_refuses_unknown_setting(cls, settings)
+    network = layered_network(cls.n_inputs, [2], cls.n_outputs)
+    compiled = CompiledNetwork(network)
+    params = np.random.default_rng(7).normal(0.0, 1.0, size=(3, compiled.n_params))
+    seeds = [np.random.SeedSequence(99, spawn_key=(i,)) for i in range(3)]
+    results = []
+    for k in range(2):
+        _disturb_global_rngs(k)
+        evaluation = simulator.evaluate(compiled.bind(params), seeds=seeds)
+        results.append(_check_evaluation(cls, evaluation, 3))
+    if not np.array_equal(results[0], results[1]):
+        raise _fail(cls, "evaluate is not deterministic for the same seeds; use only the seeds you are given")
+    single = simulator.evaluate(compiled.bind(params[1:2]), seeds=seeds[1:2])
+    single_fitness = _check_evaluation(cls, single, 1)
+    if single_fitness[0] != results[0][1]:
+        raise _fail(
+            cls,
+            f"individual 1 scored {results[0][1]} in a batch of 3 but {single_fitness[0]} alone with the same "
+            f"seed; an individual's episode must depend only on its own seed",
+        )
+    wrong = layered_network(cls.n_inputs + 1, [], cls.n_outputs)
+    try:
+        simulator.check_network(wrong)
+    except SimulationError:
+        pass
+    else:
+        raise _fail(cls, "check_network accepted a network with the wrong number of inputs")
+
+
+def _check_evaluation(cls: type, evaluation: Any, size: int) -> np.ndarray:
+    if not isinstance(evaluation, Evaluation):
+        raise _fail(cls, f"evaluate must return ncframe.api.Evaluation, got {type(evaluation).__name__}")
+    fitness = np.asarray(evaluation.fitness, dtype=float)
+    if fitness.shape != (size,):
+        raise _fail(cls, f"Evaluation.fitness has shape {fitness.shape}; expected ({size},), one per individual")
+    if not np.isfinite(fitness).all():
+        raise _fail(cls, f"Evaluation.fitness must be finite, got {fitness.tolist()}")
+    for key, values in evaluation.details.items():
+        if len(values) != size:
+            raise _fail(cls, f"Evaluation.details[{key!r}] has {len(values)} values; expected {size}")
+    return fitness
+
+
+# ---------------------------------------------------------------------- trainers
+def check_trainer(cls: type, *, simulator: Simulator | None = None, **settings: Any) -> None:
+    """Check a :class:`ncframe.api.Trainer` class with ``settings`` (pass a tiny budget, e.g. generations=2).
+
+    Trains a 3-input network on ``simulator`` (default: the built-in XOR task) twice with
+    the same seed: results must be identical; the trained network keeps the topology;
+    ``final_fitness`` is finite; unknown setting -> ConfigError; settings() is JSON.
+    """
+    _check_class(cls, Trainer)
+    trainer = _construct(cls, settings)
+    _check_settings_json(cls, trainer)
+    _check_refuses_unknown_setting(cls, settings)
+    if simulator is None:
+        from .xor import XorSimulator
+
+        simulator = XorSimulator()
+    network = layered_network(simulator.n_inputs, [2], simulator.n_outputs)
+    outcomes = []
+    for k in range(2):
+        _disturb_global_rngs(k)
+        result = (_construct(cls, settings) if k else trainer).train(network, simulator, seed=11)
+        if not isinstance(result, TrainingResult):
+            raise _fail(cls, f"train must return ncframe.api.TrainingResult, got {type(result).__name__}")
+        trained = result.network
+        same_shape = (
+            isinstance(trained, Network)
+            and trained.neuron_ids == network.neuron_ids
+            and [(c.source, c.target, c.enabled) for c in trained.connections]
+            == [(c.source, c.target, c.enabled) for c in network.connections]
+        )
+        if not same_shape:
+            raise _fail(cls, "train must return a network with the same topology (only weights and biases change)")
+        if not math.isfinite(float(result.final_fitness)):
+            raise _fail(cls, f"final_fitness must be finite, got {result.final_fitness!r}")
+        outcomes.append((trained.to_json(), float(result.final_fitness), len(result.history)))
+    if outcomes[0] != outcomes[1]:
+        raise _fail(cls, "train is not deterministic: the same seed gave different networks or fitness")
+
+
+# --------------------------------------------------------------------- executors
+def check_executor(cls: type, **settings: Any) -> None:
+    """Check a :class:`ncframe.api.Executor` class: it applies a picklable function to every item exactly once."""
+    _check_class(cls, Executor)
+    executor = _construct(cls, settings)
+    _check_settings_json(cls, executor)
+    _check_refuses_unknown_setting(cls, settings)
+    items = [3, -1, 4, -1, 5]
+    try:
+        results = list(executor.run(abs, items))
+    finally:
+        executor.close()
+    if sorted(results) != sorted(abs(i) for i in items):
+        raise _fail(cls, f"run(abs, {items}) yielded {results}; expected each item's result exactly once")
+
+
+__all__: Sequence[str] = [
+    "check_executor",
+    "check_growth_strategy",
+    "check_simulator",
+    "check_trainer",
+    "sample_networks",
+]

@@ -1,0 +1,92 @@
+"""ncframe growth strategy ``random``: the paper's randomised evolution.
+
+One step replaces one or more of the network's connections by new neurons (each split
+``s -> t`` becomes ``s -> h -> t``) and adds a random number of further neurons and
+connections, the numbers drawn within the bounds of :class:`ncframe.growth.GrowthSettings`.
+There is no acceptance test: whatever was drawn is kept. C_N before and after is still
+recorded (with the same settings as the ``complexity`` strategy) so the two can be compared.
+
+Uses only ncframe's public API, exactly as a third-party plugin would.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+
+import ncframe
+from ncframe.api import GrowthResult, GrowthStrategy
+from ncframe.complexity import network_complexity
+from ncframe.errors import ConfigError, NcframeError
+from ncframe.growth import GrowthSettings, check_float, random_step, setting_error, topology_summary
+from ncframe.network import Network, layered_network
+
+__version__ = "0.1.0"
+
+OWN_KEYS = ("record_complexity", "weight", "method")
+
+
+class RandomGrowth(GrowthStrategy):
+    """Randomised evolution: split 1+ connections and add random neurons/connections; no acceptance test."""
+
+    name: ClassVar[str] = "random"
+    description: ClassVar[str] = (
+        "randomised evolution: replace connections by new neurons and add random neurons and connections"
+    )
+
+    def __init__(self, **settings: Any):
+        self.growth, rest = GrowthSettings.from_settings(settings, strategy=self.name)
+        self.record_complexity = rest.pop("record_complexity", True)
+        if not isinstance(self.record_complexity, bool):
+            raise setting_error(self.name, "record_complexity", f"must be true or false, got {self.record_complexity!r}")
+        self.weight = rest.pop("weight", None)
+        self.method = rest.pop("method", None)
+        if rest:
+            known = ", ".join(GrowthSettings.keys() + OWN_KEYS)
+            raise ConfigError(f"growth strategy {self.name!r}: unknown setting(s) {sorted(rest)}; known: {known}")
+        if self.weight is not None:
+            self.weight = check_float(self.name, "weight", self.weight)
+        self._complexity_kwargs = {k: v for k, v in (("weight", self.weight), ("method", self.method)) if v is not None}
+        if self._complexity_kwargs:  # refuse a bad weight/method now, not in the middle of a lineage
+            try:
+                network_complexity(layered_network(2, [], 1), **self._complexity_kwargs)
+            except (NcframeError, ValueError, TypeError) as exc:
+                key = "method" if self.method is not None and "method" in str(exc) else "weight"
+                raise setting_error(self.name, key, f"was refused by ncframe.complexity: {exc}") from None
+
+    def settings(self) -> dict[str, Any]:
+        return {**self.growth.as_dict(), "record_complexity": self.record_complexity,
+                "weight": self.weight, "method": self.method}
+
+    def _cn(self, network: Network) -> float:
+        return float(network_complexity(network, **self._complexity_kwargs))
+
+    def grow(self, network: Network, *, rng: np.random.Generator) -> GrowthResult:
+        grown, ops, plan = random_step(network, self.growth, rng)
+        accepted = any(not op.get("skipped") for op in ops)
+        if not accepted:  # nothing could be placed anywhere: report it, keep the old network
+            grown = network
+        record: dict[str, Any] = {
+            "strategy": self.name,
+            "mode": "random",
+            "accepted": accepted,
+            "attempts": 1,
+            "plan": plan.as_dict(),
+            "operators": ops,
+            "before": topology_summary(network),
+            "after": topology_summary(grown),
+        }
+        if self.record_complexity:
+            before, after = self._cn(network), self._cn(grown)
+            record.update(cn_before=before, cn_after=after, percent_increase=_percent(before, after))
+        return GrowthResult(grown, accepted, record)
+
+
+def _percent(before: float, after: float) -> float | None:
+    return None if before == 0 else 100.0 * (after - before) / before
+
+
+@ncframe.hookimpl
+def register_growth_strategies(register) -> None:
+    register(RandomGrowth)
