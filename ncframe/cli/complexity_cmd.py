@@ -1,0 +1,70 @@
+"""``ncframe complexity NETWORK.json``: size, integration and neural complexity of a saved network."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from ..complexity import (
+    DEFAULT_SAMPLES,
+    DEFAULT_WEIGHT,
+    covariance_from_connections,
+    integration,
+    neural_complexity,
+)
+from ..network import Network
+
+
+@click.command("complexity")
+@click.argument("network_file", metavar="NETWORK.json", type=click.Path(dir_okay=False))
+@click.option(
+    "--weight",
+    type=float,
+    default=DEFAULT_WEIGHT,
+    show_default=True,
+    help="Constant weight given to every enabled connection in the covariance model.",
+)
+@click.option(
+    "--method",
+    type=click.Choice(["auto", "exact", "sampled"]),
+    default="auto",
+    show_default=True,
+    help="Exact enumeration of all subsets, random subsets, or exact up to a size limit.",
+)
+@click.option(
+    "--samples",
+    type=int,
+    default=DEFAULT_SAMPLES,
+    show_default=True,
+    help="Random subsets per subset size (sampled method).",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sampled method.")
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def command(network_file: str, weight: float, method: str, samples: int, seed: int, as_json: bool) -> None:
+    """Print the number of neurons n, the integration I(X) and the neural complexity C_N, in nats."""
+    network = Network.load(network_file)
+    cov = covariance_from_connections(network.adjacency(), weight)
+    i_x = integration(cov)
+    c_n = neural_complexity(cov, method, samples=samples, seed=seed)  # type: ignore[arg-type]
+    doc = {
+        "file": network_file,
+        "n": int(cov.shape[0]),
+        "connections": len(network.enabled_connections),
+        "weight": weight,
+        "integration": i_x,
+        "complexity": float(c_n),
+        "stderr": c_n.stderr,
+        "method": c_n.method,
+        "samples": c_n.samples,
+        "units": "nats",
+    }
+    if as_json:
+        click.echo(json.dumps(doc, indent=2))
+        return
+    click.echo(f"n     {doc['n']}  ({doc['connections']} enabled connections, weight {weight:g})")
+    click.echo(f"I(X)  {i_x:.6f} nats")
+    if c_n.method == "sampled":
+        click.echo(f"C_N   {float(c_n):.6f} +/- {c_n.stderr:.6f} nats (sampled, {c_n.samples} subsets per size)")
+    else:
+        click.echo(f"C_N   {float(c_n):.6f} nats (exact)")

@@ -1,0 +1,315 @@
+"""Neural complexity: the mathematics (against plain enumeration and closed forms), the covariance
+model, input checks and the ``ncframe complexity`` command."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import pickle
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from ncframe import Connection, Network, Neuron, layered_network
+from ncframe import complexity as cx
+from ncframe.cli import main
+from ncframe.complexity import (
+    ComplexityEstimate,
+    covariance_from_connections,
+    entropy,
+    integration,
+    mean_subset_integrations,
+    network_complexity,
+    neural_complexity,
+)
+from ncframe.errors import ComplexityError
+
+
+# ------------------------------------------------------------------ helpers written plainly
+def naive_subset_integration(cov: np.ndarray, subset: tuple[int, ...]) -> float:
+    """Equation 2 on one subset, straight from the entropies."""
+    sub = cov[np.ix_(subset, subset)]
+    k = len(subset)
+    h_parts = sum(0.5 * math.log(2 * math.pi * math.e * sub[i, i]) for i in range(k))
+    h_whole = 0.5 * math.log((2 * math.pi * math.e) ** k * np.linalg.det(sub))
+    return h_parts - h_whole
+
+
+def naive_complexity(cov: np.ndarray) -> tuple[float, list[float]]:
+    """Equation 3 by visiting every subset; returns C_N and the mean integration per size."""
+    n = cov.shape[0]
+    whole = naive_subset_integration(cov, tuple(range(n)))
+    means = []
+    for k in range(1, n + 1):
+        values = [naive_subset_integration(cov, s) for s in itertools.combinations(range(n), k)]
+        means.append(sum(values) / len(values))
+    c_n = sum(k / n * whole - means[k - 1] for k in range(1, n + 1))
+    return c_n, means
+
+
+def random_cov(rng: np.random.Generator, n: int, extra: int = 3) -> np.ndarray:
+    x = rng.standard_normal((n, n + extra)) * rng.uniform(0.3, 3.0, size=(n, 1))
+    return x @ x.T
+
+
+def equicorrelated(n: int, rho: float, sigma: float = 1.0) -> np.ndarray:
+    return sigma**2 * ((1.0 - rho) * np.eye(n) + rho * np.ones((n, n)))
+
+
+# ------------------------------------------------------------------ exact against enumeration
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 7, 9])
+def test_exact_equals_naive_enumeration_on_random_covariances(n):
+    rng = np.random.default_rng(100 + n)
+    for _ in range(3):
+        cov = random_cov(rng, n)
+        expected, means = naive_complexity(cov)
+        got = neural_complexity(cov)
+        assert got == pytest.approx(expected, abs=1e-10)
+        assert mean_subset_integrations(cov) == pytest.approx(means, abs=1e-10)
+        assert integration(cov) == pytest.approx(means[-1], abs=1e-10)
+
+
+def test_split_enumeration_path_agrees(monkeypatch):
+    # Large systems are split on their first neuron to bound memory; force that path on a small one.
+    rng = np.random.default_rng(7)
+    cov = random_cov(rng, 9)
+    whole_pass = float(neural_complexity(cov))
+    monkeypatch.setattr(cx, "_ENUM_BUDGET", 64)
+    assert float(neural_complexity(cov)) == pytest.approx(whole_pass, abs=1e-11)
+    assert float(neural_complexity(cov)) == pytest.approx(naive_complexity(cov)[0], abs=1e-10)
+
+
+@pytest.mark.parametrize("n,rho", [(2, 0.3), (4, 0.5), (6, 0.9), (9, 0.2), (12, 0.7), (8, -0.1), (15, 0.95)])
+def test_equicorrelated_closed_form(n, rho):
+    # |R_S| = (1 - rho)^(k-1) (1 + (k-1) rho) for every k-subset, so every size-k average is that value.
+    def subset_i(k):
+        return -0.5 * ((k - 1) * math.log(1 - rho) + math.log(1 + (k - 1) * rho))
+
+    expected_means = [subset_i(k) for k in range(1, n + 1)]
+    expected_c = sum(k / n * subset_i(n) - subset_i(k) for k in range(1, n + 1))
+    cov = equicorrelated(n, rho, sigma=1.7)
+    assert integration(cov) == pytest.approx(subset_i(n), abs=1e-10)
+    assert mean_subset_integrations(cov) == pytest.approx(expected_means, abs=1e-10)
+    assert abs(neural_complexity(cov) - expected_c) < 1e-10
+    h = 0.5 * (n * math.log(2 * math.pi * math.e * 1.7**2) - 2 * subset_i(n))
+    assert entropy(cov) == pytest.approx(h, abs=1e-10)
+
+
+# ------------------------------------------------------------------ properties of the measure
+def test_independent_components_have_no_integration_or_complexity():
+    cov = np.diag([0.5, 1.0, 2.0, 7.0, 0.1, 3.0])
+    assert integration(cov) == 0.0
+    assert neural_complexity(cov) == 0.0
+    assert neural_complexity(cov, "sampled", samples=5, seed=1) == pytest.approx(0.0, abs=1e-14)
+    assert entropy(cov) == pytest.approx(sum(0.5 * math.log(2 * math.pi * math.e * v) for v in np.diag(cov)))
+    # A network without connections is a set of independent neurons.
+    empty = Network(layered_network(3, [], 2).neurons, ())
+    assert network_complexity(empty) == 0.0
+
+
+def test_complexity_is_non_negative_and_subset_integration_non_decreasing():
+    rng = np.random.default_rng(3)
+    covs = [random_cov(rng, n, extra) for n in (3, 6, 10, 14) for extra in (0, 2, 20)]
+    covs += [covariance_from_connections(layered_network(5, [h], 2).adjacency(), w) for h in (1, 3, 6) for w in (0.3, 2)]
+    for cov in covs:
+        assert neural_complexity(cov) >= 0.0
+        means = mean_subset_integrations(cov)
+        assert means[0] == 0.0
+        assert np.all(np.diff(means) >= -1e-12)
+
+
+def test_relabelling_neurons_changes_nothing():
+    rng = np.random.default_rng(11)
+    cov = random_cov(rng, 11)
+    perm = rng.permutation(11)
+    shuffled = cov[np.ix_(perm, perm)]
+    assert neural_complexity(shuffled) == pytest.approx(neural_complexity(cov), abs=1e-10)
+    assert integration(shuffled) == pytest.approx(integration(cov), abs=1e-10)
+    assert entropy(shuffled) == pytest.approx(entropy(cov), abs=1e-10)
+    # The same network with its neurons listed in another order (and other ids).
+    net = layered_network(5, [3], 2)
+    order = [7, 2, 9, 0, 5, 1, 8, 3, 6, 4]
+    renamed = {old: 100 + 3 * new for new, old in enumerate(order)}
+    neurons = [Neuron(renamed[net.neurons[i].id], net.neurons[i].kind) for i in order]
+    conns = [Connection(renamed[c.source], renamed[c.target], 0.0, True, c.innovation) for c in net.connections]
+    other = Network(neurons, conns)
+    assert network_complexity(other) == pytest.approx(network_complexity(net), abs=1e-10)
+
+
+def test_sampled_estimate_lies_within_its_standard_error_of_exact():
+    rng = np.random.default_rng(5)
+    cov = random_cov(rng, 14, extra=2)
+    exact = float(neural_complexity(cov))
+    misses_2se = 0
+    for seed in range(8):
+        est = neural_complexity(cov, "sampled", samples=200, seed=seed)
+        assert est.method == "sampled" and est.samples == 200 and est.stderr > 0
+        assert abs(est - exact) < 4 * est.stderr
+        misses_2se += abs(est - exact) > 2 * est.stderr
+    assert misses_2se <= 2  # about 5 % expected outside two standard errors
+    # More samples shrink the error roughly as 1/sqrt(samples).
+    few = neural_complexity(cov, "sampled", samples=100, seed=0).stderr
+    many = neural_complexity(cov, "sampled", samples=1600, seed=0).stderr
+    assert 2.5 < few / many < 6.0
+
+
+def test_sampled_is_reproducible_from_its_seed():
+    cov = random_cov(np.random.default_rng(9), 13)
+    a = neural_complexity(cov, "sampled", samples=50, seed=4)
+    b = neural_complexity(cov, "sampled", samples=50, seed=np.random.SeedSequence(4))
+    c = neural_complexity(cov, "sampled", samples=50, seed=5)
+    assert float(a) == float(b) and a.stderr == b.stderr
+    assert float(a) != float(c)
+
+
+def test_sampled_is_exact_where_a_size_has_few_subsets():
+    cov = random_cov(np.random.default_rng(2), 8)
+    est = neural_complexity(cov, "sampled", samples=100)  # C(8, k) <= 70 for every k
+    assert est.stderr == 0.0
+    assert est == pytest.approx(neural_complexity(cov), abs=1e-12)
+
+
+def test_auto_switches_to_sampled_above_the_documented_size(monkeypatch):
+    cov = random_cov(np.random.default_rng(4), 12)
+    assert neural_complexity(cov, "auto").method == "exact"
+    monkeypatch.setattr(cx, "AUTO_EXACT_MAX_N", 11)
+    assert neural_complexity(cov, "auto", samples=100).method == "sampled"
+
+
+def test_estimate_is_a_float_that_keeps_its_error():
+    est = ComplexityEstimate(1.25, 0.5, "sampled", 10)
+    assert isinstance(est, float) and est + 1 == 2.25 and est > 1
+    assert json.loads(json.dumps({"c": est}))["c"] == 1.25
+    again = pickle.loads(pickle.dumps(est))
+    assert (float(again), again.stderr, again.method, again.samples) == (1.25, 0.5, "sampled", 10)
+    assert str(est) == "1.25" and "stderr=0.5" in repr(est)
+    with pytest.raises(AttributeError):
+        est.stderr = 0.0  # type: ignore[misc]
+    exact = neural_complexity(np.eye(3) + 0.1)
+    assert exact.stderr == 0.0 and exact.method == "exact" and exact.samples is None
+
+
+# ------------------------------------------------------------------ covariance model
+def test_covariance_solves_the_linear_model():
+    # x = W x + xi  =>  (I - W) COV (I - W)^T = I; with radius < 1, Q is the Neumann series of W,
+    # i.e. the noise propagated through the network over and over until it settles.
+    a = np.zeros((4, 4))
+    a[1, 0] = a[2, 1] = a[0, 2] = a[3, 2] = a[3, 3] = 1.0  # a 3-cycle and a self-loop
+    w = 0.4
+    cov = covariance_from_connections(a, w)
+    m = np.eye(4) - w * a
+    assert m @ cov @ m.T == pytest.approx(np.eye(4), abs=1e-12)
+    q = sum(np.linalg.matrix_power(w * a, t) for t in range(200))
+    assert cov == pytest.approx(q @ q.T, abs=1e-10)
+
+
+def test_feed_forward_graphs_accept_any_weight_and_have_unit_determinant():
+    # Q = (I - W)^-1 is unit triangular in topological order, so |COV| = 1 at every weight.
+    net = layered_network(5, [4, 3], 2)
+    for w in (0.1, 1.0, 3.0, -2.0):
+        cov = covariance_from_connections(net.adjacency(), w)
+        assert np.linalg.slogdet(cov)[1] == pytest.approx(0.0, abs=1e-8)
+        assert entropy(cov) == pytest.approx(0.5 * cov.shape[0] * math.log(2 * math.pi * math.e), abs=1e-8)
+    chain = np.diag(np.ones(14), k=-1)  # 0 -> 1 -> ... -> 14: nilpotent, radius 0
+    assert np.all(np.isfinite(covariance_from_connections(chain, 1.5)))
+
+
+def test_unstable_recurrent_graph_is_refused_with_a_reason():
+    a = np.array([[0.0, 1.0], [1.0, 0.0]])  # two neurons exciting each other: radius 1
+    with pytest.raises(ComplexityError, match=r"spectral radius 1.*no stationary covariance.*\|weight\| < 1"):
+        covariance_from_connections(a, 1.0)
+    with pytest.raises(ComplexityError, match="spectral radius"):
+        covariance_from_connections(a, -1.2)
+    assert np.all(np.isfinite(covariance_from_connections(a, 0.9)))
+    loop = np.array([[1.0]])
+    with pytest.raises(ComplexityError, match="stationary"):
+        covariance_from_connections(loop, 1.0)
+
+
+def test_network_complexity_is_the_whole_chain():
+    net = layered_network(5, [3], 2)
+    for w in (0.5, cx.DEFAULT_WEIGHT):
+        cov = covariance_from_connections(net.adjacency(), w)
+        assert network_complexity(net, weight=w) == neural_complexity(cov)
+    disabled = Network(net.neurons, [c if i else Connection(c.source, c.target, 0, False, c.innovation)
+                                     for i, c in enumerate(net.connections)])
+    assert network_complexity(disabled) != network_complexity(net)
+    # Trained weights do not matter: only the topology does.
+    trained = net.with_parameters(np.random.default_rng(0).normal(size=len(net.parameters())))
+    assert network_complexity(trained) == network_complexity(net)
+
+
+def test_paper_matching_weight_gives_the_papers_starting_value():
+    start = layered_network(5, [], 2)
+    assert network_complexity(start, weight=cx.PAPER_MATCHING_WEIGHT) == pytest.approx(6.89, abs=1e-6)
+
+
+# ------------------------------------------------------------------ bad input
+@pytest.mark.parametrize(
+    "cov,match",
+    [
+        (np.ones((2, 3)), "square"),
+        (np.ones(4), "square"),
+        (np.zeros((0, 0)), "at least one neuron"),
+        (np.array([[1.0, 0.5], [0.2, 1.0]]), "not symmetric"),
+        (np.array([[1.0, 1.0], [1.0, 1.0]]), "not positive definite"),
+        (np.array([[1.0, 2.0], [2.0, 1.0]]), "not positive definite"),
+        (np.array([[1.0, np.nan], [np.nan, 1.0]]), "NaN"),
+    ],
+)
+def test_bad_covariances_are_refused(cov, match):
+    for fn in (entropy, integration, neural_complexity, mean_subset_integrations):
+        with pytest.raises(ComplexityError, match=match):
+            fn(cov)
+
+
+def test_bad_arguments_are_refused():
+    cov = np.eye(3) + 0.2
+    with pytest.raises(ComplexityError, match="unknown method"):
+        neural_complexity(cov, "fast")  # type: ignore[arg-type]
+    with pytest.raises(ComplexityError, match="samples"):
+        neural_complexity(cov, "sampled", samples=1)
+    with pytest.raises(ComplexityError, match="seed"):
+        neural_complexity(cov, "sampled", seed=-3)
+    with pytest.raises(ComplexityError, match="square"):
+        covariance_from_connections(np.ones((2, 3)), 0.5)
+    with pytest.raises(ComplexityError, match="finite"):
+        covariance_from_connections(np.zeros((2, 2)), float("nan"))
+    big = np.eye(cx.EXACT_MAX_N + 1)
+    with pytest.raises(ComplexityError, match="sampled"):
+        neural_complexity(big, "exact")
+    assert isinstance(ComplexityError("x"), ValueError)
+
+
+# ------------------------------------------------------------------ command line
+def test_cli_prints_n_integration_and_complexity(tmp_path):
+    net = layered_network(5, [3], 2)
+    path = net.save(tmp_path / "net.json")
+    result = CliRunner().invoke(main, ["complexity", str(path), "--json", "--weight", "0.5"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.output)
+    cov = covariance_from_connections(net.adjacency(), 0.5)
+    assert doc["n"] == 10 and doc["method"] == "exact" and doc["units"] == "nats"
+    assert doc["integration"] == pytest.approx(integration(cov))
+    assert doc["complexity"] == pytest.approx(float(neural_complexity(cov)))
+    text = CliRunner().invoke(main, ["complexity", str(path)])
+    assert text.exit_code == 0
+    assert "n     10" in text.output and "I(X)" in text.output and "C_N" in text.output
+
+
+def test_cli_reports_bad_files_and_unstable_graphs_cleanly(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    result = CliRunner().invoke(main, ["complexity", str(bad)])
+    assert result.exit_code != 0 and "not valid JSON" in result.output and "Traceback" not in result.output
+    missing = CliRunner().invoke(main, ["complexity", str(tmp_path / "none.json")])
+    assert missing.exit_code != 0 and "cannot read" in missing.output
+    neurons = [Neuron(0, "input"), Neuron(1, "output"), Neuron(2, "hidden")]
+    conns = [Connection(0, 2, 0, True, 0), Connection(2, 1, 0, True, 1), Connection(1, 2, 0, True, 2)]
+    rec = Network(neurons, conns, feed_forward=False).save(tmp_path / "rec.json")
+    unstable = CliRunner().invoke(main, ["complexity", str(rec)])
+    assert unstable.exit_code != 0 and "no stationary covariance" in unstable.output
+    stable = CliRunner().invoke(main, ["complexity", str(rec), "--weight", "0.5", "--json"])
+    assert stable.exit_code == 0 and json.loads(stable.output)["n"] == 3
