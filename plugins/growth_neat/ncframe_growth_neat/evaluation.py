@@ -1,0 +1,206 @@
+"""Batched evaluation: genomes that share a topology go through one compiled network together.
+
+A topology is the set of enabled connection genes (hidden neurons follow from it), keyed
+by its packed bit row. Compiled networks are cached across generations, since most
+offspring keep their parent's structure. ``composite`` mode hands the simulator a single
+policy for the whole population that dispatches rows to the per-topology policies, so a
+simulator with per-call overhead (a physics batch) runs once per generation;
+``per_topology`` mode calls the simulator once per topology group instead.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+import ncframe
+from ncframe.errors import SimulationError
+
+from .genome import Genomes, neuron_list
+from .innovation import InnovationTracker
+
+
+@dataclass(frozen=True)
+class Topology:
+    """One compiled topology and where its parameters come from in the gene matrices."""
+
+    compiled: ncframe.CompiledNetwork
+    weight_columns: np.ndarray  # innovation numbers of the enabled genes, in connection order
+    bias_nodes: np.ndarray  # node ids of the non-input neurons, in neuron order
+
+
+class TopologyCache:
+    """Compiled topologies by enabled-gene key; least recently used ones are dropped past ``size``."""
+
+    def __init__(self, tracker: InnovationTracker, activation: str, output_activation: str, size: int = 4096):
+        self.tracker = tracker
+        self.activation = activation
+        self.output_activation = output_activation
+        self.size = size
+        self._cache: OrderedDict[bytes, Topology] = OrderedDict()
+        self.misses = 0
+
+    @staticmethod
+    def key(enabled_row: np.ndarray) -> bytes:
+        return np.packbits(enabled_row).tobytes().rstrip(b"\0")
+
+    def get(self, key: bytes, enabled_row: np.ndarray) -> Topology:
+        found = self._cache.get(key)
+        if found is not None:
+            self._cache.move_to_end(key)
+            return found
+        self.misses += 1
+        tracker = self.tracker
+        cols = np.flatnonzero(enabled_row[: tracker.count])
+        sources, targets = tracker.source[cols], tracker.target[cols]
+        ends = np.union1d(sources, targets)
+        hidden = ends[ends >= tracker.n_inputs + tracker.n_outputs].tolist()
+        neurons = neuron_list(None, 0, tracker, hidden, self.activation, self.output_activation)
+        connections = [
+            ncframe.Connection(int(s), int(t), 0.0, True, int(c)) for c, s, t in zip(cols, sources, targets)
+        ]
+        network = ncframe.Network(neurons, connections)
+        topology = Topology(
+            ncframe.CompiledNetwork(network),
+            cols,
+            np.array([n.id for n in neurons if n.kind != "input"], dtype=np.intp),
+        )
+        self._cache[key] = topology
+        if len(self._cache) > self.size:
+            self._cache.popitem(last=False)
+        return topology
+
+
+def group_by_topology(genomes: Genomes, cache: TopologyCache) -> list[tuple[Topology, np.ndarray]]:
+    """``(topology, rows)`` for every distinct topology, in order of first appearance."""
+    enabled = genomes.enabled[:, : cache.tracker.count]
+    packed = np.packbits(enabled, axis=1)
+    groups: dict[bytes, list[int]] = {}
+    for i, row in enumerate(packed):
+        groups.setdefault(row.tobytes().rstrip(b"\0"), []).append(i)
+    return [(cache.get(key, enabled[rows[0]]), np.asarray(rows, dtype=np.intp)) for key, rows in groups.items()]
+
+
+def parameters(genomes: Genomes, topology: Topology, rows: np.ndarray) -> np.ndarray:
+    """The ``(len(rows), n_params)`` matrix in :meth:`ncframe.Network.parameters` layout."""
+    return np.concatenate(
+        [genomes.weight[np.ix_(rows, topology.weight_columns)], genomes.bias[np.ix_(rows, topology.bias_nodes)]],
+        axis=1,
+    )
+
+
+class CompositePolicy:
+    """A whole population as one :class:`ncframe.api.Policy`: rows are dispatched to per-topology policies."""
+
+    def __init__(self, parts: Sequence[tuple[object, np.ndarray]], size: int, n_inputs: int, n_outputs: int):
+        self.parts = list(parts)  # (PopulationPolicy, global rows)
+        self.size = size
+        self.n_inputs = n_inputs
+        self.n_outputs = n_outputs
+        self._group = np.empty(size, dtype=np.intp)
+        self._local = np.empty(size, dtype=np.intp)
+        for g, (_, rows) in enumerate(self.parts):
+            self._group[rows] = g
+            self._local[rows] = np.arange(rows.size)
+
+    def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        obs = np.asarray(observations, dtype=float)
+        out = np.empty((*obs.shape[:-1], self.n_outputs))
+        if rows is None:
+            if obs.shape[0] != self.size:
+                raise SimulationError(f"got {obs.shape[0]} observation rows for a population of {self.size}")
+            for policy, members in self.parts:
+                out[members] = policy.act(obs[members])
+            return out
+        rows = np.asarray(rows, dtype=np.intp)
+        groups = self._group[rows]
+        for g in np.unique(groups):
+            mask = groups == g
+            out[mask] = self.parts[g][0].act(obs[mask], self._local[rows[mask]])
+        return out
+
+
+class EpisodeSeeds(Sequence):
+    """Per-individual SeedSequences, made only when a simulator asks for one (XOR never does)."""
+
+    def __init__(
+        self, root: np.random.SeedSequence, key: tuple[int, ...], size: int, indices: np.ndarray | None = None
+    ):
+        self._root = root
+        self._key = key
+        self._indices = indices
+        self._size = size if indices is None else len(indices)
+
+    def select(self, rows: np.ndarray) -> EpisodeSeeds:
+        """The seeds of individuals ``rows`` (still lazy)."""
+        base = np.arange(self._size) if self._indices is None else self._indices
+        return EpisodeSeeds(self._root, self._key, 0, base[np.asarray(rows, dtype=np.intp)])
+
+    def __len__(self) -> int:
+        return self._size
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(self._size))]
+        if index < 0:
+            index += self._size
+        if not 0 <= index < self._size:
+            raise IndexError(index)
+        if self._indices is not None:
+            index = int(self._indices[index])
+        return np.random.SeedSequence(self._root.entropy, spawn_key=(*self._root.spawn_key, *self._key, index))
+
+
+def evaluate_population(
+    simulator: ncframe.Simulator,
+    genomes: Genomes,
+    cache: TopologyCache,
+    seeds: Sequence[np.random.SeedSequence],
+    *,
+    mode: str,
+) -> tuple[ncframe.Evaluation, int]:
+    """Evaluate every genome once; returns the evaluation (population order) and the number of topologies."""
+    groups = group_by_topology(genomes, cache)
+    size = len(genomes)
+    if mode == "composite":
+        parts = [(t.compiled.bind(parameters(genomes, t, rows)), rows) for t, rows in groups]
+        policy = CompositePolicy(parts, size, simulator.n_inputs, simulator.n_outputs)
+        evaluation = simulator.evaluate(policy, seeds=seeds)
+        _check(simulator, evaluation, size)
+        return evaluation, len(groups)
+    fitness = np.empty(size)
+    details: dict[str, np.ndarray] = {}
+    for topology, rows in groups:
+        part = simulator.evaluate(
+            topology.compiled.bind(parameters(genomes, topology, rows)), seeds=_select(seeds, rows)
+        )
+        _check(simulator, part, rows.size)
+        fitness[rows] = part.fitness
+        for name, values in part.details.items():
+            values = np.asarray(values)
+            if name not in details:
+                details[name] = np.empty(size, dtype=values.dtype)
+            details[name][rows] = values
+    return ncframe.Evaluation(fitness=fitness, details=details), len(groups)
+
+
+def _select(seeds: Sequence[np.random.SeedSequence], rows: np.ndarray) -> Sequence[np.random.SeedSequence]:
+    if isinstance(seeds, EpisodeSeeds):
+        return seeds.select(rows)
+    return [seeds[int(i)] for i in rows]
+
+
+def _check(simulator: ncframe.Simulator, evaluation: ncframe.Evaluation, size: int) -> None:
+    fitness = np.asarray(evaluation.fitness, dtype=float)
+    if fitness.shape != (size,):
+        raise SimulationError(
+            f"simulator {simulator.name!r} returned {fitness.shape} fitness values for a batch of {size}"
+        )
+    if not np.isfinite(fitness).all():
+        raise SimulationError(
+            f"simulator {simulator.name!r} returned non-finite fitness for individuals "
+            f"{np.flatnonzero(~np.isfinite(fitness)).tolist()}; fitness must be a finite number"
+        )

@@ -1,0 +1,287 @@
+"""Genomes as rows of dense matrices, one column per innovation number, and NEAT's mutations.
+
+Why dense: with historical markings every genome's connection genes are a subset of one
+shared gene table, so a population is three ``(population, innovations)`` matrices
+(present, enabled, weight). Crossover, weight mutation and the compatibility distance then
+become a handful of vectorised numpy operations over the whole population instead of
+per-gene Python loops; only the rare structural mutations touch single genomes.
+
+Node genes are implicit: a genome's hidden neurons are the endpoints of its connection
+genes (add-node always creates both of a new neuron's connections, and genes are never
+deleted). Node biases live in a ``(population, nodes)`` matrix and stay zero unless the
+config evolves them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+import ncframe
+
+from .innovation import InnovationTracker
+
+
+@dataclass
+class Genomes:
+    """A population of genomes: row ``i`` of every matrix is genome ``i``."""
+
+    present: np.ndarray  # bool (P, capacity): genome has the connection gene of this innovation
+    enabled: np.ndarray  # bool (P, capacity): ... and it is expressed
+    weight: np.ndarray  # float (P, capacity)
+    bias: np.ndarray  # float (P, node capacity), indexed by node id
+
+    def __len__(self) -> int:
+        return self.present.shape[0]
+
+    @classmethod
+    def initial(
+        cls, size: int, tracker: InnovationTracker, rng: np.random.Generator, init_range: float
+    ) -> Genomes:
+        """NEAT's uniform minimal start: every input connected to every output, random weights."""
+        capacity = max(64, tracker.count)
+        present = np.zeros((size, capacity), dtype=bool)
+        present[:, : tracker.n_initial] = True
+        weight = np.zeros((size, capacity))
+        weight[:, : tracker.n_initial] = rng.uniform(-init_range, init_range, size=(size, tracker.n_initial))
+        bias = np.zeros((size, max(64, tracker.next_node)))
+        return cls(present, present.copy(), weight, bias)
+
+    def take(self, rows: np.ndarray | Sequence[int]) -> Genomes:
+        """Copies of genomes ``rows`` (fancy indexing copies)."""
+        rows = np.asarray(rows, dtype=np.intp)
+        return Genomes(self.present[rows], self.enabled[rows], self.weight[rows], self.bias[rows])
+
+    def ensure_capacity(self, n_genes: int, n_nodes: int) -> None:
+        """Grow the matrices (doubling) so that ``n_genes`` innovations and ``n_nodes`` nodes fit."""
+        if n_genes > self.present.shape[1]:
+            extra = max(n_genes, 2 * self.present.shape[1]) - self.present.shape[1]
+            pad = ((0, 0), (0, extra))
+            self.present = np.pad(self.present, pad)
+            self.enabled = np.pad(self.enabled, pad)
+            self.weight = np.pad(self.weight, pad)
+        if n_nodes > self.bias.shape[1]:
+            extra = max(n_nodes, 2 * self.bias.shape[1]) - self.bias.shape[1]
+            self.bias = np.pad(self.bias, ((0, 0), (0, extra)))
+
+    def gene_count(self) -> np.ndarray:
+        return self.present.sum(axis=1)
+
+    def hidden_nodes(self, i: int, tracker: InnovationTracker, *, enabled_only: bool = False) -> list[int]:
+        """Sorted hidden node ids of genome ``i`` (endpoints of its genes beyond inputs and outputs)."""
+        mask = (self.enabled if enabled_only else self.present)[i, : tracker.count]
+        cols = np.flatnonzero(mask)
+        ends = np.union1d(tracker.source[cols], tracker.target[cols])
+        return ends[ends >= tracker.n_inputs + tracker.n_outputs].tolist()
+
+
+# ------------------------------------------------------------------ networks
+def to_network(
+    genomes: Genomes,
+    i: int,
+    tracker: InnovationTracker,
+    *,
+    activation: str,
+    output_activation: str,
+    input_labels: Sequence[str] = (),
+    output_labels: Sequence[str] = (),
+    metadata: dict | None = None,
+) -> ncframe.Network:
+    """Genome ``i`` as an ncframe Network: every connection gene (disabled ones too) keeps its innovation."""
+    cols = np.flatnonzero(genomes.present[i, : tracker.count])
+    neurons = neuron_list(genomes, i, tracker, genomes.hidden_nodes(i, tracker), activation, output_activation,
+                          input_labels, output_labels)
+    connections = [
+        ncframe.Connection(int(s), int(t), float(w), bool(e), int(c))
+        for c, s, t, w, e in zip(
+            cols, tracker.source[cols], tracker.target[cols], genomes.weight[i, cols], genomes.enabled[i, cols]
+        )
+    ]
+    return ncframe.Network(neurons, connections, metadata=metadata or {})
+
+
+def neuron_list(
+    genomes: Genomes | None,
+    i: int,
+    tracker: InnovationTracker,
+    hidden: Sequence[int],
+    activation: str,
+    output_activation: str,
+    input_labels: Sequence[str] = (),
+    output_labels: Sequence[str] = (),
+) -> list[ncframe.Neuron]:
+    """Inputs, outputs, then hidden neurons in id order (biases from ``genomes`` row ``i``, else 0)."""
+
+    def bias(node: int) -> float:
+        return 0.0 if genomes is None else float(genomes.bias[i, node])
+
+    def label(labels: Sequence[str], k: int) -> str | None:
+        return labels[k] if k < len(labels) else None
+
+    neurons = [ncframe.Neuron(n, "input", label=label(input_labels, k)) for k, n in enumerate(tracker.input_ids)]
+    neurons += [
+        ncframe.Neuron(n, "output", bias(n), output_activation, label(output_labels, k))
+        for k, n in enumerate(tracker.output_ids)
+    ]
+    neurons += [ncframe.Neuron(int(n), "hidden", bias(int(n)), activation) for n in hidden]
+    return neurons
+
+
+# ------------------------------------------------------------------ operators
+def crossover(
+    genomes: Genomes,
+    fitter: np.ndarray,
+    other: np.ndarray,
+    rng: np.random.Generator,
+    tracker: InnovationTracker,
+    *,
+    disabled_stays_disabled: float,
+    evolve_bias: bool,
+) -> Genomes:
+    """Children of pairs ``(fitter[k], other[k])`` aligned by innovation number, all at once.
+
+    Matching genes take their weight from either parent at random; disjoint and excess genes
+    come from the fitter parent only (so the child's structure is the fitter parent's, which
+    keeps it acyclic); a gene disabled in either parent is disabled with probability
+    ``disabled_stays_disabled``.
+    """
+    n_genes = tracker.count
+    child = genomes.take(fitter)
+    other_present = genomes.present[other, :n_genes]
+    other_enabled = genomes.enabled[other, :n_genes]
+    matching = child.present[:, :n_genes] & other_present
+    draw = rng.random((len(fitter), n_genes))
+    from_other = matching & (draw < 0.5)
+    child.weight[:, :n_genes] = np.where(from_other, genomes.weight[other, :n_genes], child.weight[:, :n_genes])
+    either_disabled = matching & ~(child.enabled[:, :n_genes] & other_enabled)
+    stays = rng.random((len(fitter), n_genes)) < disabled_stays_disabled
+    child.enabled[:, :n_genes] = np.where(either_disabled, ~stays, child.enabled[:, :n_genes])
+    if evolve_bias:
+        pick = rng.random(child.bias.shape) < 0.5
+        # a node the other parent lacks has bias 0 there; keep the fitter parent's value then
+        has_other = node_presence(genomes, other, tracker)
+        child.bias = np.where(pick & has_other, genomes.bias[other], child.bias)
+    return child
+
+
+def node_presence(genomes: Genomes, rows: np.ndarray, tracker: InnovationTracker) -> np.ndarray:
+    """Bool ``(len(rows), node capacity)``: which node ids each genome has (inputs, outputs, gene endpoints)."""
+    out = np.zeros((len(rows), genomes.bias.shape[1]), dtype=bool)
+    out[:, : tracker.n_inputs + tracker.n_outputs] = True
+    r, c = np.nonzero(genomes.present[rows, : tracker.count])
+    out[r, tracker.source[c]] = True
+    out[r, tracker.target[c]] = True
+    return out
+
+
+def mutate_weights(
+    genomes: Genomes,
+    rows: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    n_genes: int,
+    perturb: float,
+    power: float,
+    replace_range: float,
+    bound: float,
+) -> None:
+    """In place, for genomes ``rows``: each gene perturbed uniformly with p ``perturb``, else replaced."""
+    if len(rows) == 0:
+        return
+    w = genomes.weight[rows, :n_genes]
+    shape = w.shape
+    perturbed = rng.random(shape) < perturb
+    noise = rng.uniform(-power, power, shape)
+    fresh = rng.uniform(-replace_range, replace_range, shape)
+    new = np.clip(np.where(perturbed, w + noise, fresh), -bound, bound)
+    genomes.weight[rows, :n_genes] = np.where(genomes.present[rows, :n_genes], new, w)
+
+
+def mutate_biases(
+    genomes: Genomes,
+    rows: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    first_node: int,
+    perturb: float,
+    power: float,
+    replace_range: float,
+    bound: float,
+) -> None:
+    """Like :func:`mutate_weights` for node biases (inputs have none); absent nodes are harmless."""
+    if len(rows) == 0:
+        return
+    b = genomes.bias[rows, first_node:]
+    perturbed = rng.random(b.shape) < perturb
+    noise = rng.uniform(-power, power, b.shape)
+    fresh = rng.uniform(-replace_range, replace_range, b.shape)
+    genomes.bias[rows, first_node:] = np.clip(np.where(perturbed, b + noise, fresh), -bound, bound)
+
+
+def add_node(genomes: Genomes, i: int, tracker: InnovationTracker, rng: np.random.Generator) -> bool:
+    """Split a random enabled connection ``s -> t`` into ``s -> new`` (weight 1) and ``new -> t`` (old weight)."""
+    cols = np.flatnonzero(genomes.enabled[i, : tracker.count])
+    if cols.size == 0:
+        return False
+    old = int(cols[rng.integers(cols.size)])
+    node, into, out = tracker.split(int(tracker.source[old]), int(tracker.target[old]))
+    genomes.ensure_capacity(tracker.count, tracker.next_node)
+    if genomes.present[i, into] or genomes.present[i, out]:
+        return False  # this genome already made that split (it cannot twice in one generation)
+    genomes.enabled[i, old] = False
+    genomes.present[i, [into, out]] = True
+    genomes.enabled[i, [into, out]] = True
+    genomes.weight[i, into] = 1.0
+    genomes.weight[i, out] = genomes.weight[i, old]
+    genomes.bias[i, node] = 0.0
+    return True
+
+
+def add_connection(
+    genomes: Genomes,
+    i: int,
+    tracker: InnovationTracker,
+    rng: np.random.Generator,
+    *,
+    attempts: int,
+    weight_range: float,
+) -> bool:
+    """Connect two unconnected neurons (no cycle, never into an input); up to ``attempts`` random tries."""
+    cols = np.flatnonzero(genomes.present[i, : tracker.count])
+    sources = tracker.source[cols].tolist()
+    targets = tracker.target[cols].tolist()
+    hidden = sorted(set(sources + targets) - set(tracker.input_ids) - set(tracker.output_ids))
+    from_nodes = tracker.input_ids + hidden + tracker.output_ids
+    to_nodes = hidden + tracker.output_ids
+    existing = set(zip(sources, targets))
+    successors: dict[int, list[int]] = {}
+    for s, t in existing:
+        successors.setdefault(s, []).append(t)
+    for _ in range(attempts):
+        s = from_nodes[int(rng.integers(len(from_nodes)))]
+        t = to_nodes[int(rng.integers(len(to_nodes)))]
+        if s == t or (s, t) in existing or _reaches(successors, t, s):
+            continue
+        innovation = tracker.connection(s, t)
+        genomes.ensure_capacity(tracker.count, tracker.next_node)
+        genomes.present[i, innovation] = True
+        genomes.enabled[i, innovation] = True
+        genomes.weight[i, innovation] = rng.uniform(-weight_range, weight_range)
+        return True
+    return False
+
+
+def _reaches(successors: dict[int, list[int]], start: int, goal: int) -> bool:
+    """True when a directed path runs ``start -> ... -> goal`` (adding ``goal -> start`` would close a cycle)."""
+    stack, seen = [start], {start}
+    while stack:
+        node = stack.pop()
+        if node == goal:
+            return True
+        for nxt in successors.get(node, ()):
+            if nxt not in seen:
+                seen.add(nxt)
+                stack.append(nxt)
+    return False

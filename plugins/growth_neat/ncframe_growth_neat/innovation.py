@@ -1,0 +1,75 @@
+"""Historical markings: the innovation number of every connection gene ever created in a run.
+
+An innovation number is a column of the population's dense gene matrices, so the table of
+``source``/``target`` per innovation is shared by every genome. As in the paper, the same
+structural mutation occurring more than once in one generation gets the same number (and,
+for add-node, the same new node id); the per-generation registry is cleared by
+:meth:`InnovationTracker.new_generation`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class InnovationTracker:
+    """Gene table (innovation -> source, target) plus the node-id counter of one run."""
+
+    def __init__(self, n_inputs: int, n_outputs: int):
+        self.n_inputs = n_inputs
+        self.n_outputs = n_outputs
+        self.input_ids = list(range(n_inputs))
+        self.output_ids = list(range(n_inputs, n_inputs + n_outputs))
+        self.next_node = n_inputs + n_outputs
+        self._source = np.zeros(64, dtype=np.int64)
+        self._target = np.zeros(64, dtype=np.int64)
+        self.count = 0
+        self._connections: dict[tuple[int, int], int] = {}
+        self._splits: dict[tuple[int, int], tuple[int, int, int]] = {}
+        for target in self.output_ids:  # the minimal starting topology: every input to every output
+            for source in self.input_ids:
+                self._append(source, target)
+
+    @property
+    def source(self) -> np.ndarray:
+        return self._source[: self.count]
+
+    @property
+    def target(self) -> np.ndarray:
+        return self._target[: self.count]
+
+    @property
+    def n_initial(self) -> int:
+        return self.n_inputs * self.n_outputs
+
+    def new_generation(self) -> None:
+        """Forget this generation's mutations: the paper shares numbers within a generation only."""
+        self._connections.clear()
+        self._splits.clear()
+
+    def connection(self, source: int, target: int) -> int:
+        """Innovation number of a new connection ``source -> target`` made by add-connection."""
+        key = (source, target)
+        innovation = self._connections.get(key)
+        if innovation is None:
+            innovation = self._connections[key] = self._append(source, target)
+        return innovation
+
+    def split(self, source: int, target: int) -> tuple[int, int, int]:
+        """``(new node, innovation in, innovation out)`` for splitting ``source -> target`` by add-node."""
+        key = (source, target)
+        found = self._splits.get(key)
+        if found is None:
+            node = self.next_node
+            self.next_node += 1
+            found = self._splits[key] = (node, self._append(source, node), self._append(node, target))
+        return found
+
+    def _append(self, source: int, target: int) -> int:
+        if self.count == self._source.shape[0]:
+            self._source = np.concatenate([self._source, np.zeros_like(self._source)])
+            self._target = np.concatenate([self._target, np.zeros_like(self._target)])
+        self._source[self.count] = source
+        self._target[self.count] = target
+        self.count += 1
+        return self.count - 1

@@ -1,0 +1,128 @@
+"""Speciation by compatibility distance delta = c1 E / N + c2 D / N + c3 W.
+
+E and D count excess and disjoint genes, W is the mean weight difference of matching genes
+(disabled ones included) and N the gene count of the larger genome (1 when both are
+smaller than ``small_genome_size``). Distances from one representative to the whole
+population are one vectorised pass over the dense gene matrices.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import NeatConfig
+from .genome import Genomes
+
+
+@dataclass
+class Species:
+    """A species: its representative genes (from the previous generation) and its history."""
+
+    id: int
+    rep_present: np.ndarray
+    rep_weight: np.ndarray
+    created: int
+    members: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    best_fitness: float = -np.inf
+    last_improved: int = 0
+
+
+def max_innovation(present: np.ndarray) -> np.ndarray:
+    """Highest innovation number per row (-1 for an empty genome)."""
+    n = present.shape[-1]
+    last = n - 1 - np.argmax(present[..., ::-1], axis=-1)
+    return np.where(present.any(axis=-1), last, -1)
+
+
+def compatibility(
+    present: np.ndarray,
+    weight: np.ndarray,
+    rep_present: np.ndarray,
+    rep_weight: np.ndarray,
+    config: NeatConfig,
+) -> np.ndarray:
+    """delta between every row of ``present``/``weight`` (P, n) and one representative (n,)."""
+    n = present.shape[1]
+    if rep_present.shape[0] < n:  # the representative predates the newest innovations
+        pad = n - rep_present.shape[0]
+        rep_present = np.pad(rep_present, (0, pad))
+        rep_weight = np.pad(rep_weight, (0, pad))
+    rep_present = rep_present[:n]
+    rep_weight = rep_weight[:n]
+    columns = np.arange(n)
+    matching = present & rep_present
+    n_matching = matching.sum(axis=1)
+    w = np.where(matching, np.abs(weight - rep_weight), 0.0).sum(axis=1) / np.maximum(n_matching, 1)
+    only_row = present & ~rep_present
+    only_rep = rep_present & ~present
+    rep_max = int(max_innovation(rep_present))
+    row_max = max_innovation(present)
+    excess = (only_row & (columns > rep_max)).sum(axis=1) + (only_rep & (columns > row_max[:, None])).sum(axis=1)
+    disjoint = only_row.sum(axis=1) + only_rep.sum(axis=1) - excess
+    size = np.maximum(present.sum(axis=1), rep_present.sum())
+    size = np.where(size < config.small_genome_size, 1, size)
+    return (config.excess_coefficient * excess + config.disjoint_coefficient * disjoint) / size + (
+        config.weight_coefficient * w
+    )
+
+
+def distance(a_present, a_weight, b_present, b_weight, config: NeatConfig) -> float:
+    """delta between two single genomes (for tests and diagnostics)."""
+    n = max(a_present.shape[0], b_present.shape[0])
+    pa, wa = np.zeros(n, dtype=bool), np.zeros(n)
+    pa[: a_present.shape[0]], wa[: a_weight.shape[0]] = a_present, a_weight
+    pb, wb = np.zeros(n, dtype=bool), np.zeros(n)
+    pb[: b_present.shape[0]], wb[: b_weight.shape[0]] = b_present, b_weight
+    return float(compatibility(pa[None], wa[None], pb, wb, config)[0])
+
+
+def speciate(
+    genomes: Genomes,
+    species: list[Species],
+    config: NeatConfig,
+    *,
+    n_genes: int,
+    generation: int,
+    next_id: int,
+    rng: np.random.Generator,
+) -> tuple[list[Species], int]:
+    """Assign every genome to the first species (oldest first) whose representative is within delta_t.
+
+    Genomes that fit none found new species in population order, exactly as the sequential
+    algorithm of the paper would. Empty species disappear; every surviving species then picks
+    a random member as the representative the next generation is compared with.
+    Returns the species and the next unused species id.
+    """
+    present = genomes.present[:, :n_genes]
+    weight = genomes.weight[:, :n_genes]
+    assigned = np.full(len(genomes), -1, dtype=np.intp)
+    threshold = config.compatibility_threshold
+    for k, s in enumerate(species):
+        free = assigned < 0
+        if not free.any():
+            break
+        close = compatibility(present, weight, s.rep_present, s.rep_weight, config) < threshold
+        assigned[free & close] = k
+    species = list(species)
+    while (assigned < 0).any():
+        first = int(np.flatnonzero(assigned < 0)[0])
+        founder = Species(next_id, present[first].copy(), weight[first].copy(), created=generation,
+                          last_improved=generation)
+        next_id += 1
+        close = compatibility(present, weight, founder.rep_present, founder.rep_weight, config) < threshold
+        assigned[(assigned < 0) & close] = len(species)
+        assigned[first] = len(species)
+        species.append(founder)
+    kept = []
+    for k, s in enumerate(species):
+        members = np.flatnonzero(assigned == k)
+        if members.size == 0:
+            continue
+        s.members = members
+        pick = int(members[rng.integers(members.size)])
+        s.rep_present = present[pick].copy()
+        s.rep_weight = weight[pick].copy()
+        kept.append(s)
+    return kept, next_id

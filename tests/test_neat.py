@@ -1,0 +1,246 @@
+"""NEAT plugin (ncframe-growth-neat): innovations, crossover, distance, speciation, XOR, config, seeds."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import ncframe
+from ncframe.errors import ConfigError
+from ncframe.xor import XorSimulator
+
+from ncframe_growth_neat import NeatConfig, NeatEvolver
+from ncframe_growth_neat.genome import Genomes, add_connection, add_node, crossover
+from ncframe_growth_neat.innovation import InnovationTracker
+from ncframe_growth_neat.speciation import Species, compatibility, distance, speciate
+
+# The two parents of the paper's Figure 4 (3 inputs 1-3 and output 4 there; here inputs 0-2 and output 3,
+# hidden 5 -> 4 and 6 -> 5). Innovation k of the figure is column k - 1.
+FIG4_GENES = {  # innovation: (source, target)
+    1: (0, 3), 2: (1, 3), 3: (2, 3), 4: (1, 4), 5: (4, 3), 6: (4, 5), 7: (5, 3), 8: (0, 4), 9: (2, 4), 10: (0, 5),
+}
+PARENT1 = {1: True, 2: False, 3: True, 4: True, 5: True, 8: True}  # innovation: enabled
+PARENT2 = {1: True, 2: False, 3: True, 4: True, 5: False, 6: True, 7: True, 9: True, 10: True}
+
+
+def fig4_population(weights1: float = 1.0, weights2: float = 2.0) -> tuple[Genomes, InnovationTracker]:
+    tracker = InnovationTracker(3, 1)  # already holds innovations 1-3 (columns 0-2): inputs -> output
+    tracker.next_node = 6
+    for k in range(4, 11):
+        assert tracker.connection(*FIG4_GENES[k]) == k - 1
+    genomes = Genomes.initial(2, tracker, np.random.default_rng(0), 1.0)
+    genomes.ensure_capacity(tracker.count, tracker.next_node)
+    genomes.present[:] = False
+    genomes.enabled[:] = False
+    for row, (parent, w) in enumerate(((PARENT1, weights1), (PARENT2, weights2))):
+        for k, on in parent.items():
+            genomes.present[row, k - 1] = True
+            genomes.enabled[row, k - 1] = on
+            genomes.weight[row, k - 1] = w
+    return genomes, tracker
+
+
+# ------------------------------------------------------------------ innovations
+def test_same_mutation_in_one_generation_gets_the_same_innovation_and_node():
+    tracker = InnovationTracker(3, 1)
+    genomes = Genomes.initial(4, tracker, np.random.default_rng(1), 1.0)
+    genomes.enabled[:, :3] = [True, False, False]  # only 0 -> 3 is enabled: add-node must split it
+    assert add_node(genomes, 0, tracker, np.random.default_rng(2))
+    assert add_node(genomes, 1, tracker, np.random.default_rng(3))
+    first = set(np.flatnonzero(genomes.present[0, : tracker.count]))
+    assert first == set(np.flatnonzero(genomes.present[1, : tracker.count])) == {0, 1, 2, 3, 4}
+    assert genomes.hidden_nodes(0, tracker) == genomes.hidden_nodes(1, tracker) == [4]
+    assert (tracker.source[3], tracker.target[3], tracker.source[4], tracker.target[4]) == (0, 4, 4, 3)
+    assert not genomes.enabled[0, 0] and genomes.weight[0, 3] == 1.0 and genomes.weight[0, 4] == genomes.weight[0, 0]
+    tracker.new_generation()  # the next generation: the same split is a new innovation with a new node
+    assert add_node(genomes, 2, tracker, np.random.default_rng(4))
+    assert set(np.flatnonzero(genomes.present[2, : tracker.count])) == {0, 1, 2, 5, 6}
+    assert genomes.hidden_nodes(2, tracker) == [5]
+
+
+def test_add_connection_shares_innovation_within_generation_and_never_makes_a_cycle():
+    tracker = InnovationTracker(1, 1)
+    genomes = Genomes.initial(3, tracker, np.random.default_rng(0), 1.0)
+    for i in range(3):  # in one generation: all three split 0 -> 1 into 0 -> 2 -> 1
+        assert add_node(genomes, i, tracker, np.random.default_rng(i))
+    tracker.new_generation()
+    # only 1 -> 2 (a cycle) and 2 -> 2 (a loop) are absent; neither may be added
+    assert not add_connection(genomes, 0, tracker, np.random.default_rng(0), attempts=50, weight_range=1.0)
+    genomes.present[:, 0] = genomes.enabled[:, 0] = False  # forget 0 -> 1 so it is the one pair left to add
+    made = [add_connection(genomes, i, tracker, np.random.default_rng(10 + i), attempts=200, weight_range=1.0)
+            for i in range(3)]
+    assert made == [True, True, True]
+    new = [set(np.flatnonzero(genomes.present[i, : tracker.count])) - {1, 2} for i in range(3)]
+    assert new[0] == new[1] == new[2] == {3}
+    assert (tracker.source[3], tracker.target[3]) == (0, 1)
+
+
+# ------------------------------------------------------------------ crossover
+def test_crossover_of_figure_4_genomes():
+    genomes, tracker = fig4_population(weights1=1.0, weights2=2.0)
+    n = 400
+    child = crossover(
+        genomes, np.ones(n, dtype=np.intp), np.zeros(n, dtype=np.intp), np.random.default_rng(5), tracker,
+        disabled_stays_disabled=0.75, evolve_bias=False,
+    )
+    # parent 2 is the fitter: its disjoint (6, 7) and excess (9, 10) genes, not parent 1's disjoint gene 8
+    expected = sorted(k - 1 for k in PARENT2)
+    for i in range(n):
+        assert np.flatnonzero(child.present[i, : tracker.count]).tolist() == expected
+    matching = [k - 1 for k in (1, 2, 3, 4, 5)]
+    only_fitter = [k - 1 for k in (6, 7, 9, 10)]
+    assert np.all(child.weight[:, only_fitter] == 2.0)
+    from_one = (child.weight[:, matching] == 1.0).mean()
+    assert np.isin(child.weight[:, matching], [1.0, 2.0]).all() and 0.4 < from_one < 0.6
+    assert child.enabled[:, [0, 2, 3, 5, 6, 8, 9]].all()  # enabled in both parents (or only in the fitter)
+    # a gene disabled in either parent (2: both, 5: parent 2 only) is disabled with p 0.75
+    for column in (1, 4):
+        assert 0.65 < 1.0 - child.enabled[:, column].mean() < 0.85
+
+
+def test_crossover_with_certain_disabling_keeps_disabled_genes_disabled():
+    genomes, tracker = fig4_population()
+    child = crossover(
+        genomes, np.array([1]), np.array([0]), np.random.default_rng(0), tracker,
+        disabled_stays_disabled=1.0, evolve_bias=False,
+    )
+    assert np.flatnonzero(child.enabled[0, : tracker.count]).tolist() == [0, 2, 3, 5, 6, 8, 9]
+
+
+# ------------------------------------------------------------------ distance and speciation
+def test_compatibility_distance_of_figure_4_genomes():
+    genomes, tracker = fig4_population(weights1=1.0, weights2=2.0)
+    genomes.weight[0, 0] = 3.0  # matching genes 1-5: |dw| = 1, 1, 1, 1 and |3 - 2| = 1 -> W = 1
+    genomes.weight[1, 4] = 1.5  # gene 5: |1 - 1.5| = 0.5 -> W = (1+1+1+1+0.5)/5 = 0.9
+    config = NeatConfig()
+    n = tracker.count
+    d = distance(genomes.present[0, :n], genomes.weight[0, :n], genomes.present[1, :n], genomes.weight[1, :n], config)
+    # excess: 9, 10 (beyond parent 1's highest, 8); disjoint: 8, 6, 7; N = 1 (both under 20 genes)
+    assert d == pytest.approx(1.0 * 2 + 1.0 * 3 + 0.4 * 0.9)
+    swapped = distance(genomes.present[1, :n], genomes.weight[1, :n], genomes.present[0, :n], genomes.weight[0, :n],
+                       config)
+    assert swapped == pytest.approx(d)
+    big = NeatConfig.from_mapping({"small_genome_size": 5, "excess_coefficient": 2.0})
+    d_big = distance(genomes.present[0, :n], genomes.weight[0, :n], genomes.present[1, :n], genomes.weight[1, :n], big)
+    assert d_big == pytest.approx((2.0 * 2 + 1.0 * 3) / 9 + 0.4 * 0.9)  # N = 9 genes of the larger genome
+
+
+def test_speciation_assigns_by_threshold_oldest_species_first():
+    genomes, tracker = fig4_population(weights1=1.0, weights2=2.0)
+    # population: parent1, parent2, parent1 with slightly different weights, parent2 copy
+    pop = genomes.take([0, 1, 0, 1])
+    pop.weight[2, : tracker.count] += 0.5 * pop.present[2, : tracker.count]
+    config = NeatConfig()
+    rng = np.random.default_rng(0)
+    species, next_id = speciate(pop, [], config, n_genes=tracker.count, generation=0, next_id=0, rng=rng)
+    assert [s.members.tolist() for s in species] == [[0, 2], [1, 3]] and next_id == 2
+    # an existing species whose representative is parent 2 claims parent-2 genomes first, keeping its id
+    old = Species(7, pop.present[1].copy(), pop.weight[1].copy(), created=0)
+    species, next_id = speciate(pop, [old], config, n_genes=tracker.count, generation=1, next_id=8, rng=rng)
+    assert [(s.id, s.members.tolist()) for s in species] == [(7, [1, 3]), (8, [0, 2])] and next_id == 9
+    # a threshold below the weight gap splits parent 1 and its perturbed copy
+    tight = NeatConfig.from_mapping({"compatibility_threshold": 0.1})
+    species, _ = speciate(pop, [], tight, n_genes=tracker.count, generation=0, next_id=0, rng=rng)
+    assert [s.members.tolist() for s in species] == [[0], [1, 3], [2]]
+
+
+def test_vectorised_distance_matches_pairwise():
+    genomes, tracker = fig4_population()
+    n = tracker.count
+    config = NeatConfig()
+    row = compatibility(genomes.present[:, :n], genomes.weight[:, :n], genomes.present[1, :n], genomes.weight[1, :n],
+                        config)
+    assert row[1] == 0.0
+    assert row[0] == pytest.approx(
+        distance(genomes.present[0, :n], genomes.weight[0, :n], genomes.present[1, :n], genomes.weight[1, :n], config)
+    )
+
+
+# ------------------------------------------------------------------ runs
+def test_seeded_xor_run_solves_with_few_hidden_neurons():
+    result = NeatEvolver(max_generations=100).evolve(XorSimulator(), seed=0, max_evaluations=20_000)
+    assert isinstance(result, ncframe.TrainingResult)
+    extra = result.extra
+    assert extra["solved"] is True and extra["stop_reason"] == "solved"
+    assert extra["evaluations_to_solve"] == result.history[-1].evaluations == 150 * extra["generations"]
+    assert result.evaluations == extra["evaluations_to_solve"] + 1  # plus the champion's final episode
+    assert bool(result.final_evaluation.details["solved"][0]) and extra["champion_solved"]
+    assert 1 <= len(result.network.hidden) == extra["hidden_neurons"] <= 10
+    assert all(n.activation == "neat_sigmoid" for n in result.network.neurons if n.kind != "input")
+    assert len(extra["species"]) == extra["generations"] == len(result.history)
+    json.dumps(extra)
+    # the champion is a plain ncframe network: it round-trips and solves XOR when compiled again
+    again = ncframe.Network.from_json(result.network.to_json())
+    outputs = ncframe.CompiledNetwork(again).bind(again.parameters()).evaluate_all(
+        np.array([[0, 0, 1], [0, 1, 1], [1, 0, 1], [1, 1, 1]], dtype=float)
+    )[0, :, 0]
+    assert ((outputs > 0.5) == np.array([False, True, True, False])).all()
+
+
+def test_same_seed_same_run_other_seed_other_run():
+    evolver = NeatEvolver(population=60, max_generations=15, stop_when_solved=False)
+    a = evolver.evolve(XorSimulator(), seed=11, max_evaluations=10_000)
+    b = NeatEvolver(population=60, max_generations=15, stop_when_solved=False).evolve(
+        XorSimulator(), seed=11, max_evaluations=10_000
+    )
+    c = evolver.evolve(XorSimulator(), seed=12, max_evaluations=10_000)
+    assert a.network.to_json() == b.network.to_json() and a.history == b.history and a.extra == b.extra
+    assert a.history != c.history
+
+
+def test_batch_modes_give_identical_runs():
+    settings = {"population": 50, "max_generations": 12, "stop_when_solved": False}
+    a = NeatEvolver(**settings, batch_mode="composite").evolve(XorSimulator(), seed=3, max_evaluations=10_000)
+    b = NeatEvolver(**settings, batch_mode="per_topology").evolve(XorSimulator(), seed=3, max_evaluations=10_000)
+    assert a.history == b.history and a.network.to_json() == b.network.to_json()
+
+
+def test_max_evaluations_is_never_exceeded():
+    result = NeatEvolver(population=20, stop_when_solved=False).evolve(XorSimulator(), seed=0, max_evaluations=75)
+    assert result.evaluations <= 75 and len(result.history) == 3 and result.extra["stop_reason"] == "max_evaluations"
+    with pytest.raises(ConfigError, match="max_evaluations"):
+        NeatEvolver(population=20).evolve(XorSimulator(), seed=0, max_evaluations=20)
+
+
+# ------------------------------------------------------------------ config and plugin
+@pytest.mark.parametrize(
+    ("settings", "key"),
+    [
+        ({"add_nod": 0.1}, "add_nod"),
+        ({"add_node": 1.5}, "add_node"),
+        ({"population": "150"}, "population"),
+        ({"population": 1}, "population"),
+        ({"complexity_guided": "yes"}, "complexity_guided"),
+        ({"activation": "no_such_fn"}, "activation"),
+        ({"batch_mode": "fast"}, "batch_mode"),
+        ({"compatibility_threshold": 0}, "compatibility_threshold"),
+    ],
+)
+def test_malformed_config_is_refused_naming_the_key(settings, key):
+    with pytest.raises(ConfigError, match=key):
+        NeatEvolver(**settings)
+
+
+def test_settings_are_json_and_reconstruct_the_evolver():
+    evolver = NeatEvolver(add_node=0.05, max_generations=10)
+    settings = json.loads(json.dumps(evolver.settings()))
+    assert settings["add_node"] == 0.05 and settings["population"] == 150 and settings["fitness_threshold"] is None
+    settings.pop("fitness_threshold")
+    assert NeatEvolver(**settings).settings() == evolver.settings()
+
+
+def test_plugin_is_registered_through_its_entry_point():
+    from ncframe.plugins import get_entry
+
+    entry = get_entry("growth_strategy", "neat")
+    assert entry.cls is NeatEvolver and entry.distribution == "ncframe-growth-neat"
+
+
+def test_passes_core_conformance_checker():
+    testing = pytest.importorskip("ncframe.testing")
+    check = getattr(testing, "check_topology_evolver", None)
+    if check is None:
+        pytest.skip("ncframe.testing has no check_topology_evolver yet (only growth strategies are checked)")
+    check(NeatEvolver, population=20, max_generations=3)
