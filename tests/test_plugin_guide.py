@@ -1,0 +1,129 @@
+"""The plugin-author guide's example works as written.
+
+Extracts every ```` ```LANG file=PATH ```` block of docs/plugin-guide.md into a temporary folder,
+pip-installs the example distribution into a fresh virtual environment, and there runs what the
+guide tells the reader to run: ``ncframe plugins --json``, the example's own conformance tests,
+``ncframe run --strategy sprout`` and the guide's pipeline file.
+
+The fresh venv stands in for "pip install ncframe": it sees the test runner's site-packages
+(ncframe and its dependencies, already installed) through a ``.pth`` file, so nothing but the
+example's build backend is fetched. (``python -m venv --system-site-packages`` from a venv's
+python would expose the *base* interpreter's packages, not the venv's.)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import pytest
+
+GUIDE = Path(__file__).resolve().parents[1] / "docs" / "plugin-guide.md"
+BLOCK = re.compile(r"^```(\w+) file=(\S+)\n(.*?)^```$", re.S | re.M)
+NCFRAME = "import sys; from ncframe.cli import main; sys.argv[0] = 'ncframe'; main()"
+
+
+def guide_files() -> dict[str, str]:
+    return {path: body for _lang, path, body in BLOCK.findall(GUIDE.read_text(encoding="utf-8"))}
+
+
+def test_guide_names_every_hook_and_the_example_files():
+    text = GUIDE.read_text(encoding="utf-8")
+    for hook in ("register_growth_strategies", "register_simulators", "register_trainers", "register_executors"):
+        assert hook in text
+    files = guide_files()
+    assert {"ncframe-growth-sprout/pyproject.toml", "ncframe-growth-sprout/ncframe_growth_sprout.py",
+            "ncframe-growth-sprout/tests/test_sprout.py", "ncframe-growth-sprout/sprout-xor.toml"} <= set(files)
+
+
+@pytest.fixture(scope="module")
+def sprout_env(tmp_path_factory):
+    """The guide's example written out and installed in a fresh venv: (folder, venv python, env)."""
+    root = tmp_path_factory.mktemp("guide")
+    for rel, body in guide_files().items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text(body, encoding="utf-8")
+    venv = root / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    python = venv / "bin" / "python"
+    site = Path(subprocess.check_output([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                                        text=True).strip())
+    (site / "_ncframe_runner_site.pth").write_text(
+        f"import site; site.addsitedir({sysconfig.get_paths()['purelib']!r})\n", encoding="utf-8"
+    )
+    env = {**os.environ, "PIP_DISABLE_PIP_VERSION_CHECK": "1", "PYTHONNOUSERSITE": "1"}
+    env.pop("PYTHONPATH", None)
+    install = subprocess.run(
+        [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps", "-e",
+         str(root / "ncframe-growth-sprout")],
+        capture_output=True, text=True, env=env,
+    )
+    assert install.returncode == 0, install.stdout + install.stderr
+    return root, python, env
+
+
+def ncframe(sprout_env, *args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    root, python, env = sprout_env
+    done = subprocess.run([str(python), "-c", NCFRAME, *args], capture_output=True, text=True, env=env,
+                          cwd=cwd or root)
+    assert done.returncode == 0, done.stdout + done.stderr
+    return done
+
+
+def test_installed_example_is_listed_by_ncframe_plugins(sprout_env):
+    listing = json.loads(ncframe(sprout_env, "plugins", "--json").stdout)
+    rows = {(p["kind"], p["name"]): p for p in listing["plugins"]}
+    sprout = rows[("growth_strategy", "sprout")]
+    assert sprout["distribution"] == "ncframe-growth-sprout" and sprout["version"] == "0.1.0"
+    assert sprout["description"].startswith("split a fixed number")
+    assert not listing["broken"], listing["broken"]
+    _root, python, _env = sprout_env
+    location = subprocess.check_output([str(python), "-c", "import ncframe_growth_sprout as m; print(m.__file__)"],
+                                       text=True)
+    assert "ncframe-growth-sprout" in location  # the editable install, not something else on the path
+
+
+def test_example_conformance_tests_pass(sprout_env):
+    root, python, env = sprout_env
+    done = subprocess.run([str(python), "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"],
+                          cwd=root / "ncframe-growth-sprout", capture_output=True, text=True, env=env)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "3 passed" in done.stdout
+
+
+def test_example_runs_with_ncframe_run_and_grows(sprout_env):
+    root, python, env = sprout_env
+    subprocess.run([str(python), "-c", "import ncframe; ncframe.layered_network(3, [], 1).save('xor-start.json')"],
+                   cwd=root, check=True, env=env)
+    out = root / "runs" / "sprout-xor"
+    summary = json.loads(ncframe(sprout_env, "run", "--task", "xor", "--topology", "xor-start.json", "--strategy",
+                                 "sprout", "--steps", "2", "--generations", "2", "--population", "4", "--out",
+                                 str(out), "--json", "--quiet").stdout)
+    assert summary["strategy"] == "sprout" and summary["strategy_settings"] == {"splits": 1}
+    hidden = [stage["hidden"] for stage in summary["stages"]]
+    assert hidden == [0, 1, 2]
+    grown = json.loads((out / "networks" / "stage-02.json").read_text())
+    assert sum(n["kind"] == "hidden" for n in grown["neurons"]) == 2
+
+
+def test_example_runs_in_the_guides_pipeline_file(sprout_env):
+    root, python, env = sprout_env
+    pipeline_dir = root / "ncframe-growth-sprout"
+    subprocess.run([str(python), "-c", "import ncframe; ncframe.layered_network(3, [], 1).save('xor-start.json')"],
+                   cwd=pipeline_dir, check=True, env=env)
+    out = root / "runs" / "pipeline"
+    done = ncframe(sprout_env, "pipeline", str(pipeline_dir / "sprout-xor.toml"), "--out", str(out),
+                   "--workers", "1", "--no-report", "--json")
+    summary = _first_json(done.stdout)
+    assert summary["stages_run"] == 2 * (1 + 3 + 3)  # repeats x (start + sprout 0..2 + random 0..2)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert "ncframe-growth-sprout" in json.dumps(manifest)
+
+
+def _first_json(text: str) -> dict:
+    return json.JSONDecoder().raw_decode(text.lstrip())[0]
