@@ -25,9 +25,9 @@ def main() -> None:
 
 
 def _add_commands() -> None:
-    from . import complexity_cmd, pipeline_cmd, plugins_cmd, run_cmd
+    from . import complexity_cmd, pipeline_cmd, plugins_cmd, report_cmd, run_cmd, simulate_cmd, view_cmd
 
-    for module in (plugins_cmd, run_cmd, pipeline_cmd, complexity_cmd):
+    for module in (plugins_cmd, run_cmd, pipeline_cmd, complexity_cmd, report_cmd, view_cmd, simulate_cmd):
         main.add_command(module.command)
 
 

@@ -1,0 +1,37 @@
+"""``ncframe report DIR``: Table 1 beside the paper, the t-tests in words, figures and recordings."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+
+@click.command("report")
+@click.argument("run_dir", metavar="DIR", type=click.Path(path_type=Path))
+@click.option("--format", "fmt", type=click.Choice(["md", "html"]), default="md", show_default=True,
+              help="report.md, or also a self-contained report.html (figures embedded).")
+@click.option("--json", "as_json", is_flag=True, help="Print the report's content as JSON on stdout.")
+@click.option("--figures/--no-figures", default=True, show_default=True, help="Draw the PNG figures.")
+@click.option("--routes/--no-routes", default=True, show_default=True,
+              help="Re-simulate the best and worst controllers (racecar): route figures and Rerun recordings.")
+def command(run_dir: Path, fmt: str, as_json: bool, figures: bool, routes: bool) -> None:
+    """Write DIR/report.md (and report.json, table1.csv, tests.csv, figures/, routes/) from a pipeline's DIR."""
+    from ..network import atomic_write_text
+    from ..report import make_report, report_json
+    from ..report.render import to_html
+    from ..report import write_files
+
+    report = make_report(run_dir, figures=figures, routes=routes)
+    files = write_files(report, run_dir)
+    if fmt == "html":
+        files["html"] = str(atomic_write_text(run_dir / "report.html", to_html(report.doc)))
+    if as_json:
+        doc = report_json(report)
+        doc["files"] = files
+        click.echo(json.dumps(doc, indent=2))
+        return
+    for problem in report.data["problems"]:
+        click.echo(f"note: {problem}", err=True)
+    click.echo(f"wrote {files.get('html', files['md'])}")

@@ -1,0 +1,63 @@
+"""``ncframe view FILE.rrd``: open a recording in the Rerun viewer (the ``rerun`` binary from rerun-sdk)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import click
+
+
+def has_display() -> bool:
+    """A GUI can open here: an X11 or Wayland display on Linux; macOS and Windows always have one."""
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def viewer_executable() -> str | None:
+    """The ``rerun`` executable installed with rerun-sdk: beside this Python first, then on PATH."""
+    beside = Path(sys.executable).with_name("rerun.exe" if sys.platform == "win32" else "rerun")
+    if beside.is_file():
+        return str(beside)
+    return shutil.which("rerun")
+
+
+def elsewhere_hint(path: Path) -> str:
+    return (f"to look at it elsewhere, copy {path} to a machine with a screen and run `rerun {path.name}` there "
+            "(installed with `pip install rerun-sdk==0.41.*`); or, on this machine, `rerun --serve-web "
+            f"{path}` serves a web viewer over HTTP that a browser elsewhere can open (forward its port)")
+
+
+@click.command("view")
+@click.argument("path", metavar="FILE.rrd", type=click.Path(path_type=Path))
+@click.option("--wait/--no-wait", default=False, show_default=True,
+              help="Wait until the viewer window is closed instead of returning at once.")
+def command(path: Path, wait: bool) -> None:
+    """Open FILE.rrd (e.g. one of DIR/routes/*.rrd) in the Rerun viewer."""
+    if not path.is_file():
+        raise click.ClickException(f"{path} does not exist; recordings are written by `ncframe report DIR` "
+                                   "into DIR/routes/")
+    if path.suffix != ".rrd":
+        raise click.ClickException(f"{path} is not a Rerun recording (.rrd)")
+    if not has_display():
+        click.echo(f"no display here ($DISPLAY and $WAYLAND_DISPLAY are unset), so the viewer cannot open; "
+                   f"{elsewhere_hint(path)}", err=True)
+        sys.exit(2)
+    exe = viewer_executable()
+    if exe is None:
+        raise click.ClickException("the Rerun viewer is not installed: `pip install rerun-sdk==0.41.*`, "
+                                   f"then `rerun {path}`")
+    try:
+        process = subprocess.Popen([exe, str(path)], start_new_session=not wait)
+    except OSError as exc:
+        raise click.ClickException(f"could not start the Rerun viewer {exe}: {exc}; {elsewhere_hint(path)}") from None
+    if wait:
+        rc = process.wait()
+        if rc != 0:
+            raise click.ClickException(f"the Rerun viewer exited with status {rc}")
+    else:
+        click.echo(f"opened {path} in the Rerun viewer (pid {process.pid})")

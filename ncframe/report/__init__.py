@@ -1,0 +1,97 @@
+"""Turn a pipeline's run folder into what goes in a paper: Table 1, t-tests, figures, recordings.
+
+``write_report(DIR)`` is what ``ncframe pipeline`` calls when a run ends and what
+``ncframe report DIR`` runs; it writes into DIR::
+
+    report.md  (and report.html with format="html")   the report
+    report.json                                       the same content as data
+    table1.csv, tests.csv                             full-precision tables
+    figures/*.png                                     Fig. 6-9 (matplotlib, no display needed)
+    routes/*.rrd                                      Rerun recordings (racecar runs)
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from ..network import atomic_write_text
+from .build import Report, build_report
+from .load import ReportError, RunData, load_run
+from .render import to_html, to_markdown
+from .stats import frame as tests_frame
+from .tables import write_csv
+
+__all__ = ["Report", "ReportError", "RunData", "load_run", "make_report", "report_json", "write_files", "write_report"]
+
+FORMATS = ("md", "html")
+
+
+def make_report(out_dir: str | Path, *, figures: bool = True, routes: bool = True) -> Report:
+    """Load DIR, make the figures and recordings (unless switched off), build the report."""
+    run = load_run(out_dir)
+    fig = rec = None
+    if figures:
+        from .figures import make_figures
+
+        fig = make_figures(run)
+    if routes:
+        from .routes import make_routes
+
+        rec = make_routes(run)
+    return build_report(run, figures=fig, routes=rec)
+
+
+def write_report(out_dir: str | Path, *, format: str = "md", figures: bool = True, routes: bool = True) -> Path:
+    """Write the report into ``out_dir``; returns the path of report.md (report.html for format="html").
+
+    report.md, report.json, table1.csv and tests.csv are always written; figures and recordings
+    unless switched off. Raises ReportError when DIR holds no results.
+    """
+    if format not in FORMATS:
+        raise ReportError(f"unknown report format {format!r}; choose one of {', '.join(FORMATS)}")
+    out = Path(out_dir)
+    report = make_report(out, figures=figures, routes=routes)
+    write_files(report, out)
+    md = out / "report.md"
+    if format == "html":
+        html_path = out / "report.html"
+        atomic_write_text(html_path, to_html(report.doc))
+        return html_path
+    return md
+
+
+def write_files(report: Report, out: Path) -> dict[str, str]:
+    files = {
+        "table1": write_csv(report.table1, out / "table1.csv"),
+        "tests": write_csv(tests_frame(report.tests.all()), out / "tests.csv"),
+        "json": atomic_write_text(out / "report.json", json.dumps(report_json(report), indent=2) + "\n"),
+        "md": atomic_write_text(out / "report.md", to_markdown(report.doc, out)),
+    }
+    report.files.update({k: str(v) for k, v in files.items()})
+    return report.files
+
+
+def report_json(report: Report) -> dict[str, Any]:
+    return _json_safe(report.data)
+
+
+def _json_safe(value: Any) -> Any:
+    import math
+
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, Path):
+        return str(value)
+    return value

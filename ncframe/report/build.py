@@ -1,0 +1,317 @@
+"""Assemble the report: Table 1 beside the paper, the tests in words, complexity, figures, recordings.
+
+Everything the report says is computed here from the dataset; the paper's numbers come from
+:mod:`ncframe.report.paper`. Whichever way ours fall, they are printed beside the paper's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from .. import __version__
+from ..pipeline.config import PIPELINE_DIR
+from .complexity import ComplexitySummary, complexity_summary
+from .load import RunData
+from .paper import PAPER_REPEATS, PAPER_STEP2_GAIN_PCT
+from .render import Bullets, Code, Document, Heading, Image, Para, Table
+from .stats import ALPHA, Comparison, Tests, run_tests, significance_sentence
+from .tables import table1
+
+
+@dataclass
+class Report:
+    """The document plus the same content as plain data (for ``--json``)."""
+
+    doc: Document
+    data: dict[str, Any]
+    table1: pd.DataFrame
+    tests: Tests
+    complexity: ComplexitySummary
+    files: dict[str, str] = field(default_factory=dict)
+
+
+def build_report(run: RunData, *, figures: dict[str, Any] | None = None,
+                 routes: dict[str, Any] | None = None) -> Report:
+    """``figures`` / ``routes``: what :mod:`figures` and :mod:`routes` produced (None: not made)."""
+    manifest = run.manifest or {}
+    title = f"Report: {manifest.get('pipeline', run.root.name)} ({manifest.get('preset', 'unknown preset')})"
+    doc = Document(title)
+    t1 = table1(run)
+    tests = run_tests(run)
+    cx = complexity_summary(run)
+    problems = _problems(run)
+    _intro(doc, run)
+    _table1_section(doc, run, t1)
+    _tests_section(doc, tests)
+    _power_section(doc, tests)
+    _complexity_section(doc, cx)
+    if figures is not None:
+        _figures_section(doc, figures)
+    if routes is not None:
+        _routes_section(doc, routes)
+    if problems:
+        doc.add(Heading(1, "What this report could not use"), Bullets(problems))
+    _reproduce(doc, run)
+    data = {
+        "ncframe": __version__,
+        "run": str(run.root),
+        "pipeline": manifest.get("pipeline"),
+        "preset": manifest.get("preset"),
+        "config_hash": manifest.get("config_hash"),
+        "task": run.task,
+        "repeats": run.repeats,
+        "finished": run.finished,
+        "table1": _records(t1),
+        "tests": tests.to_dict(),
+        "complexity": cx.to_dict(),
+        "shape_checks": _shape_checks(run, t1, tests),
+        "problems": problems,
+        "corrupted": [{"path": p, "reason": r} for p, r in run.corrupted],
+        "missing_arms": run.missing_arms,
+        "missing_stages": [{"arm": a, "repeat": r, "step": s} for a, r, s in run.missing_stages],
+        "figures": (figures or {}).get("data", {}),
+        "routes": (routes or {}).get("data", {}),
+    }
+    return Report(doc, data, t1, tests, cx)
+
+
+# ------------------------------------------------------------------ sections
+def _intro(doc: Document, run: RunData) -> None:
+    m = run.manifest or {}
+    config = m.get("config") or {}
+    trainer = config.get("trainer_settings") or {}
+    ga = ", ".join(f"{k} {trainer[k]}" for k in ("population", "generations", "crossover", "mutation") if k in trainer)
+    facts = [
+        f"task `{run.task or '?'}`, trainer `{config.get('trainer', '?')}` ({ga or 'default settings'}), "
+        f"{run.repeats if run.repeats is not None else '?'} repeats per arm (the paper: {PAPER_REPEATS}), "
+        f"root seed {m.get('root_seed', '?')}",
+        f"config hash `{str(m.get('config_hash', '?'))[:12]}`, started {m.get('started', '?')}, "
+        f"finished {m.get('finished') or 'not finished'}",
+        f"{len(run.stages)} finished stages read from `{run.root}`",
+    ]
+    doc.add(Para("Our numbers come from our own simulator and are set beside the paper's (Jorgensen, Haynes & "
+                 "Norlund, Table 1) whichever way they fall: the protocol must match, the decimals will not."),
+            Bullets(facts))
+    if not run.finished or run.missing_stages or run.missing_arms or run.corrupted:
+        doc.add(Para("**This is a partial dataset**: see *What this report could not use* at the end."))
+
+
+def _table1_section(doc: Document, run: RunData, t1: pd.DataFrame) -> None:
+    doc.add(Heading(1, "Table 1: final fitness over repeats, beside the paper"))
+    rows = []
+    for r in t1.itertuples():
+        rows.append([r.label, str(r.n), _f(r.min), _f(r.mean), _f(r.max), _f(r.sd),
+                     _f(r.paper_min), _f(r.paper_mean), _f(r.paper_max), _f(r.paper_sd)])
+    doc.add(Table(["Method", "n", "min", "mean", "max", "sd", "paper min", "paper mean", "paper max", "paper sd"],
+                  rows))
+    doc.add(Para("Fitness = (sections + 32 x laps) / time. sd is the sample standard deviation (n - 1). "
+                 "Paper cells are empty where the paper has no row (NEAT; the trained starting network that "
+                 "begins each growth lineage, step 0). Full precision in `table1.csv`."))
+    checks = _shape_checks(run, t1, None)
+    if checks:
+        doc.add(Para("The shape of the paper's result, checked on ours:"),
+                Bullets([f"{'**holds**' if c['holds'] else '**does not hold**'}: {c['claim']} ({c['ours']})"
+                         for c in checks]))
+
+
+def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[dict[str, Any]]:
+    means = {(r.arm, int(r.step)): r.mean for r in t1.itertuples()}
+    checks = []
+
+    def add(claim: str, keys: list[tuple[str, int]], test) -> None:
+        if all(k in means and math.isfinite(means[k]) for k in keys):
+            values = [means[k] for k in keys]
+            ours = ", ".join(f"{run.label(*k)} {v:.3g}" for k, v in zip(keys, values))
+            checks.append({"claim": claim, "holds": bool(test(*values)), "ours": ours})
+
+    add("the starting topology is far worse than benchmark network 1 (paper 0.10 vs 10.45)",
+        [("start", 0), ("benchmark1", 0)], lambda s, b: s < 0.5 * b)
+    add("benchmark network 1 beats the larger benchmark network 2 (paper 10.45 vs 9.61)",
+        [("benchmark1", 0), ("benchmark2", 0)], lambda a, b: a > b)
+    for arm in ("random", "complexity"):
+        add(f"{run.label(arm, 1).lower()} is still inadequate, far below step 2 (paper 0.18 vs "
+            f"{'8.26' if arm == 'random' else '11.23'})", [(arm, 1), (arm, 2)], lambda a, b: a < 0.5 * b)
+    add("complexification beats randomised evolution at step 2 (paper 11.23 vs 8.26, significant)",
+        [("complexity", 2), ("random", 2)], lambda c, r: c > r)
+    add("complexification at step 3 is slightly below step 2 (paper 10.73 vs 11.23, not significant)",
+        [("complexity", 3), ("complexity", 2)], lambda a, b: a <= b)
+    add("randomised evolution keeps improving from step 2 to step 3 (paper 8.26 -> 10.17)",
+        [("random", 3), ("random", 2)], lambda a, b: a > b)
+    return checks
+
+
+def _tests_section(doc: Document, tests: Tests) -> None:
+    doc.add(Heading(1, "Complexification against randomised evolution (two-sample t-tests, 5 % level)"))
+    if tests.steps:
+        doc.add(_comparison_table(tests.steps))
+        doc.add(Bullets([significance_sentence(c) for c in tests.steps]))
+        paper_rows = [c for c in tests.steps if c.paper]
+        if paper_rows:
+            doc.add(Para("The paper reports a significant difference at step 2 only (complexification "
+                         f"{PAPER_STEP2_GAIN_PCT:.0f} % better) and none at steps 1 and 3. Its own Table 1 "
+                         "numbers (n = 15 each) give: " + "; ".join(
+                             f"step {c.a[1]}: Welch p = {_p(c.paper['welch_p'])}, Student p = "
+                             f"{_p(c.paper['student_p'])}" for c in paper_rows)
+                         + ". Note on the percentage: (11.23 - 8.26) / 8.26 = +36 % of the randomised mean, while "
+                         "(11.23 - 8.26) / 11.23 = 26 %, so the paper's \"26 % better\" is the difference as a "
+                         "share of the complexified mean; the table gives ours both ways."))
+    for note in tests.notes:
+        doc.add(Para(note))
+    doc.add(Heading(1, "NEAT and the benchmark networks against the best growth step"))
+    if tests.best is not None and tests.versus_best:
+        best = tests.versus_best[0].b_label
+        doc.add(Para(f"The best growth step of this run (highest mean final fitness, steps 1-3) is **{best}**."),
+                _comparison_table(tests.versus_best),
+                Bullets([significance_sentence(c) for c in tests.versus_best]))
+    else:
+        doc.add(Para("No comparison: the run lacks either a finished growth step or a NEAT/benchmark arm."))
+
+
+def _comparison_table(comparisons: list[Comparison]) -> Table:
+    rows = []
+    for c in comparisons:
+        w, s = c.welch, c.student
+        rows.append([
+            f"{c.a_label} vs {c.b_label}", f"{c.n_a} / {c.n_b}", f"{_f(c.mean_a)} / {_f(c.mean_b)}", _f(c.diff),
+            _pct(c.pct_of_b), _pct(c.pct_of_a),
+            f"{_f(w.ci_low)} to {_f(w.ci_high)}" if w else "-",
+            f"{w.t:.2f} ({w.df:.1f})" if w else "-", _p(w.p) if w else "-",
+            _p(w.p_holm) if w and w.p_holm is not None else "-",
+            _p(s.p) if s else "-", _p(s.p_holm) if s and s.p_holm is not None else "-",
+            _f(c.cohen_d), _sig(c),
+            _p(c.paper["student_p"]) if c.paper else "-",
+        ])
+    return Table(["comparison (a vs b)", "n", "mean a / b", "a - b", "% of b", "% of a", "95 % CI (Welch)",
+                  "Welch t (df)", "Welch p", "Holm", "Student p", "Holm", "Cohen's d", "significant at 5 %",
+                  "paper Student p"], rows)
+
+
+def _sig(c: Comparison) -> str:
+    if not c.tested:
+        return "no test (" + ("fewer than two repeats" if "repeat" in (c.skipped or "") else "no spread") + ")"
+    w = c.welch
+    if w.p < ALPHA:
+        return "yes" + ("" if w.p_holm is None or w.p_holm < ALPHA else " (not after Holm)")
+    return "no"
+
+
+def _power_section(doc: Document, tests: Tests) -> None:
+    doc.add(Heading(1, "Power: how many repeats would detect the observed effect"))
+    rows = []
+    for c in tests.all():
+        if not c.tested:
+            rows.append([f"{c.a_label} vs {c.b_label}", "-", "-", "-", "-", "-"])
+            continue
+        paper = c.paper or {}
+        rows.append([f"{c.a_label} vs {c.b_label}", _f(c.cohen_d), str(c.n_a if c.n_a == c.n_b else f"{c.n_a}/{c.n_b}"),
+                     _f(c.achieved_power), str(c.n_for_power) if c.n_for_power else "no effect",
+                     (f"d {_f(paper.get('cohen_d'))}, n {paper.get('n_for_power') or '-'}") if paper else "-"])
+    if rows:
+        doc.add(Para("Two-sided two-sample t-test at alpha 5 %, 80 % power (statsmodels TTestIndPower), for the "
+                     f"standardised difference (Cohen's d) we observed. The paper used {PAPER_REPEATS} repeats per arm."),
+                Table(["comparison", "observed d", "our repeats", "power of our design", "repeats for 80 % power",
+                       "paper's d and repeats needed"], rows))
+    else:
+        doc.add(Para("No comparison could be tested, so there is no effect to size."))
+
+
+def _complexity_section(doc: Document, cx: ComplexitySummary) -> None:
+    doc.add(Heading(1, "Neural complexity C_N along the growth lineages"))
+    start = "n/a" if cx.start_cn is None else f"{cx.start_cn:.2f}"
+    doc.add(Para(f"C_N of the starting network: ours **{start}** nats, the paper's **{cx.paper_start_cn:.2f}**. "
+                 "Ours follows the linear Gaussian model of `ncframe.complexity` (every weight set to one constant, DESIGN.md); the "
+                 "paper does not say how its covariance was obtained, so the absolute values need not agree. The "
+                 "increases are each lineage's C_N at step k over its own step 0, averaged over lineages."))
+    if cx.rows:
+        doc.add(Table(["arm, step", "n", "mean C_N", "mean increase", "sd", "paper increase", "hidden", "connections",
+                       "attempts per step", "accepted"],
+                      [[r.label, str(r.n), _f(r.mean_cn), _pct(r.mean_increase_pct), _f(r.sd_increase_pct),
+                        _pct(r.paper_increase_pct) if r.paper_increase_pct is not None else "-",
+                        _f(r.mean_hidden), _f(r.mean_connections),
+                        _f(r.mean_attempts) if r.mean_attempts is not None else "-",
+                        f"{100 * r.accepted_share:.0f} %" if r.accepted_share is not None else "-"] for r in cx.rows]))
+    for note in cx.notes:
+        doc.add(Para(note))
+
+
+def _figures_section(doc: Document, figures: dict[str, Any]) -> None:
+    doc.add(Heading(1, "Figures"))
+    for item in figures.get("blocks", []):
+        doc.add(item)
+
+
+def _routes_section(doc: Document, routes: dict[str, Any]) -> None:
+    for item in routes.get("blocks", []):
+        doc.add(item)
+
+
+def _problems(run: RunData) -> list[str]:
+    out = list(run.notes)
+    for path, reason in run.corrupted:
+        out.append(f"corrupted part file `{path}` was skipped ({reason}); rerun the pipeline with --resume after "
+                   "deleting it to recompute that stage")
+    for arm in run.missing_arms:
+        info = run.arm(arm)
+        out.append(f"arm `{arm}` ({info.label if info else arm}) has no finished stage: it is missing from every "
+                   "table (its plugin may be missing, or the run stopped before it)")
+    if run.missing_stages:
+        by_arm: dict[str, list[str]] = {}
+        for arm, repeat, step in run.missing_stages:
+            by_arm.setdefault(arm, []).append(f"r{repeat}s{step}")
+        for arm, items in by_arm.items():
+            if arm in run.missing_arms:
+                continue
+            shown = ", ".join(items[:8]) + (f", ... ({len(items)} in all)" if len(items) > 8 else "")
+            out.append(f"arm `{arm}`: {len(items)} stage(s) not finished ({shown})")
+    counts = run.stages.groupby(["arm", "step"]).size()
+    few = [run.label(a, int(s)) for (a, s), n in counts.items() if n < 2]
+    if few:
+        out.append("fewer than two repeats (no t-test possible, sd undefined): " + ", ".join(few))
+    return out
+
+
+def _reproduce(doc: Document, run: RunData) -> None:
+    m = run.manifest or {}
+    doc.add(Heading(1, "Reproduce"))
+    preset = m.get("preset")
+    name = m.get("pipeline") or "NAME"
+    source = m.get("source")
+    if source and not (PIPELINE_DIR / f"{name}.toml").is_file():
+        name = source
+    doc.add(Code(f"ncframe pipeline {name}{' --preset ' + preset if preset and preset != 'default' else ''} "
+                 f"--out {run.root}\nncframe report {run.root} --format html"))
+
+
+# ------------------------------------------------------------------- helpers
+def _f(x: Any) -> str:
+    if x is None:
+        return "-"
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    if not math.isfinite(x):
+        return "-"
+    return f"{x:.2f}" if abs(x) >= 0.01 or x == 0 else f"{x:.2g}"
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x:+.1f} %"
+
+
+def _p(p: float | None) -> str:
+    if p is None or not math.isfinite(p):
+        return "-"
+    return f"{p:.3g}" if p >= 1e-4 else f"{p:.1e}"
+
+
+def _records(frame: pd.DataFrame) -> list[dict[str, Any]]:
+    out = []
+    for row in frame.to_dict(orient="records"):
+        out.append({k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()})
+    return out

@@ -1,0 +1,208 @@
+"""Read a run folder robustly: every readable part file, and a list of what was not readable.
+
+The report must say what it could not use rather than crash on it, so each Parquet part is
+read on its own: a corrupted part is named and skipped, a stage the manifest promises but
+the folder lacks is listed as missing, and an arm with no finished stage at all is reported.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ..errors import NcframeError
+from ..pipeline.schema import TABLES
+
+
+class ReportError(NcframeError):
+    """The folder cannot be reported on at all (no results, not a run folder)."""
+
+
+@dataclass(frozen=True)
+class ArmInfo:
+    """What the manifest says about one arm (or what the data implies when there is no manifest)."""
+
+    name: str
+    label: str
+    kind: str
+    steps: int
+    paper_label: str | None = None
+    strategy: str | None = None
+
+    @property
+    def stages(self) -> int:
+        return self.steps + 1 if self.kind == "growth" else 1
+
+
+@dataclass
+class RunData:
+    """The dataset of one run folder plus every problem met while reading it."""
+
+    root: Path
+    manifest: dict[str, Any] | None
+    arms: list[ArmInfo]
+    repeats: int | None
+    stages: pd.DataFrame
+    generations: pd.DataFrame
+    growth: pd.DataFrame
+    corrupted: list[tuple[str, str]] = field(default_factory=list)  # (relative path, reason)
+    missing_stages: list[tuple[str, int, int]] = field(default_factory=list)  # (arm, repeat, step)
+    missing_arms: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def arm(self, name: str) -> ArmInfo | None:
+        return next((a for a in self.arms if a.name == name), None)
+
+    def label(self, arm: str, step: int) -> str:
+        info = self.arm(arm)
+        base = info.label if info else arm
+        if info is not None and info.kind == "growth":
+            return f"{base} step {step}" if step else f"{base} step 0 (trained start)"
+        return base
+
+    @property
+    def task(self) -> str | None:
+        return ((self.manifest or {}).get("config") or {}).get("task")
+
+    @property
+    def finished(self) -> bool:
+        return bool((self.manifest or {}).get("finished"))
+
+
+def load_run(root: str | Path) -> RunData:
+    """Read ``root`` (a pipeline's output folder); raises ReportError when it holds no results."""
+    root = Path(root)
+    if not root.exists():
+        raise ReportError(f"{root} does not exist; give the folder a pipeline wrote (its --out DIR)")
+    if not root.is_dir():
+        raise ReportError(f"{root} is not a folder; give the folder a pipeline wrote (its --out DIR)")
+    manifest, notes = _manifest(root)
+    frames: dict[str, pd.DataFrame] = {}
+    corrupted: list[tuple[str, str]] = []
+    for table, schema in TABLES.items():
+        frames[table], bad = _read_parts(root, table, schema)
+        corrupted += bad
+    stages = frames["stages"]
+    if stages.empty:
+        what = "no readable stage results" if corrupted else "no results"
+        hint = " (corrupted: " + ", ".join(p for p, _ in corrupted) + ")" if corrupted else ""
+        raise ReportError(
+            f"{root} holds {what}{hint}: expected Parquet parts under {root / 'stages'}; "
+            "run `ncframe pipeline NAME --out DIR` first (or resume it)"
+        )
+    # A stage counts only when its stages part is there (the commit mark); drop orphans.
+    keys = set(zip(stages["arm"], stages["repeat"], stages["step"]))
+    for table in ("generations", "growth"):
+        frame = frames[table]
+        if not frame.empty:
+            mask = [k in keys for k in zip(frame["arm"], frame["repeat"], frame["step"])]
+            frames[table] = frame[mask].reset_index(drop=True)
+    arms, repeats = _arms(manifest, stages)
+    missing_stages, missing_arms = _missing(arms, repeats, keys)
+    return RunData(
+        root=root,
+        manifest=manifest,
+        arms=arms,
+        repeats=repeats,
+        stages=stages,
+        generations=frames["generations"],
+        growth=frames["growth"],
+        corrupted=corrupted,
+        missing_stages=missing_stages,
+        missing_arms=missing_arms,
+        notes=notes,
+    )
+
+
+def _manifest(root: Path) -> tuple[dict[str, Any] | None, list[str]]:
+    path = root / "manifest.json"
+    if not path.exists():
+        return None, [f"{path.name} is missing: arm labels and the expected stages are inferred from the data"]
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return None, [f"{path.name} is unreadable ({exc}): arm labels and expected stages are inferred from the data"]
+    if not isinstance(doc, dict):
+        return None, [f"{path.name} is not a JSON object: ignored"]
+    notes = []
+    if not doc.get("finished"):
+        notes.append("the run has not finished (manifest has no end time): this report covers the stages done so far")
+    return doc, notes
+
+
+def _read_parts(root: Path, table: str, schema: pa.Schema) -> tuple[pd.DataFrame, list[tuple[str, str]]]:
+    folder = root / table
+    frames, bad = [], []
+    for path in sorted(folder.glob("*.parquet")) if folder.is_dir() else []:
+        rel = str(path.relative_to(root))
+        try:
+            data = pq.read_table(path)
+        except Exception as exc:  # pyarrow raises several types for damaged files
+            bad.append((rel, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'unreadable'}"))
+            continue
+        missing = [f.name for f in schema if f.name not in data.column_names]
+        if missing:
+            bad.append((rel, f"missing columns {missing}"))
+            continue
+        frames.append(data.select([f.name for f in schema]).to_pandas())
+    if not frames:
+        return pd.DataFrame({f.name: pd.Series(dtype=_dtype(f.type)) for f in schema}), bad
+    frame = pd.concat(frames, ignore_index=True)
+    order = [c for c in ("arm", "step", "repeat", "generation") if c in frame.columns]
+    return frame.sort_values(order, kind="stable").reset_index(drop=True), bad
+
+
+def _dtype(kind: pa.DataType) -> str:
+    if pa.types.is_integer(kind):
+        return "int64"
+    if pa.types.is_floating(kind):
+        return "float64"
+    if pa.types.is_boolean(kind):
+        return "bool"
+    return "object"
+
+
+def _arms(manifest: dict[str, Any] | None, stages: pd.DataFrame) -> tuple[list[ArmInfo], int | None]:
+    config = (manifest or {}).get("config") or {}
+    raw = config.get("arms")
+    if isinstance(raw, list) and raw:
+        arms = [
+            ArmInfo(
+                name=str(a.get("name")),
+                label=str(a.get("label") or a.get("name")),
+                kind=str(a.get("kind") or "fixed"),
+                steps=int(a.get("steps") or 0),
+                paper_label=a.get("paper_label"),
+                strategy=a.get("strategy"),
+            )
+            for a in raw
+            if isinstance(a, dict) and a.get("name")
+        ]
+        repeats = config.get("repeats")
+        return arms, int(repeats) if isinstance(repeats, int) else None
+    arms = []
+    for name, group in stages.groupby("arm", sort=False):
+        kind = str(group["kind"].dropna().iloc[0]) if group["kind"].notna().any() else "fixed"
+        label = str(group["label"].dropna().iloc[0]) if group["label"].notna().any() else str(name)
+        arms.append(ArmInfo(str(name), label, kind, int(group["step"].max()), None,
+                            group["strategy"].dropna().iloc[0] if group["strategy"].notna().any() else None))
+    return arms, None
+
+
+def _missing(arms: list[ArmInfo], repeats: int | None, keys: set[tuple[str, int, int]]):
+    present_arms = {k[0] for k in keys}
+    missing_arms = [a.name for a in arms if a.name not in present_arms]
+    missing_stages = []
+    if repeats is not None:
+        for arm in arms:
+            for repeat in range(repeats):
+                for step in range(arm.stages):
+                    if (arm.name, repeat, step) not in keys:
+                        missing_stages.append((arm.name, repeat, step))
+    return missing_stages, missing_arms

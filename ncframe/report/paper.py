@@ -1,0 +1,29 @@
+"""The paper's published figures (Table 1, the complexity increases, the step-2 comparison).
+
+Table 1 lives in ``data/paper_table1.csv`` so a reader can check the transcription against
+the paper; the few numbers quoted only in the text are constants here, with where they come from.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+PAPER_TABLE1 = Path(__file__).resolve().parents[2] / "data" / "paper_table1.csv"
+PAPER_REPEATS = 15
+#: C_N of the starting network and the mean increase (percent of it) after steps 1-3 ("Complexified Networks").
+PAPER_START_COMPLEXITY = 6.89
+PAPER_COMPLEXITY_INCREASE = {1: 15.32, 2: 38.12, 3: 71.16}
+#: "after two steps the complexification algorithm is on average 26% better than random algorithm" (Discussion).
+PAPER_STEP2_GAIN_PCT = 26.0
+PAPER_SIGNIFICANT = {1: False, 2: True, 3: False}  # complexification vs random, t-test at 5 %
+
+
+def paper_table1(path: Path = PAPER_TABLE1) -> pd.DataFrame | None:
+    """Table 1 as (arm, step, paper_label, min, mean, max, sd); None when the file is not shipped."""
+    if not path.is_file():
+        return None
+    frame = pd.read_csv(path)
+    frame["step"] = frame["step"].astype(int)
+    return frame

@@ -1,0 +1,295 @@
+"""The paper's comparisons as two-sample t-tests (statsmodels), with effect sizes and power.
+
+Welch's test (unequal variances) is the default because the arms' spreads differ a lot
+(the paper's sd ranges from 1.11 to 2.49 among the good arms); Student's pooled test is
+reported beside it because that is most likely what the paper used. Holm's step-down
+adjustment runs across each family of comparisons (steps 1-3; the others vs the best step).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy import stats as sps
+from statsmodels.stats.multitest import multipletests
+from statsmodels.stats.power import TTestIndPower
+from statsmodels.stats.weightstats import CompareMeans, DescrStatsW, ttest_ind
+
+from .load import RunData
+from .paper import PAPER_REPEATS, paper_table1
+
+ALPHA = 0.05
+POWER = 0.80
+
+
+@dataclass
+class TTest:
+    """One two-sample t-test of mean(a) - mean(b)."""
+
+    t: float
+    df: float
+    p: float
+    ci_low: float  # 95 % confidence interval of mean(a) - mean(b)
+    ci_high: float
+    p_holm: float | None = None
+
+
+@dataclass
+class Comparison:
+    """Group a against baseline b: descriptive numbers, both t-tests, effect size and power."""
+
+    family: str
+    a: tuple[str, int]
+    b: tuple[str, int]
+    a_label: str
+    b_label: str
+    n_a: int
+    n_b: int
+    mean_a: float
+    mean_b: float
+    sd_a: float
+    sd_b: float
+    diff: float
+    pct_of_b: float  # 100 (mean_a - mean_b) / mean_b: "a is X % better than b"
+    pct_of_a: float  # 100 (mean_a - mean_b) / mean_a: the convention that gives the paper's "26 %"
+    welch: TTest | None = None
+    student: TTest | None = None
+    cohen_d: float | None = None
+    n_for_power: int | None = None  # repeats per group to detect |d| at 80 % power, alpha 5 %
+    achieved_power: float | None = None  # power of this design (n_a, n_b) for the observed |d|
+    skipped: str | None = None  # why no test ran (fewer than two repeats, no variance)
+    paper: dict[str, Any] | None = None  # the same test on the paper's Table 1 summary numbers
+
+    @property
+    def tested(self) -> bool:
+        return self.welch is not None
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["a"], out["b"] = list(self.a), list(self.b)
+        return _clean(out)
+
+
+def compare(a: np.ndarray, b: np.ndarray, *, family: str, a_key: tuple[str, int], b_key: tuple[str, int],
+            a_label: str, b_label: str) -> Comparison:
+    """Welch and Student t-tests of a vs b, difference of means in %, 95 % CI, Cohen's d, power."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    mean_a = float(a.mean()) if a.size else math.nan
+    mean_b = float(b.mean()) if b.size else math.nan
+    sd_a = float(a.std(ddof=1)) if a.size > 1 else math.nan
+    sd_b = float(b.std(ddof=1)) if b.size > 1 else math.nan
+    diff = mean_a - mean_b
+    result = Comparison(
+        family=family, a=a_key, b=b_key, a_label=a_label, b_label=b_label, n_a=int(a.size), n_b=int(b.size),
+        mean_a=mean_a, mean_b=mean_b, sd_a=sd_a, sd_b=sd_b, diff=diff,
+        pct_of_b=_pct(diff, mean_b), pct_of_a=_pct(diff, mean_a),
+    )
+    if a.size < 2 or b.size < 2:
+        few = [f"{lab} has {n} repeat{'s' if n != 1 else ''}" for lab, n in ((a_label, a.size), (b_label, b.size))
+               if n < 2]
+        result.skipped = "no t-test: " + " and ".join(few) + " (a two-sample t-test needs at least two per group)"
+        return result
+    if sd_a == 0 and sd_b == 0:
+        result.skipped = ("no t-test: both groups have zero spread (every repeat gave the same fitness), "
+                          "so the t statistic is undefined")
+        return result
+    result.welch = _ttest(a, b, "unequal")
+    result.student = _ttest(a, b, "pooled")
+    pooled = math.sqrt(((a.size - 1) * sd_a**2 + (b.size - 1) * sd_b**2) / (a.size + b.size - 2))
+    result.cohen_d = diff / pooled if pooled > 0 else None
+    if result.cohen_d is not None:
+        result.n_for_power = repeats_for_power(abs(result.cohen_d))
+        result.achieved_power = float(
+            TTestIndPower().power(abs(result.cohen_d), nobs1=a.size, alpha=ALPHA, ratio=b.size / a.size)
+        )
+    return result
+
+
+def _ttest(a: np.ndarray, b: np.ndarray, usevar: str) -> TTest:
+    t, p, df = ttest_ind(a, b, alternative="two-sided", usevar=usevar)
+    low, high = CompareMeans(DescrStatsW(a), DescrStatsW(b)).tconfint_diff(alpha=ALPHA, usevar=usevar)
+    return TTest(float(t), float(df), float(p), float(low), float(high))
+
+
+def repeats_for_power(effect: float, *, alpha: float = ALPHA, power: float = POWER) -> int | None:
+    """Repeats per group that detect a standardised difference ``effect`` (two-sided); None if no effect."""
+    if not math.isfinite(effect) or effect <= 0:
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            n = TTestIndPower().solve_power(effect_size=effect, alpha=alpha, power=power, ratio=1.0,
+                                            alternative="two-sided")
+        except Exception:  # the root finder gives up on effects too small to matter
+            return None
+    n = float(np.squeeze(n))
+    if not math.isfinite(n):
+        return None
+    return max(2, math.ceil(n))
+
+
+def holm(comparisons: list[Comparison]) -> None:
+    """Fill ``p_holm`` of both tests across the tested comparisons of one family."""
+    tested = [c for c in comparisons if c.tested]
+    if not tested:
+        return
+    for attr in ("welch", "student"):
+        pvals = [getattr(c, attr).p for c in tested]
+        _, adjusted, _, _ = multipletests(pvals, alpha=ALPHA, method="holm")
+        for c, p in zip(tested, adjusted):
+            getattr(c, attr).p_holm = float(p)
+
+
+def paper_test(a_key: tuple[str, int], b_key: tuple[str, int]) -> dict[str, Any] | None:
+    """The test the paper's Table 1 summary numbers imply (n = 15 each), for the report's 'paper' column."""
+    paper = paper_table1()
+    if paper is None:
+        return None
+    rows = {(r.arm, int(r.step)): r for r in paper.itertuples()}
+    if a_key not in rows or b_key not in rows:
+        return None
+    ra, rb = rows[a_key], rows[b_key]
+    out: dict[str, Any] = {"mean_a": ra.mean, "mean_b": rb.mean, "sd_a": ra.sd, "sd_b": rb.sd, "n": PAPER_REPEATS,
+                           "pct_of_b": _pct(ra.mean - rb.mean, rb.mean), "pct_of_a": _pct(ra.mean - rb.mean, ra.mean)}
+    for name, equal in (("welch", False), ("student", True)):
+        t, p = sps.ttest_ind_from_stats(ra.mean, ra.sd, PAPER_REPEATS, rb.mean, rb.sd, PAPER_REPEATS, equal_var=equal)
+        out[f"{name}_t"], out[f"{name}_p"] = float(t), float(p)
+    pooled = math.sqrt((ra.sd**2 + rb.sd**2) / 2)
+    out["cohen_d"] = (ra.mean - rb.mean) / pooled if pooled > 0 else None
+    out["n_for_power"] = repeats_for_power(abs(out["cohen_d"])) if out["cohen_d"] is not None else None
+    return out
+
+
+@dataclass
+class Tests:
+    """Every comparison of the report, by family."""
+
+    steps: list[Comparison] = field(default_factory=list)  # complexification vs randomised, per step
+    versus_best: list[Comparison] = field(default_factory=list)  # NEAT, benchmarks vs the best growth step
+    best: tuple[str, int] | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def all(self) -> list[Comparison]:
+        return self.steps + self.versus_best
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"steps": [c.to_dict() for c in self.steps], "versus_best": [c.to_dict() for c in self.versus_best],
+                "best_growth_step": list(self.best) if self.best else None, "notes": self.notes}
+
+
+def run_tests(run: RunData, *, treatment: str = "complexity", baseline: str = "random") -> Tests:
+    """The paper's comparisons on this run's final fitness."""
+    out = Tests()
+    fitness = {k: g["final_fitness"].to_numpy(float) for k, g in run.stages.groupby(["arm", "step"])}
+    fitness = {(str(a), int(s)): v for (a, s), v in fitness.items()}
+    t_arm, b_arm = run.arm(treatment), run.arm(baseline)
+    if t_arm is None or b_arm is None:
+        missing = [n for n, a in ((treatment, t_arm), (baseline, b_arm)) if a is None]
+        out.notes.append(f"no step-by-step comparison: the run has no arm {' or '.join(map(repr, missing))}")
+    else:
+        for step in range(1, max(t_arm.steps, b_arm.steps) + 1):
+            a, b = fitness.get((treatment, step)), fitness.get((baseline, step))
+            if a is None or b is None:
+                lacking = [run.label(n, step) for n, v in ((treatment, a), (baseline, b)) if v is None]
+                out.notes.append(f"step {step}: no comparison, no finished stages of {' and '.join(lacking)}")
+                continue
+            c = compare(a, b, family="steps", a_key=(treatment, step), b_key=(baseline, step),
+                        a_label=run.label(treatment, step), b_label=run.label(baseline, step))
+            c.paper = paper_test((treatment, step), (baseline, step))
+            out.steps.append(c)
+        holm(out.steps)
+    growth_keys = [k for k in fitness if (info := run.arm(k[0])) is not None and info.kind == "growth" and k[1] >= 1
+                   and len(fitness[k]) >= 1]
+    if growth_keys:
+        best = max(growth_keys, key=lambda k: (float(np.mean(fitness[k])), -k[1]))
+        out.best = best
+        for arm in run.arms:
+            if arm.kind == "growth" or (arm.name, 0) not in fitness or arm.name == "start":
+                continue
+            c = compare(fitness[(arm.name, 0)], fitness[best], family="versus_best", a_key=(arm.name, 0), b_key=best,
+                        a_label=run.label(arm.name, 0), b_label=run.label(*best))
+            c.paper = paper_test((arm.name, 0), best)
+            out.versus_best.append(c)
+        holm(out.versus_best)
+    else:
+        out.notes.append("no growth step finished: no comparison against the best growth step")
+    return out
+
+
+def significance_sentence(c: Comparison) -> str:
+    """One sentence in words: which way, how much, and whether it is significant at 5 %."""
+    if not c.tested:
+        return f"{c.a_label} vs {c.b_label}: {c.skipped}."
+    w, s = c.welch, c.student
+    direction = "higher" if c.diff > 0 else "lower" if c.diff < 0 else "equal"
+    sig_w = w.p < ALPHA
+    sig_s = s.p < ALPHA
+    text = (f"{c.a_label} has a mean final fitness {abs(c.diff):.3g} {direction} than {c.b_label} "
+            f"({_pct_text(c.pct_of_b)} of {c.b_label}'s mean; 95 % CI of the difference {w.ci_low:.3g} to "
+            f"{w.ci_high:.3g}, Cohen's d {_num(c.cohen_d)}). ")
+    if sig_w and sig_s:
+        text += f"The difference is significant at 5 % by Welch's test (p = {_p(w.p)}) and by Student's (p = {_p(s.p)})"
+    elif not sig_w and not sig_s:
+        text += (f"The difference is not significant at 5 % (Welch p = {_p(w.p)}, Student p = {_p(s.p)})")
+    else:
+        which, other = ("Welch's", "Student's") if sig_w else ("Student's", "Welch's")
+        text += (f"The tests disagree: significant at 5 % by {which} test, not by {other} "
+                 f"(Welch p = {_p(w.p)}, Student p = {_p(s.p)})")
+    if w.p_holm is not None and c.family == "steps":
+        text += f"; Holm-adjusted across the steps, Welch p = {_p(w.p_holm)} ({'significant' if w.p_holm < ALPHA else 'not significant'})"
+    elif w.p_holm is not None:
+        text += f"; Holm-adjusted across this family, Welch p = {_p(w.p_holm)} ({'significant' if w.p_holm < ALPHA else 'not significant'})"
+    text += "."
+    return text
+
+
+def _pct(diff: float, base: float) -> float:
+    return 100.0 * diff / base if base and math.isfinite(base) and base != 0 else math.nan
+
+
+def _pct_text(pct: float) -> str:
+    return "n/a" if not math.isfinite(pct) else f"{pct:+.1f} %"
+
+
+def _num(x: float | None) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{x:.2f}"
+
+
+def _p(p: float) -> str:
+    return f"{p:.3g}" if p >= 1e-4 else f"{p:.1e}"
+
+
+def _clean(value: Any) -> Any:
+    """JSON-safe: NaN/inf become None, tuples lists."""
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def frame(comparisons: list[Comparison]) -> pd.DataFrame:
+    """A flat table of comparisons (for CSV and tests)."""
+    rows = []
+    for c in comparisons:
+        row = {"family": c.family, "a": f"{c.a[0]}:{c.a[1]}", "b": f"{c.b[0]}:{c.b[1]}", "n_a": c.n_a, "n_b": c.n_b,
+               "mean_a": c.mean_a, "mean_b": c.mean_b, "diff": c.diff, "pct_of_b": c.pct_of_b,
+               "cohen_d": c.cohen_d, "n_for_power": c.n_for_power, "achieved_power": c.achieved_power,
+               "skipped": c.skipped}
+        for name in ("welch", "student"):
+            test = getattr(c, name)
+            for key in ("t", "df", "p", "ci_low", "ci_high", "p_holm"):
+                row[f"{name}_{key}"] = getattr(test, key) if test else math.nan
+        rows.append(row)
+    return pd.DataFrame(rows)

@@ -1,0 +1,48 @@
+"""Table 1 (min, mean, max, sd of final fitness over repeats per arm and step) beside the paper's."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..network import atomic_write_text
+from .load import RunData
+from .paper import paper_table1
+
+COLUMNS = ["arm", "step", "label", "n", "min", "mean", "max", "sd",
+           "paper_min", "paper_mean", "paper_max", "paper_sd", "mean_minus_paper"]
+
+
+def table1(run: RunData) -> pd.DataFrame:
+    """One row per (arm, step) with results, in the manifest's arm order.
+
+    ``sd`` is the sample standard deviation (ddof=1, NaN for a single repeat): with 15 runs
+    the paper's figures are most plausibly that. Paper columns are NaN where it has no row
+    (NEAT, our growth arms' trained start at step 0).
+    """
+    stages = run.stages
+    grouped = stages.groupby(["arm", "step"], sort=False)["final_fitness"]
+    stats = grouped.agg(n="count", min="min", mean="mean", max="max", sd=lambda x: x.std(ddof=1)).reset_index()
+    order = {a.name: i for i, a in enumerate(run.arms)}
+    stats["_order"] = stats["arm"].map(lambda a: order.get(a, len(order)))
+    stats = stats.sort_values(["_order", "step"]).drop(columns="_order").reset_index(drop=True)
+    stats["label"] = [run.label(a, int(s)) for a, s in zip(stats["arm"], stats["step"])]
+    paper = paper_table1()
+    if paper is not None:
+        paper = paper.rename(columns={c: f"paper_{c}" for c in ("min", "mean", "max", "sd")})
+        stats = stats.merge(paper.drop(columns=["paper_label"]), on=["arm", "step"], how="left")
+    else:
+        for c in ("paper_min", "paper_mean", "paper_max", "paper_sd"):
+            stats[c] = np.nan
+    stats["mean_minus_paper"] = stats["mean"] - stats["paper_mean"]
+    stats["n"] = stats["n"].astype(int)
+    stats["step"] = stats["step"].astype(int)
+    return stats[COLUMNS]
+
+
+def write_csv(table: pd.DataFrame, path: Path) -> Path:
+    """Write atomically, full precision (the Markdown shows rounded values)."""
+    atomic_write_text(path, table.to_csv(index=False))
+    return path

@@ -1,0 +1,263 @@
+"""The report: Table 1, t-tests, Holm, power, bad input, figures, HTML, JSON, Rerun recordings.
+
+Statistics are checked against direct pandas/scipy computations on hand-built datasets written
+as real Parquet in the pipeline's schema; the end-to-end tests run real (tiny) pipelines.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pytest
+from click.testing import CliRunner
+from scipy import stats as sps
+
+from ncframe import layered_network
+from ncframe.cli import main
+from ncframe.pipeline.dataset import part_name
+from ncframe.pipeline.schema import TABLES
+from ncframe.report import ReportError, load_run, make_report, write_report
+from ncframe.report.paper import paper_table1
+from ncframe.report.stats import compare, holm, repeats_for_power
+from ncframe.report.tables import table1
+from ncframe.storage import write_table
+
+ARMS = [
+    {"name": "start", "label": "Starting topology", "kind": "fixed", "steps": 0, "strategy": None},
+    {"name": "benchmark1", "label": "Benchmark network 1", "kind": "fixed", "steps": 0, "strategy": None},
+    {"name": "random", "label": "Randomised evolution", "kind": "growth", "steps": 3, "strategy": "random"},
+    {"name": "complexity", "label": "Complexification", "kind": "growth", "steps": 3, "strategy": "complexity"},
+]
+MEANS = {("start", 0): 0.1, ("benchmark1", 0): 10.0, ("random", 0): 0.1, ("random", 1): 0.2, ("random", 2): 8.0,
+         ("random", 3): 10.0, ("complexity", 0): 0.1, ("complexity", 1): 0.2, ("complexity", 2): 11.0,
+         ("complexity", 3): 10.5}
+
+
+def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=()) -> Path:
+    """A run folder in the pipeline's exact schema with known fitness values (no simulator needed)."""
+    rng = np.random.default_rng(seed)
+    net = layered_network(5, [], 2).to_json(indent=None)
+    for arm in arms:
+        for repeat in range(repeats):
+            for step in range(arm["steps"] + 1):
+                if (arm["name"], repeat, step) in skip:
+                    continue
+                key = {"arm": arm["name"], "step": step, "repeat": repeat}
+                fit = float(MEANS[(arm["name"], step)] + rng.normal(0, 1.0 if MEANS[(arm["name"], step)] > 1 else 0.05))
+                row = {**key, "label": arm["label"], "kind": arm["kind"], "strategy": arm["strategy"], "seed": "0:0",
+                       "final_fitness": fit, "final_fitness_sd": 0.1, "training_best_fitness": fit + 0.1,
+                       "sections": 10.0, "laps": 0.0, "time": 120.0, "reason": "timeout", "neurons": 7 + step,
+                       "hidden": step, "connections": 10 + 2 * step, "complexity": 2.0 * (1 + 0.2 * step),
+                       "evaluations": 100, "generations": 4, "wall_seconds": 0.1, "network_json": net,
+                       "extra_json": "{}", "config_hash": "x"}
+                gens = [{**key, "generation": g, "lineage_generation": step * 4 + g, "best": fit * (g + 1) / 4,
+                         "mean": fit * g / 8, "sd": 0.1, "evaluations": 25 * (g + 1)} for g in range(4)]
+                name = part_name(arm["name"], repeat, step)
+                write_table(pa.Table.from_pylist(gens, schema=TABLES["generations"]), root / "generations" / name)
+                if step > 0:
+                    grow = [{**key, "strategy": arm["strategy"], "accepted": True, "complexity_before": 2.0,
+                             "complexity_after": 2.4, "increase_pct": 20.0, "attempts": 2,
+                             "operators": json.dumps([{"op": "split_connection"}]), "record_json": "{}"}]
+                    write_table(pa.Table.from_pylist(grow, schema=TABLES["growth"]), root / "growth" / name)
+                write_table(pa.Table.from_pylist([row], schema=TABLES["stages"]), root / "stages" / name)
+    manifest = {"pipeline": "fake", "preset": "test", "config_hash": "x", "root_seed": seed, "started": "t0",
+                "finished": "t1", "config": {"task": "xor", "trainer": "ga", "repeats": repeats,
+                                             "trainer_settings": {"population": 4, "generations": 3},
+                                             "arms": [dict(a, paper_label=None) for a in arms]}}
+    (root / "manifest.json").write_text(json.dumps(manifest))
+    return root
+
+
+# ----------------------------------------------------------------- Table 1
+def test_table1_equals_a_direct_pandas_computation(tmp_path):
+    run = load_run(fake_run(tmp_path))
+    t1 = table1(run)
+    raw = pd.read_parquet(tmp_path / "stages")
+    expected = raw.groupby(["arm", "step"])["final_fitness"].agg(["count", "min", "mean", "max", "std"])
+    assert len(t1) == len(expected) == 10
+    for r in t1.itertuples():
+        e = expected.loc[(r.arm, r.step)]
+        assert r.n == e["count"]
+        np.testing.assert_allclose([r.min, r.mean, r.max, r.sd], [e["min"], e["mean"], e["max"], e["std"]])
+    # the paper's values sit beside ours where the paper has that row, and only there
+    paper = paper_table1().set_index(["arm", "step"])
+    row = t1[(t1.arm == "complexity") & (t1.step == 2)].iloc[0]
+    assert (row.paper_min, row.paper_mean, row.paper_max, row.paper_sd) == tuple(paper.loc[("complexity", 2)][
+        ["min", "mean", "max", "sd"]])
+    assert t1[(t1.arm == "random") & (t1.step == 0)].paper_mean.isna().all()
+    assert list(t1.arm.drop_duplicates()) == ["start", "benchmark1", "random", "complexity"]  # manifest order
+
+
+def test_paper_table1_transcription():
+    paper = paper_table1()
+    assert len(paper) == 9 and set(paper.arm) == {"start", "benchmark1", "benchmark2", "random", "complexity"}
+    row = paper.set_index(["arm", "step"]).loc[("complexity", 2)]
+    assert (row["min"], row["mean"], row["max"], row["sd"]) == (9.02, 11.23, 12.79, 1.41)
+    assert (paper["min"] <= paper["mean"]).all() and (paper["mean"] <= paper["max"]).all()
+
+
+# --------------------------------------------------------------- statistics
+@pytest.mark.parametrize("equal_var", [False, True])
+def test_ttests_match_scipy(equal_var):
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(11, 1.4, 15), rng.normal(8.3, 2.5, 12)
+    c = compare(a, b, family="steps", a_key=("complexity", 2), b_key=("random", 2), a_label="C", b_label="R")
+    test = c.student if equal_var else c.welch
+    ref = sps.ttest_ind(a, b, equal_var=equal_var)
+    assert test.t == pytest.approx(ref.statistic, rel=1e-10)
+    assert test.p == pytest.approx(ref.pvalue, rel=1e-9)
+    ci = ref.confidence_interval(0.95)
+    assert (test.ci_low, test.ci_high) == (pytest.approx(ci.low, rel=1e-9), pytest.approx(ci.high, rel=1e-9))
+    assert c.diff == pytest.approx(a.mean() - b.mean())
+    assert c.pct_of_b == pytest.approx(100 * (a.mean() - b.mean()) / b.mean())
+    pooled = math.sqrt(((14) * a.var(ddof=1) + 11 * b.var(ddof=1)) / 25)
+    assert c.cohen_d == pytest.approx((a.mean() - b.mean()) / pooled)
+
+
+def test_holm_is_the_step_down_adjustment():
+    rng = np.random.default_rng(2)
+    comps = [compare(rng.normal(m, 1, 8), rng.normal(0, 1, 8), family="steps", a_key=("a", i), b_key=("b", i),
+                     a_label="a", b_label="b") for i, m in enumerate((0.2, 1.5, 0.8))]
+    holm(comps)
+    p = np.array([c.welch.p for c in comps])
+    order = np.argsort(p)
+    expected = np.empty(3)
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (3 - rank) * p[i]))
+        expected[i] = running
+    np.testing.assert_allclose([c.welch.p_holm for c in comps], expected)
+
+
+def test_power_analysis_gives_the_smallest_sufficient_repeats():
+    def power(d, n):  # two-sided two-sample t-test, noncentral t, computed directly
+        df = 2 * n - 2
+        crit = sps.t.ppf(0.975, df)
+        nc = d * math.sqrt(n / 2)
+        return sps.nct.sf(crit, df, nc) + sps.nct.cdf(-crit, df, nc)
+
+    for d in (0.5, 1.0, 1.47):
+        n = repeats_for_power(d)
+        assert power(d, n) >= 0.8 > power(d, n - 1)
+    assert repeats_for_power(0.0) is None
+
+
+# ---------------------------------------------------------------- bad input
+def test_fewer_than_two_repeats_says_so_in_words(tmp_path):
+    fake_run(tmp_path, repeats=1)
+    path = write_report(tmp_path, figures=False, routes=False)
+    text = path.read_text()
+    assert "no t-test" in text and "at least two per group" in text
+    data = json.loads((tmp_path / "report.json").read_text())
+    assert all(c["welch"] is None and c["skipped"] for c in data["tests"]["steps"])
+    assert "fewer than two repeats" in text
+
+
+def test_corrupted_part_is_named_skipped_and_reported(tmp_path):
+    fake_run(tmp_path, repeats=4)
+    bad = tmp_path / "stages" / part_name("random", 2, 3)
+    bad.write_bytes(b"PAR1 this is not parquet")
+    run = load_run(tmp_path)
+    assert [p for p, _ in run.corrupted] == ["stages/random-r002-s3.parquet"]
+    assert ("random", 2, 3) in run.missing_stages
+    text = write_report(tmp_path, figures=False, routes=False).read_text()
+    assert "corrupted part file `stages/random-r002-s3.parquet` was skipped" in text
+    t1 = pd.read_csv(tmp_path / "table1.csv")
+    assert int(t1[(t1.arm == "random") & (t1.step == 3)].n.iloc[0]) == 3
+
+
+def test_partial_run_reports_what_is_there_and_what_is_missing(tmp_path):
+    arms = ARMS + [{"name": "neat", "label": "NEAT", "kind": "evolver", "steps": 0, "strategy": "neat"}]
+    fake_run(tmp_path, repeats=3, arms=ARMS, skip={("complexity", 1, 3), ("complexity", 2, 3)})
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    manifest["config"]["arms"] = [dict(a, paper_label=None) for a in arms]
+    manifest["finished"] = None
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    text = write_report(tmp_path, figures=False, routes=False).read_text()
+    assert "arm `neat` (NEAT) has no finished stage" in text
+    assert "arm `complexity`: 2 stage(s) not finished (r1s3, r2s3)" in text
+    assert "has not finished" in text and "partial dataset" in text
+    assert "Complexification step 3 has 1 repeat" in text  # one lineage reached step 3: no test, said in words
+
+
+def test_empty_folder_is_a_clear_error(tmp_path):
+    with pytest.raises(ReportError, match="no results"):
+        load_run(tmp_path)
+    result = CliRunner().invoke(main, ["report", str(tmp_path)])
+    assert result.exit_code != 0 and "no results" in result.output and "ncframe pipeline" in result.output
+    assert not (tmp_path / "report.md").exists()
+
+
+# ------------------------------------------------------------------ outputs
+def test_report_words_and_json(tmp_path):
+    fake_run(tmp_path, repeats=8, seed=3)
+    result = CliRunner().invoke(main, ["report", str(tmp_path), "--json", "--no-figures", "--no-routes"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    steps = {c["a"][1]: c for c in data["tests"]["steps"]}
+    assert set(steps) == {1, 2, 3}
+    raw = pd.read_parquet(tmp_path / "stages")
+    a = raw[(raw.arm == "complexity") & (raw.step == 2)].final_fitness
+    b = raw[(raw.arm == "random") & (raw.step == 2)].final_fitness
+    assert steps[2]["welch"]["p"] == pytest.approx(sps.ttest_ind(a, b, equal_var=False).pvalue)
+    assert steps[2]["paper"]["student_p"] < 0.05 < steps[3]["paper"]["student_p"]
+    assert data["table1"][0]["arm"] == "start" and data["files"]["md"].endswith("report.md")
+    text = (tmp_path / "report.md").read_text()
+    assert text.startswith("# Report: fake (test)")
+    assert text.index("Table 1") < text.index("t-tests")
+    for c in data["tests"]["steps"]:
+        word = "is significant at 5 %" if c["welch"]["p"] < 0.05 and c["student"]["p"] < 0.05 else "not significant"
+        assert f"{c['a_label']} has a mean final fitness" in text
+        assert word in text
+
+
+def test_xor_pipeline_report_with_figures_and_html(tmp_path):
+    pytest.importorskip("ncframe.report.figures")  # TEMP until figures land
+    from ncframe.executors import LocalExecutor
+    from ncframe.pipeline import load_pipeline, run_pipeline
+
+    layered_network(3, [], 1).save(tmp_path / "start.json")
+    layered_network(3, [3], 1).save(tmp_path / "b1.json")
+    (tmp_path / "p.toml").write_text("""
+[pipeline]
+name = "xorreport"
+task = "xor"
+repeats = 3
+seed = 5
+[trainer]
+population = 6
+generations = 3
+final_episodes = 2
+[[arms]]
+name = "benchmark1"
+topology = "b1.json"
+[[arms]]
+name = "random"
+topology = "start.json"
+strategy = "random"
+steps = 2
+[[arms]]
+name = "complexity"
+topology = "start.json"
+strategy = "complexity"
+steps = 2
+""")
+    out = tmp_path / "run"
+    run_pipeline(load_pipeline(str(tmp_path / "p.toml")), out, LocalExecutor(workers=1))
+    html_path = write_report(out, format="html")
+    assert html_path.name == "report.html" and (out / "report.md").is_file()
+    pngs = sorted((out / "figures").glob("*.png"))
+    assert {"fig7_learning_curves.png", "fig6_networks.png"} <= {p.name for p in pngs}
+    for png in pngs:
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+    html = html_path.read_text()
+    assert html.count('src="data:image/png;base64,') == len(pngs)
+    assert 'src="figures/' not in html and "<table>" in html
+    md = (out / "report.md").read_text()
+    assert "](figures/fig7_learning_curves.png)" in md
+    assert "routes need the racecar simulator" in md  # xor has no track: said, not crashed
