@@ -398,3 +398,55 @@ def test_split_keeps_connection_ids_unique_after_disabled_history():
     grown, op = split_connection(net, (0, 9))
     assert op["neuron"] == 10 and op["innovations"] == [12, 13]
     assert (0, 5) not in connection_candidates(grown)  # a disabled pair is never added again
+
+
+# ------------------------------------------------ checkers for the other plugin kinds
+def test_simulator_and_trainer_checkers_pass_the_builtins():
+    from ncframe.testing import check_simulator, check_trainer
+
+    check_simulator(plugins.get_simulator("xor"))
+    check_trainer(plugins.get_trainer("ga"), generations=2, population=4, final_episodes=1)
+
+
+def test_simulator_checker_catches_batch_dependent_noise():
+    from ncframe.api import Evaluation
+    from ncframe.testing import check_simulator
+
+    xor = plugins.get_simulator("xor")
+
+    class Noisy(xor):
+        name = "noisy_xor"
+
+        def evaluate(self, policy, *, seeds, record=False):
+            base = super().evaluate(policy, seeds=seeds, record=record)
+            noise = np.random.default_rng(seeds[0]).normal(size=len(seeds))  # one stream for the whole batch
+            return Evaluation(base.fitness + noise, base.details)
+
+    with pytest.raises(AssertionError, match="depend only on its own seed"):
+        check_simulator(Noisy)
+
+
+def test_executor_checker():
+    from collections.abc import Iterator
+
+    from ncframe.api import Executor
+    from ncframe.testing import check_executor
+
+    class Serial(Executor):
+        name = "serial"
+        description = "one item after the other"
+
+        def __init__(self, **settings):
+            if settings:
+                raise ConfigError(f"executor 'serial': unknown setting(s) {sorted(settings)}")
+
+        def run(self, fn, items) -> Iterator:
+            return (fn(item) for item in items)
+
+    class DropsOne(Serial):
+        def run(self, fn, items):
+            return (fn(item) for item in list(items)[1:])
+
+    check_executor(Serial)
+    with pytest.raises(AssertionError, match="exactly once"):
+        check_executor(DropsOne)
