@@ -273,6 +273,7 @@ def test_greedy_picks_the_maximum_by_brute_force(kind, plan):
         ("complexity", {"mode": "exhaustive"}, "mode"),
         ("complexity", {"min_increase": -1.0}, "min_increase"),
         ("complexity", {"weight": "heavy"}, "weight"),
+        ("random", {"weight": 0}, "weight"),
         ("complexity", {"method": "guess"}, "method"),
         ("complexity", {"attempts": 5}, "attempts"),
     ],

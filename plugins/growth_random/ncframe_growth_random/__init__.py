@@ -17,7 +17,7 @@ import numpy as np
 
 import ncframe
 from ncframe.api import GrowthResult, GrowthStrategy
-from ncframe.complexity import network_complexity
+from ncframe.complexity import DEFAULT_WEIGHT, network_complexity
 from ncframe.errors import ConfigError, NcframeError
 from ncframe.growth import GrowthSettings, check_float, random_step, setting_error, topology_summary
 from ncframe.network import Network, layered_network
@@ -40,20 +40,20 @@ class RandomGrowth(GrowthStrategy):
         self.record_complexity = rest.pop("record_complexity", True)
         if not isinstance(self.record_complexity, bool):
             raise setting_error(self.name, "record_complexity", f"must be true or false, got {self.record_complexity!r}")
-        self.weight = rest.pop("weight", None)
-        self.method = rest.pop("method", None)
+        self.weight = rest.pop("weight", DEFAULT_WEIGHT)
+        self.method = rest.pop("method", "auto")
         if rest:
             known = ", ".join(GrowthSettings.keys() + OWN_KEYS)
             raise ConfigError(f"growth strategy {self.name!r}: unknown setting(s) {sorted(rest)}; known: {known}")
-        if self.weight is not None:
-            self.weight = check_float(self.name, "weight", self.weight)
-        self._complexity_kwargs = {k: v for k, v in (("weight", self.weight), ("method", self.method)) if v is not None}
-        if self._complexity_kwargs:  # refuse a bad weight/method now, not in the middle of a lineage
-            try:
-                network_complexity(layered_network(2, [], 1), **self._complexity_kwargs)
-            except (NcframeError, ValueError, TypeError) as exc:
-                key = "method" if self.method is not None and "method" in str(exc) else "weight"
-                raise setting_error(self.name, key, f"was refused by ncframe.complexity: {exc}") from None
+        self.weight = check_float(self.name, "weight", self.weight)
+        if self.weight == 0:
+            raise setting_error(self.name, "weight", "must be positive: with weight 0 every network has C_N = 0")
+        self._complexity_kwargs = {"weight": self.weight, "method": self.method}
+        try:  # refuse a bad weight/method now, not in the middle of a lineage
+            network_complexity(layered_network(2, [], 1), **self._complexity_kwargs)
+        except (NcframeError, ValueError, TypeError) as exc:
+            key = "method" if "method" in str(exc) else "weight"
+            raise setting_error(self.name, key, f"was refused by ncframe.complexity: {exc}") from None
 
     def settings(self) -> dict[str, Any]:
         return {**self.growth.as_dict(), "record_complexity": self.record_complexity,
