@@ -22,7 +22,17 @@ from typing import Any
 
 import numpy as np
 
-from .api import Evaluation, Executor, GrowthResult, GrowthStrategy, Simulator, Trainer, TrainingResult
+from .api import (
+    Evaluation,
+    Executor,
+    GenerationRecord,
+    GrowthResult,
+    GrowthStrategy,
+    Simulator,
+    TopologyEvolver,
+    Trainer,
+    TrainingResult,
+)
 from .compiled import CompiledNetwork
 from .errors import ConfigError, NcframeError, SimulationError
 from .network import Connection, Network, Neuron, layered_network
@@ -288,6 +298,80 @@ def check_trainer(cls: type, *, simulator: Simulator | None = None, **settings: 
         raise _fail(cls, "train is not deterministic: the same seed gave different networks or fitness")
 
 
+# ------------------------------------------------------------- topology evolvers
+def check_topology_evolver(
+    cls: type, *, simulator: Simulator | None = None, max_evaluations: int = 400, **settings: Any
+) -> None:
+    """Check a :class:`ncframe.api.TopologyEvolver` class (e.g. NEAT) with ``settings`` (keep them tiny).
+
+    Evolves on ``simulator`` (default: XOR) twice with the same seed within ``max_evaluations``
+    episodes: the results must be identical even with the global RNGs reseeded in between; the
+    network must be valid with the simulator's numbers of inputs and outputs; ``evaluations``
+    must be positive and within the budget (an evolver may finish its last generation, so up to
+    twice the budget is tolerated); ``history`` must hold GenerationRecords with non-decreasing
+    cumulative ``evaluations``; ``extra`` must be JSON; unknown setting -> ConfigError.
+    """
+    _check_class(cls, TopologyEvolver)
+    evolver = _construct(cls, settings)
+    _check_settings_json(cls, evolver)
+    _check_refuses_unknown_setting(cls, settings)
+    if simulator is None:
+        from .xor import XorSimulator
+
+        simulator = XorSimulator()
+    outcomes = []
+    for k in range(2):
+        _disturb_global_rngs(k)
+        try:
+            result = (_construct(cls, settings) if k else evolver).evolve(
+                simulator, seed=11, max_evaluations=max_evaluations
+            )
+        except Exception as exc:
+            raise _fail(cls, f"evolve(seed=11, max_evaluations={max_evaluations}) raised {type(exc).__name__}: {exc}") from exc
+        if not isinstance(result, TrainingResult):
+            raise _fail(cls, f"evolve must return ncframe.api.TrainingResult, got {type(result).__name__}")
+        network = result.network
+        if not isinstance(network, Network):
+            raise _fail(cls, f"TrainingResult.network must be a Network, got {type(network).__name__}")
+        try:
+            Network.from_dict(json.loads(json.dumps(network.to_dict())))
+        except NcframeError as exc:
+            raise _fail(cls, f"evolve returned an invalid network: {exc}") from exc
+        if network.n_inputs != simulator.n_inputs or network.n_outputs != simulator.n_outputs:
+            raise _fail(
+                cls,
+                f"the evolved network has {network.n_inputs} inputs / {network.n_outputs} outputs; the simulator "
+                f"needs {simulator.n_inputs} / {simulator.n_outputs}",
+            )
+        if not isinstance(result.evaluations, (int, np.integer)) or not 0 < result.evaluations <= 2 * max_evaluations:
+            raise _fail(cls, f"evaluations must be a positive int within the budget {max_evaluations}, got {result.evaluations!r}")
+        if not math.isfinite(float(result.final_fitness)):
+            raise _fail(cls, f"final_fitness must be finite, got {result.final_fitness!r}")
+        history = result.history
+        if not all(isinstance(h, GenerationRecord) for h in history):
+            raise _fail(cls, "history must be a list of ncframe.api.GenerationRecord")
+        counts = [h.evaluations for h in history]
+        if counts != sorted(counts):
+            raise _fail(cls, f"history evaluations must be cumulative (non-decreasing), got {counts}")
+        extra = _json(cls, _plain(result.extra), "TrainingResult.extra")
+        outcomes.append((network.to_json(), float(result.final_fitness), int(result.evaluations), extra))
+    if outcomes[0] != outcomes[1]:
+        raise _fail(cls, "evolve is not deterministic: the same seed gave different results")
+
+
+def _plain(value: Any) -> Any:
+    """numpy scalars/arrays to Python values (ncframe run converts them the same way)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
 # --------------------------------------------------------------------- executors
 def check_executor(cls: type, **settings: Any) -> None:
     """Check a :class:`ncframe.api.Executor` class: it applies a picklable function to every item exactly once."""
@@ -308,6 +392,7 @@ __all__: Sequence[str] = [
     "check_executor",
     "check_growth_strategy",
     "check_simulator",
+    "check_topology_evolver",
     "check_trainer",
     "sample_networks",
 ]

@@ -451,3 +451,35 @@ def test_executor_checker():
     check_executor(Serial)
     with pytest.raises(AssertionError, match="exactly once"):
         check_executor(DropsOne)
+
+
+def test_topology_evolver_checker():
+    from ncframe.api import GenerationRecord, TopologyEvolver, TrainingResult, as_seed_sequence
+    from ncframe.compiled import CompiledNetwork
+    from ncframe.testing import check_topology_evolver
+
+    class OneShot(TopologyEvolver):
+        name = "one_shot"
+        description = "a random 3-1 network, evaluated once"
+
+        def __init__(self, **settings):
+            if settings:
+                raise ConfigError(f"evolver 'one_shot': unknown setting(s) {sorted(settings)}")
+
+        def _params(self, seed, size):
+            return np.random.default_rng(as_seed_sequence(seed)).normal(size=size)
+
+        def evolve(self, simulator, *, seed, max_evaluations, progress=None):
+            net = layered_network(simulator.n_inputs, [], simulator.n_outputs)
+            net = net.with_parameters(self._params(seed, len(net.parameter_names)))
+            ev = simulator.evaluate(CompiledNetwork(net).bind(net.parameters()), seeds=[as_seed_sequence(seed)])
+            f = float(ev.fitness[0])
+            return TrainingResult(net, [GenerationRecord(0, f, f, 0.0, 1)], f, f, ev, 1, {"solved": False})
+
+    class GlobalNoise(OneShot):
+        def _params(self, seed, size):
+            return np.random.normal(size=size)  # noqa: NPY002
+
+    check_topology_evolver(OneShot)
+    with pytest.raises(AssertionError, match="not deterministic"):
+        check_topology_evolver(GlobalNoise)
