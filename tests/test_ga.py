@@ -221,3 +221,10 @@ def test_tournament_larger_than_population_is_allowed() -> None:
 def test_wrong_network_shape_refused() -> None:
     with pytest.raises(SimulationError, match="3 inputs"):
         GATrainer(generations=1, population=2).train(load_topology("start"), XorSimulator(), seed=0)
+
+
+def test_passes_the_trainer_conformance_checker() -> None:
+    from ncframe.testing import check_trainer
+
+    check_trainer(GATrainer, generations=2, population=4, final_episodes=2)
+    check_trainer(GATrainer, simulator=LinearTarget(), generations=2, population=3)
