@@ -15,13 +15,19 @@ from .api import Executor
 from .errors import ConfigError
 
 
+def _refuse_unknown(name: str, unknown: dict[str, Any], known: list[str]) -> None:
+    if unknown:
+        raise ConfigError(f"executor {name!r}: unknown setting(s) {sorted(unknown)}; known settings: {known}")
+
+
 class LocalExecutor(Executor):
     """Worker processes on this machine, one per core by default; ``workers=1`` runs in-process."""
 
     name: ClassVar[str] = "local"
     description: ClassVar[str] = "worker processes on this machine (one per core by default)"
 
-    def __init__(self, workers: int | None = None):
+    def __init__(self, workers: int | None = None, **unknown: Any):
+        _refuse_unknown("local", unknown, ["workers"])
         if workers is None:
             workers = os.cpu_count() or 1
         if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
@@ -63,7 +69,8 @@ class DaskExecutor(Executor):
     name: ClassVar[str] = "dask"
     description: ClassVar[str] = "a Dask cluster (an existing scheduler, or a local cluster on 127.0.0.1)"
 
-    def __init__(self, scheduler: str | None = None, workers: int | None = None):
+    def __init__(self, scheduler: str | None = None, workers: int | None = None, **unknown: Any):
+        _refuse_unknown("dask", unknown, ["scheduler", "workers"])
         if scheduler is not None and not isinstance(scheduler, str):
             raise ConfigError(f"executor 'dask': scheduler must be an address string, got {scheduler!r}")
         if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool) or workers < 1):
