@@ -38,16 +38,17 @@ MEANS = {("start", 0): 0.1, ("benchmark1", 0): 10.0, ("random", 0): 0.1, ("rando
          ("complexity", 3): 10.5}
 
 
-def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=()) -> Path:
+def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=(), task: str = "xor") -> Path:
     """A run folder in the pipeline's exact schema with known fitness values (no simulator needed)."""
     rng = np.random.default_rng(seed)
-    net = layered_network(5, [], 2).to_json(indent=None)
+    base = layered_network(5, [2], 2)
     for arm in arms:
         for repeat in range(repeats):
             for step in range(arm["steps"] + 1):
                 if (arm["name"], repeat, step) in skip:
                     continue
                 key = {"arm": arm["name"], "step": step, "repeat": repeat}
+                net = base.with_parameters(rng.normal(0, 1.5, len(base.parameters()))).to_json(indent=None)
                 fit = float(MEANS[(arm["name"], step)] + rng.normal(0, 1.0 if MEANS[(arm["name"], step)] > 1 else 0.05))
                 row = {**key, "label": arm["label"], "kind": arm["kind"], "strategy": arm["strategy"], "seed": "0:0",
                        "final_fitness": fit, "final_fitness_sd": 0.1, "training_best_fitness": fit + 0.1,
@@ -66,7 +67,7 @@ def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=())
                     write_table(pa.Table.from_pylist(grow, schema=TABLES["growth"]), root / "growth" / name)
                 write_table(pa.Table.from_pylist([row], schema=TABLES["stages"]), root / "stages" / name)
     manifest = {"pipeline": "fake", "preset": "test", "config_hash": "x", "root_seed": seed, "started": "t0",
-                "finished": "t1", "config": {"task": "xor", "trainer": "ga", "repeats": repeats,
+                "finished": "t1", "config": {"task": task, "trainer": "ga", "repeats": repeats,
                                              "trainer_settings": {"population": 4, "generations": 3},
                                              "arms": [dict(a, paper_label=None) for a in arms]}}
     (root / "manifest.json").write_text(json.dumps(manifest))
@@ -217,7 +218,6 @@ def test_report_words_and_json(tmp_path):
 
 
 def test_xor_pipeline_report_with_figures_and_html(tmp_path):
-    pytest.importorskip("ncframe.report.figures")  # TEMP until figures land
     from ncframe.executors import LocalExecutor
     from ncframe.pipeline import load_pipeline, run_pipeline
 
@@ -261,3 +261,78 @@ steps = 2
     md = (out / "report.md").read_text()
     assert "](figures/fig7_learning_curves.png)" in md
     assert "routes need the racecar simulator" in md  # xor has no track: said, not crashed
+
+
+# ---------------------------------------------------------- racecar routes
+def test_overshoot_of_a_known_route():
+    from ncframe.racecar import TRACK
+    from ncframe.report.overshoot import overshoot
+
+    # drive the centreline exactly, but 0.8 units right of it (outside) on the straight after turn 1
+    s = np.arange(1.0, TRACK.length + 5.0, 0.1)
+    pts = np.array([TRACK.point_at(v)[0] for v in s])
+    after1 = (s > TRACK.corner_s[0] + 2.0) & (s < TRACK.corner_s[0] + 5.0)
+    pts[after1, 0] += 0.8
+    section = np.floor(s / TRACK.section_length).astype(int) % TRACK.n_sections
+    traj = {"x": pts[:, 0], "y": pts[:, 1], "section": section}
+    result = overshoot(traj, TRACK)
+    by_turn = {(t["lap"], t["turn"]): t for t in result["turns"]}
+    assert by_turn[(1, 1)]["overshoot"] == pytest.approx(0.8) and by_turn[(1, 1)]["signed"] == pytest.approx(-0.8)
+    assert all(by_turn[(1, k)]["overshoot"] < 1e-9 for k in (2, 3, 4))
+    # a car that never reached turn 2 is not measured after it
+    stuck = {k: v[s < TRACK.corner_s[1] - 2] for k, v in traj.items()}
+    assert {t["turn"] for t in overshoot(stuck, TRACK)["turns"]} == {1}
+
+
+def test_racecar_routes_are_recorded_and_read_back(tmp_path):
+    from rerun.chunk import RrdReader
+
+    from ncframe.plugins import get_simulator
+
+    try:
+        get_simulator("racecar")
+    except Exception as exc:  # pragma: no cover - the racecar simulator ships with ncframe
+        pytest.fail(f"racecar simulator missing: {exc}")
+    arms = [ARMS[1], dict(ARMS[3], steps=1)]
+    fake_run(tmp_path, repeats=2, arms=arms, task="racecar")
+    write_report(tmp_path)
+    routes = tmp_path / "routes"
+    assert {p.name for p in routes.glob("*.rrd")} == {"learning_curves.rrd", "benchmark1-best.rrd",
+                                                      "benchmark1-worst.rrd", "complexity-best.rrd",
+                                                      "complexity-worst.rrd"}
+    assert {"fig8_route_good.png", "fig9_route_poor.png"} <= {p.name for p in (tmp_path / "figures").glob("*.png")}
+    reader = RrdReader(routes / "complexity-best.rrd")
+    assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
+    chunks = list(reader.stream().to_chunks())
+    entities = {str(c.entity_path) for c in chunks}
+    assert {"/track/sections", "/car/route", "/car/position", "/car/speed", "/car/steering"} <= entities
+    timed = {str(c.entity_path): c.timeline_names for c in chunks if not c.is_static}
+    assert "time" in timed["/car/speed"] and "time" in timed["/car/route"]
+    speed_rows = sum(c.num_rows for c in chunks if str(c.entity_path) == "/car/speed")
+    assert speed_rows > 10
+    curves = list(RrdReader(routes / "learning_curves.rrd").stream().to_chunks())
+    names = {str(c.entity_path) for c in curves}
+    assert {"/curves/benchmark1", "/curves/complexity", "/population/complexity"} <= names
+    rows = {str(c.entity_path): c.num_rows for c in curves if not c.is_static}
+    assert rows["/curves/complexity"] == 8  # 2 stages x 4 generations, continued across the growth step
+    assert all("generation" in c.timeline_names for c in curves if not c.is_static)
+    md = (tmp_path / "report.md").read_text()
+    assert "Fig. 8" in md and "overshoot" in md.lower() and "routes/complexity-best.rrd" in md
+
+
+def test_view_without_a_display_says_how_to_open_elsewhere(tmp_path, monkeypatch):
+    path = tmp_path / "x.rrd"
+    import rerun as rr
+
+    rec = rr.RecordingStream("t", send_properties=False)
+    rec.save(str(path))
+    rec.log("p", rr.Points2D([[0, 0]]))
+    rec.flush()
+    rec.disconnect()
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    result = CliRunner().invoke(main, ["view", str(path)])
+    assert result.exit_code == 2
+    assert "no display" in result.output and "rerun x.rrd" in result.output and "rerun-sdk==0.41" in result.output
+    missing = CliRunner().invoke(main, ["view", str(tmp_path / "nope.rrd")])
+    assert missing.exit_code != 0 and "does not exist" in missing.output

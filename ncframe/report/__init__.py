@@ -31,15 +31,19 @@ FORMATS = ("md", "html")
 def make_report(out_dir: str | Path, *, figures: bool = True, routes: bool = True) -> Report:
     """Load DIR, make the figures and recordings (unless switched off), build the report."""
     run = load_run(out_dir)
-    fig = rec = None
+    fig = rec = drives = None
+    if routes:
+        from .drive import drive_choices
+
+        drives = drive_choices(run)
     if figures:
         from .figures import make_figures
 
-        fig = make_figures(run)
+        fig = make_figures(run, drives)
     if routes:
         from .routes import make_routes
 
-        rec = make_routes(run)
+        rec = make_routes(run, drives)
     return build_report(run, figures=fig, routes=rec)
 
 

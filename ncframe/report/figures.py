@@ -1,0 +1,369 @@
+"""The paper's figures as PNG (matplotlib's Agg backend: no display needed).
+
+Fig. 7: mean best fitness per generation for every arm, growth lineages continued across
+their steps so the drop after each structural change shows, with a band of one sd across
+repeats. Fig. 6: drawings of a typical grown network at steps 1-3 for each growth strategy.
+Fig. 8/9 (routes of a good and a poor controller) are drawn by :func:`route_figure` from the
+re-simulated trajectories of :mod:`ncframe.report.drive`.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+from ..network import Network  # noqa: E402
+from .load import RunData  # noqa: E402
+from .render import Image, Para, Table  # noqa: E402
+
+DPI = 110
+
+
+def arm_colours(run: RunData) -> dict[str, Any]:
+    cmap = plt.get_cmap("tab10")
+    return {a.name: cmap(i % 10) for i, a in enumerate(run.arms)}
+
+
+def make_figures(run: RunData, drives: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Write DIR/figures/*.png; returns report blocks and a data summary."""
+    folder = run.root / "figures"
+    folder.mkdir(parents=True, exist_ok=True)
+    blocks: list[Any] = []
+    data: dict[str, Any] = {}
+    fig7 = learning_curves(run, folder / "fig7_learning_curves.png")
+    if fig7 is not None:
+        path, drops = fig7
+        data["fig7"] = {"path": str(path), "drop_after_growth": drops}
+        blocks.append(Image(path, "Fig. 7: learning curves",
+                            "Fig. 7 (ours): mean best fitness per generation over repeats, band = one standard "
+                            "deviation; growth lineages continue across their steps (dotted lines mark a structural "
+                            "change). Right: the same against episodes spent, where NEAT is comparable."))
+        if drops:
+            blocks.append(Para("Fitness right after each structural change (the paper: every network loses fitness "
+                               "immediately after an elaboration): " + "; ".join(
+                                   f"{d['label']}: mean best {d['before']:.3g} at the end of step {d['step'] - 1}, "
+                                   f"{d['after']:.3g} in the first generation of step {d['step']} "
+                                   f"({'a drop' if d['after'] < d['before'] else 'no drop'})" for d in drops) + "."))
+    else:
+        blocks.append(Para("Fig. 7: no generation records in this run, so no learning curves."))
+    fig6 = network_drawings(run, folder / "fig6_networks.png")
+    if fig6 is not None:
+        path, chosen = fig6
+        data["fig6"] = {"path": str(path), "lineages": chosen}
+        blocks.append(Image(path, "Fig. 6: grown networks",
+                            "Fig. 6 (ours): a typical lineage (final fitness nearest the median of its arm's last "
+                            "step) of each growth strategy after steps 1-3. Blue connections are positive, red "
+                            "negative, width proportional to |weight|."))
+    if drives is not None:
+        route_blocks, route_data = route_section(run, drives, folder)
+        blocks += route_blocks
+        data["routes"] = route_data
+    return {"blocks": blocks, "data": data}
+
+
+def route_section(run: RunData, drives: dict[str, Any], folder: Path) -> tuple[list[Any], dict[str, Any]]:
+    """Fig. 8/9 and the overshoot after each turn, measured and printed."""
+    if not drives.get("drives"):
+        return [Para("Fig. 8/9: " + (drives.get("note") or "no controller to re-drive") + ".")], {}
+    by_role = {c.role: drives["drives"][(c.arm, c.repeat, c.step)] for c in drives["choices"]
+               if c.role in ("good", "poor")}
+    blocks: list[Any] = []
+    data: dict[str, Any] = {}
+    track = drives["track"]
+    for role, fig_no, title in (("good", 8, "Fig. 8: the route taken by a good controller"),
+                                ("poor", 9, "Fig. 9: the route taken by a poor controller")):
+        d = by_role.get(role)
+        if d is None:
+            continue
+        path = route_figure(folder / f"fig{fig_no}_route_{role}.png", track, d, title)
+        blocks.append(Image(path, title, f"{title} (ours): {d['label']}, repeat {d['repeat']}, driven once more on "
+                                         "a fixed seed; overshoot (paper units) marked where it peaks after each "
+                                         "turn."))
+        data[role] = {k: d[k] for k in ("arm", "repeat", "step", "label", "fitness", "stored_fitness", "sections",
+                                        "laps", "time", "reason", "overshoot")}
+        data[role]["path"] = str(path)
+    good, poor = by_role.get("good"), by_role.get("poor")
+    if good and poor:
+        rows = []
+        turns = sorted({(t["lap"], t["turn"]) for d in (good, poor) for t in d["overshoot"]["turns"]})
+        index = {role: {(t["lap"], t["turn"]): t for t in d["overshoot"]["turns"]} for role, d in by_role.items()}
+        for key in turns:
+            g, p = index["good"].get(key), index["poor"].get(key)
+            rows.append([f"lap {key[0]}, turn {key[1]}", _ov(g), _ov(p)])
+        gm, pm = good["overshoot"]["mean"], poor["overshoot"]["mean"]
+        rows.append(["**mean**", _ov({"overshoot": gm}), _ov({"overshoot": pm})])
+        blocks.append(Table(["turn", f"good ({good['label']}, r{good['repeat']})",
+                             f"poor ({poor['label']}, r{poor['repeat']})"], rows))
+        fit_ratio = good["fitness"] / poor["fitness"] if poor["fitness"] > 0 else math.inf
+        data["fitness_ratio"] = fit_ratio
+        if _finite(gm) and _finite(pm) and gm > 0:
+            ratio = pm / gm
+            data["overshoot_ratio"] = ratio
+            verdict = ("more than twice, as in the paper" if ratio > 2 else
+                       "more, but not twice as much as the paper found" if ratio > 1 else
+                       "no more than the good one: the paper's finding does not hold here")
+            blocks.append(Para(
+                f"Overshoot after a turn ({good['overshoot']['definition']}): the good controller "
+                f"{gm:.3f} on average over {good['overshoot']['n']} turns, the poor one {pm:.3f} over "
+                f"{poor['overshoot']['n']} turns: the poor controller overshoots {ratio:.2f} times as much, "
+                f"{verdict}. Their fitness on these drives differs by a factor {fit_ratio:.2f} "
+                "(the paper's pair: a factor 2, overshoot more than twice)."))
+        else:
+            blocks.append(Para("Overshoot could not be compared: one of the controllers passed no turn "
+                               f"(good: {good['overshoot']['n']} turns, poor: {poor['overshoot']['n']})."))
+    rows = []
+    for c in drives["choices"]:
+        if c.role not in ("best", "worst"):
+            continue
+        d = drives["drives"][(c.arm, c.repeat, c.step)]
+        o = d["overshoot"]
+        rows.append([d["label"], c.role, str(c.repeat), f"{d['stored_fitness']:.3g}", f"{d['fitness']:.3g}",
+                     f"{d['laps']:.0f}", d["reason"], str(o["n"]), _ov({"overshoot": o["mean"]}),
+                     _ov({"overshoot": o["max"]})])
+    if rows:
+        blocks.append(Para("Every arm's best and worst final controller, driven once on the same seed "
+                           "(also recorded for Rerun below):"))
+        blocks.append(Table(["controller", "role", "repeat", "final fitness", "this drive", "laps", "end",
+                             "turns", "mean overshoot", "max overshoot"], rows))
+    return blocks, data
+
+
+def _ov(t: dict[str, Any] | None) -> str:
+    return "-" if t is None or t.get("overshoot") is None else f"{t['overshoot']:.3f}"
+
+
+# ------------------------------------------------------------------ Fig. 7
+def _cumulative_evaluations(run: RunData) -> pd.Series:
+    """Episodes spent by each lineage before each stage (offset of that stage's generation counts)."""
+    st = run.stages[["arm", "repeat", "step", "evaluations"]].sort_values(["arm", "repeat", "step"])
+    offset = st.groupby(["arm", "repeat"])["evaluations"].cumsum() - st["evaluations"]
+    return pd.Series(offset.to_numpy(), index=pd.MultiIndex.from_frame(st[["arm", "repeat", "step"]]))
+
+
+def learning_curves(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any]]] | None:
+    gens = run.generations
+    if gens.empty:
+        return None
+    colours = arm_colours(run)
+    offsets = _cumulative_evaluations(run)
+    gens = gens.copy()
+    key = pd.MultiIndex.from_frame(gens[["arm", "repeat", "step"]])
+    gens["episodes"] = offsets.reindex(key).fillna(0).to_numpy() + gens["evaluations"].to_numpy()
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5), dpi=DPI, sharey=True)
+    drops = []
+    for arm in run.arms:
+        g = gens[gens["arm"] == arm.name]
+        if g.empty:
+            continue
+        label = arm.label
+        for ax, xcol in zip(axes, ("lineage_generation", "episodes")):
+            if xcol == "episodes":
+                # episodes differ slightly between repeats (NEAT); bin onto the arm's mean grid per generation
+                curve = g.groupby(["step", "generation"]).agg(x=("episodes", "mean"), m=("best", "mean"),
+                                                              s=("best", "std")).reset_index()
+            else:
+                curve = g.groupby(["step", "generation"]).agg(x=(xcol, "mean"), m=("best", "mean"),
+                                                              s=("best", "std")).reset_index()
+            curve = curve.sort_values("x")
+            s = curve["s"].fillna(0.0)
+            ax.plot(curve["x"], curve["m"], color=colours[arm.name], lw=1.6, label=label)
+            ax.fill_between(curve["x"], curve["m"] - s, curve["m"] + s, color=colours[arm.name], alpha=0.15, lw=0)
+            if arm.kind == "growth":
+                for step in sorted(curve["step"].unique())[1:]:
+                    x0 = curve.loc[curve["step"] == step, "x"].min()
+                    ax.axvline(x0, color=colours[arm.name], ls=":", lw=0.8, alpha=0.7)
+        if arm.kind == "growth":
+            per = g.groupby(["step", "generation"])["best"].mean()
+            for step in range(1, arm.steps + 1):
+                if step in per.index.get_level_values(0) and step - 1 in per.index.get_level_values(0):
+                    before = float(per.loc[step - 1].iloc[-1])
+                    after = float(per.loc[step].iloc[0])
+                    drops.append({"arm": arm.name, "label": arm.label, "step": step, "before": before,
+                                  "after": after})
+    axes[0].set_xlabel("generation (growth lineages: generations since the lineage began)")
+    axes[1].set_xlabel("episodes spent by the lineage")
+    axes[0].set_ylabel("best fitness in the population (mean over repeats)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
+    axes[0].legend(loc="upper left", fontsize=8)
+    fig.suptitle("Fig. 7: learning speed of the different networks")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path, drops
+
+
+# ------------------------------------------------------------------ Fig. 6
+def typical_lineage(run: RunData, arm: str, last_step: int) -> int | None:
+    """The repeat whose final fitness at ``last_step`` is nearest that step's median (ties: lowest repeat)."""
+    st = run.stages
+    at = st[(st["arm"] == arm) & (st["step"] == last_step)].sort_values("repeat")
+    if at.empty:
+        return None
+    median = at["final_fitness"].median()
+    return int(at.iloc[int(np.argmin(np.abs(at["final_fitness"].to_numpy() - median)))]["repeat"])
+
+
+def network_drawings(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any]]] | None:
+    growth_arms = [a for a in run.arms if a.kind == "growth" and a.steps >= 1]
+    if not growth_arms:
+        return None
+    steps = max(a.steps for a in growth_arms)
+    fig, axes = plt.subplots(len(growth_arms), steps, figsize=(4.2 * steps, 3.6 * len(growth_arms)), dpi=DPI,
+                             squeeze=False)
+    chosen = []
+    st = run.stages
+    for row, arm in enumerate(growth_arms):
+        available = sorted(st.loc[st["arm"] == arm.name, "step"].unique())
+        last = max([s for s in available if s >= 1], default=None)
+        repeat = typical_lineage(run, arm.name, last) if last is not None else None
+        for col in range(steps):
+            ax = axes[row][col]
+            ax.set_axis_off()
+            step = col + 1
+            hit = st[(st["arm"] == arm.name) & (st["step"] == step) & (st["repeat"] == repeat)]
+            if hit.empty:
+                ax.text(0.5, 0.5, f"{arm.label} step {step}:\nnot finished", ha="center", va="center",
+                        transform=ax.transAxes)
+                continue
+            r = hit.iloc[0]
+            net = Network.from_json(r["network_json"], source=f"{arm.name} r{repeat} s{step}")
+            draw_network(ax, net)
+            cn = "" if pd.isna(r["complexity"]) else f", C_N {r['complexity']:.2f}"
+            ax.set_title(f"{arm.label} step {step} (repeat {repeat})\n{len(net.hidden)} hidden, "
+                         f"{len(net.enabled_connections)} connections{cn}, fitness {r['final_fitness']:.3g}",
+                         fontsize=9)
+            chosen.append({"arm": arm.name, "repeat": repeat, "step": step, "hidden": len(net.hidden),
+                           "connections": len(net.enabled_connections), "fitness": float(r["final_fitness"])})
+    fig.suptitle("Fig. 6: randomly evolved networks (top) and complexified networks (bottom), steps 1-3"
+                 if [a.strategy for a in growth_arms] == ["random", "complexity"] else "Fig. 6: grown networks")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path, chosen
+
+
+def _layers(net: Network) -> dict[int, int]:
+    """Column of each neuron: inputs 0, hidden by longest path from the inputs, outputs last."""
+    depth = {i: 0 for i in net.inputs}
+    try:
+        order = net.topological_order()
+    except Exception:  # recurrent: hidden neurons in one column
+        order = None
+    if order is None:
+        depth.update({h: 1 for h in net.hidden})
+        last = 2 if net.hidden else 1
+    else:
+        incoming: dict[int, list[int]] = {}
+        for c in net.enabled_connections:
+            incoming.setdefault(c.target, []).append(c.source)
+        hidden = set(net.hidden)
+        for nid in order:
+            if nid in hidden:
+                depth[nid] = 1 + max((depth.get(s, 0) for s in incoming.get(nid, [])), default=0)
+        last = 1 + max((depth[h] for h in hidden), default=0)
+    depth.update({o: last for o in net.outputs})
+    return depth
+
+
+def draw_network(ax, net: Network) -> None:
+    depth = _layers(net)
+    columns: dict[int, list[int]] = {}
+    for n in net.neurons:
+        columns.setdefault(depth.get(n.id, 1), []).append(n.id)
+    pos = {}
+    xmax = max(columns)
+    for x, ids in columns.items():
+        # hidden columns are nudged up and down alternately so a chain of neurons at the same height
+        # does not hide the connections that skip over it
+        nudge = 0.0 if x in (0, xmax) else (0.06 if x % 2 else -0.06)
+        for k, nid in enumerate(ids):
+            pos[nid] = (x, (k + 1) / (len(ids) + 1) + nudge)
+    weights = [abs(c.weight) for c in net.enabled_connections] or [1.0]
+    scale = max(weights) or 1.0
+    for c in net.enabled_connections:
+        (x0, y0), (x1, y1) = pos[c.source], pos[c.target]
+        colour = "#1f77b4" if c.weight >= 0 else "#d62728"
+        ax.annotate("", xy=(x1, y1), xytext=(x0, y0),
+                    arrowprops=dict(arrowstyle="-|>", color=colour, lw=0.4 + 2.2 * abs(c.weight) / scale,
+                                    alpha=0.75, shrinkA=7, shrinkB=7, mutation_scale=8,
+                                    connectionstyle="arc3,rad=0.08" if x1 - x0 > 1 else "arc3,rad=0.0"))
+    face = {"input": "#dddddd", "hidden": "#ffd27f", "output": "#9fd89f"}
+    for n in net.neurons:
+        x, y = pos[n.id]
+        ax.scatter([x], [y], s=260, color=face[n.kind], edgecolor="black", zorder=3, lw=0.8)
+        text = (n.label or str(n.id))[:5]
+        ax.text(x, y, text, ha="center", va="center", fontsize=6, zorder=4)
+    xmax = max(depth.values()) if depth else 1
+    ax.set_xlim(-0.5, xmax + 0.5)
+    ax.set_ylim(0, 1)
+
+
+# ---------------------------------------------------------------- Fig. 8/9
+def draw_track(ax, track) -> None:
+    """The 32 sections in alternating kerb colours, the centreline dashed, the start line."""
+    for k, rects in enumerate(track.section_rectangles()):
+        colour = np.array(track.section_colour(k)) / 255.0
+        for x0, y0, x1, y1 in rects:
+            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=colour, edgecolor="#999999", lw=0.3,
+                                   zorder=1))
+    c = np.asarray(track.centreline)
+    ax.plot(c[:, 0], c[:, 1], color="#555555", lw=0.8, ls="--", zorder=2)
+    (olo, ohi) = track.outer
+    ax.set_xlim(olo[0] - 1, ohi[0] + 1)
+    ax.set_ylim(olo[1] - 1, ohi[1] + 1)
+    ax.set_aspect("equal")
+
+
+def route_figure(path: Path, track, drive: dict[str, Any], title: str) -> Path:
+    """One controller's route on the track, coloured by lap, with each turn's overshoot annotated."""
+    traj = drive["trajectory"]
+    fig, ax = plt.subplots(figsize=(10, 5.6), dpi=DPI)
+    draw_track(ax, track)
+    x, y = traj["x"], traj["y"]
+    lap = drive["lap_index"]
+    cmap = plt.get_cmap("viridis")
+    n_laps = int(lap.max()) + 1 if len(lap) else 1
+    for k in range(n_laps):
+        m = lap == k
+        if m.any():
+            ax.plot(x[m], y[m], color=cmap(k / max(1, n_laps - 1) * 0.85), lw=1.4, zorder=5,
+                    label=f"lap {k + 1}" if k < 3 else ("later" if k == 3 else None))
+    ax.plot(x[:1], y[:1], "k>", ms=8, zorder=6)
+    if len(x):  # a car that left the track stays in the picture
+        (olo, ohi) = track.outer
+        ax.set_xlim(min(olo[0], np.nanmin(x)) - 1, max(ohi[0], np.nanmax(x)) + 1)
+        ax.set_ylim(min(olo[1], np.nanmin(y)) - 1, max(ohi[1], np.nanmax(y)) + 1)
+    for turn in drive["overshoot"]["turns"]:
+        if turn["overshoot"] is None:
+            continue
+        px, py = turn["where"]
+        ax.plot([px], [py], "o", color="black", ms=3.5, zorder=7)
+        ax.annotate(f"{turn['overshoot']:.2f}", (px, py), textcoords="offset points", xytext=(4, 4), fontsize=7,
+                    zorder=7)
+    ov = drive["overshoot"]
+    mean = "n/a" if ov["mean"] is None else f"{ov['mean']:.2f}"
+    ax.set_title(f"{title}\n{drive['label']} (repeat {drive['repeat']}): fitness {drive['fitness']:.3g}, "
+                 f"{drive['sections']:.0f} sections, {drive['laps']:.0f} laps, {drive['time']:.1f} s "
+                 f"({drive['reason']}); mean overshoot {mean}", fontsize=9)
+    ax.set_xlabel("x (paper units)")
+    ax.set_ylabel("y (paper units)")
+    ax.legend(loc="center", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _finite(x: float | None) -> bool:
+    return x is not None and math.isfinite(x)
