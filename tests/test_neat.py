@@ -194,7 +194,10 @@ def test_batch_modes_give_identical_runs():
     settings = {"population": 50, "max_generations": 12, "stop_when_solved": False}
     a = NeatEvolver(**settings, batch_mode="composite").evolve(XorSimulator(), seed=3, max_evaluations=10_000)
     b = NeatEvolver(**settings, batch_mode="per_topology").evolve(XorSimulator(), seed=3, max_evaluations=10_000)
+    c = NeatEvolver(**settings, batch_mode="union").evolve(XorSimulator(), seed=3, max_evaluations=10_000)
     assert a.history == b.history and a.network.to_json() == b.network.to_json()
+    # union carriers add zero-weight connections only: the same fitness up to rounding
+    assert [r.best for r in c.history] == pytest.approx([r.best for r in a.history], abs=1e-9)
 
 
 def test_max_evaluations_is_never_exceeded():
@@ -244,3 +247,34 @@ def test_passes_core_conformance_checker():
     if check is None:
         pytest.skip("ncframe.testing has no check_topology_evolver yet (only growth strategies are checked)")
     check(NeatEvolver, population=20, max_generations=3)
+
+
+# ------------------------------------------------------------------ complexity-guided
+def test_structural_mutation_is_undone_when_the_score_does_not_rise():
+    from ncframe_growth_neat.reproduction import ReproductionStats, mutate
+
+    tracker = InnovationTracker(3, 1)
+    genomes = Genomes.initial(30, tracker, np.random.default_rng(0), 1.0)
+    config = NeatConfig.from_mapping({"add_node": 1.0, "add_connection": 1.0, "weight_mutation": 0.0})
+    before = genomes.take(np.arange(30))
+    stats = ReproductionStats()
+    mutate(genomes, np.arange(30), config, tracker, np.random.default_rng(1), stats, score=lambda g, i: 0.0)
+    n = before.present.shape[1]
+    assert stats.added_nodes == 0 and stats.structural_rejections == 30 * config.complexity_attempts
+    assert (genomes.present[:, :n] == before.present).all() and (genomes.enabled[:, :n] == before.enabled).all()
+    assert (genomes.weight[:, :n] == before.weight).all() and not genomes.present[:, n:].any()
+    rising = iter(range(10**6))
+    mutate(genomes, np.arange(30), config, tracker, np.random.default_rng(1), stats, score=lambda g, i: next(rising))
+    assert stats.added_nodes == 30  # a score that always rises keeps every split
+
+
+def test_complexity_guided_run_reports_the_champions_complexity():
+    from ncframe.complexity import PAPER_MATCHING_WEIGHT, network_complexity
+
+    evolver = NeatEvolver(population=40, max_generations=8, complexity_guided=True, stop_when_solved=False,
+                          add_node=0.2, add_connection=0.3, complexity_weight=PAPER_MATCHING_WEIGHT)
+    result = evolver.evolve(XorSimulator(), seed=2, max_evaluations=10_000)
+    extra = result.extra
+    assert extra["complexity_guided"] is True and extra["added_nodes"] > 0
+    assert extra["structural_rejections"] >= 0 and "structural_rejections" in extra
+    assert extra["champion_complexity"] == pytest.approx(float(network_complexity(result.network, PAPER_MATCHING_WEIGHT)))

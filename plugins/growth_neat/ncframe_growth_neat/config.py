@@ -39,12 +39,13 @@ class NeatConfig:
     weight_mutation: float = 0.8
     weight_perturb: float = 0.9
     weight_perturb_power: float = 2.5
-    weight_replace_range: float = 2.0
+    weight_replace_range: float = 2.5
     weight_init_range: float = 1.0
     weight_bound: float = 8.0
     add_node: float = 0.03
     add_connection: float = 0.05
     add_connection_attempts: int = 20
+    structural_excludes_weights: bool = False
     # node biases: NEAT uses a bias input instead, so they stay 0 unless asked for
     evolve_bias: bool = False
     bias_mutation: float = 0.8
@@ -57,7 +58,7 @@ class NeatConfig:
     max_generations: int = 0  # 0: no limit besides max_evaluations
     final_episodes: int = 1
     # evaluation
-    batch_mode: str = "composite"  # or "per_topology"
+    batch_mode: str = "union"  # or "composite", "per_topology" (see evaluation.py)
     # complexity-guided structural mutation
     complexity_guided: bool = False
     complexity_attempts: int = 5
@@ -194,7 +195,7 @@ _CHECKS: dict[str, Callable[[str, Any], None]] = {
     "fitness_threshold": _threshold,
     "max_generations": _at_least(0),
     "final_episodes": _at_least(0),
-    "batch_mode": _one_of("composite", "per_topology"),
+    "batch_mode": _one_of("union", "composite", "per_topology"),
     "complexity_attempts": _at_least(1),
     "complexity_weight": _non_negative,
 }

@@ -1,11 +1,21 @@
 """Batched evaluation: genomes that share a topology go through one compiled network together.
 
 A topology is the set of enabled connection genes (hidden neurons follow from it), keyed
-by its packed bit row. Compiled networks are cached across generations, since most
-offspring keep their parent's structure. ``composite`` mode hands the simulator a single
-policy for the whole population that dispatches rows to the per-topology policies, so a
-simulator with per-call overhead (a physics batch) runs once per generation;
-``per_topology`` mode calls the simulator once per topology group instead.
+by its packed bit row; compiled networks are cached across generations.
+
+Three modes (``batch_mode``), all giving the same outputs:
+
+- ``union`` (default): genomes are packed into as few *carrier* topologies as possible,
+  each the union of its genomes' enabled genes, kept acyclic. A genome runs through its
+  carrier with weight 0 on every carrier connection it lacks, which changes nothing: a
+  missing hidden neuron only feeds others through zero weights. Usually the whole
+  population shares one carrier, so a generation is one compiled network and one bind.
+- ``composite``: one group per exact topology, handed to the simulator as a single
+  :class:`CompositePolicy` that dispatches rows to the per-topology policies.
+- ``per_topology``: one simulator call per exact topology group.
+
+Both group modes keep the simulator to a single call per generation except
+``per_topology``, which matters for simulators with per-call overhead (a physics batch).
 """
 
 from __future__ import annotations
@@ -28,8 +38,11 @@ class Topology:
     """One compiled topology and where its parameters come from in the gene matrices."""
 
     compiled: ncframe.CompiledNetwork
-    weight_columns: np.ndarray  # innovation numbers of the enabled genes, in connection order
+    weight_columns: np.ndarray  # gene columns feeding the network's connections
     bias_nodes: np.ndarray  # node ids of the non-input neurons, in neuron order
+    # (columns, connections) 0/1 matrix when several columns (the same source -> target created in
+    # different generations, carried by different genomes) feed one carrier connection; else None
+    merge: np.ndarray | None = None
 
 
 class TopologyCache:
@@ -43,9 +56,9 @@ class TopologyCache:
         self._cache: OrderedDict[bytes, Topology] = OrderedDict()
         self.misses = 0
 
-    @staticmethod
-    def key(enabled_row: np.ndarray) -> bytes:
-        return np.packbits(enabled_row).tobytes().rstrip(b"\0")
+    def clear(self) -> None:
+        """Forget every topology (their keys are gene columns, which compaction renumbers)."""
+        self._cache.clear()
 
     def get(self, key: bytes, enabled_row: np.ndarray) -> Topology:
         found = self._cache.get(key)
@@ -59,14 +72,22 @@ class TopologyCache:
         ends = np.union1d(sources, targets)
         hidden = ends[ends >= tracker.n_inputs + tracker.n_outputs].tolist()
         neurons = neuron_list(None, 0, tracker, hidden, self.activation, self.output_activation)
-        connections = [
-            ncframe.Connection(int(s), int(t), 0.0, True, int(c)) for c, s, t in zip(cols, sources, targets)
-        ]
+        slot: dict[tuple[int, int], int] = {}
+        connections = []
+        for k, s, t in zip(tracker.innovation[cols].tolist(), sources.tolist(), targets.tolist()):
+            if (s, t) not in slot:
+                slot[(s, t)] = len(connections)
+                connections.append(ncframe.Connection(s, t, 0.0, True, k))
+        merge = None
+        if len(connections) < cols.size:
+            merge = np.zeros((cols.size, len(connections)))
+            merge[np.arange(cols.size), [slot[(s, t)] for s, t in zip(sources.tolist(), targets.tolist())]] = 1.0
         network = ncframe.Network(neurons, connections)
         topology = Topology(
             ncframe.CompiledNetwork(network),
             cols,
             np.array([n.id for n in neurons if n.kind != "input"], dtype=np.intp),
+            merge,
         )
         self._cache[key] = topology
         if len(self._cache) > self.size:
@@ -84,12 +105,64 @@ def group_by_topology(genomes: Genomes, cache: TopologyCache) -> list[tuple[Topo
     return [(cache.get(key, enabled[rows[0]]), np.asarray(rows, dtype=np.intp)) for key, rows in groups.items()]
 
 
+def union_groups(genomes: Genomes, cache: TopologyCache) -> list[tuple[Topology, np.ndarray]]:
+    """``(carrier topology, rows)``: one carrier for everyone when the union of enabled genes is acyclic."""
+    tracker = cache.tracker
+    enabled = genomes.enabled[:, : tracker.count]
+    union = enabled.any(axis=0)
+    if _acyclic(union, tracker):
+        return [(cache.get(np.packbits(union).tobytes().rstrip(b"\0"), union), np.arange(len(genomes)))]
+    carriers: list[tuple[np.ndarray, list[int]]] = []  # (enabled-gene mask, rows)
+    packed = np.packbits(enabled, axis=1)
+    groups: dict[bytes, list[int]] = {}
+    for i, row in enumerate(packed):
+        groups.setdefault(row.tobytes(), []).append(i)
+    for rows in groups.values():
+        mask = enabled[rows[0]]
+        for k, (carrier, members) in enumerate(carriers):
+            merged = carrier | mask
+            if np.array_equal(merged, carrier) or _acyclic(merged, tracker):
+                carriers[k] = (merged, members + rows)
+                break
+        else:
+            carriers.append((mask.copy(), list(rows)))
+    return [
+        (cache.get(np.packbits(mask).tobytes().rstrip(b"\0"), mask), np.asarray(sorted(rows), dtype=np.intp))
+        for mask, rows in carriers
+    ]
+
+
+def _acyclic(mask: np.ndarray, tracker: InnovationTracker) -> bool:
+    """Whether the connections of gene columns ``mask`` form a directed acyclic graph (Kahn)."""
+    cols = np.flatnonzero(mask)
+    sources, targets = tracker.source[cols].tolist(), tracker.target[cols].tolist()
+    indegree: dict[int, int] = {}
+    successors: dict[int, list[int]] = {}
+    for s, t in zip(sources, targets):
+        indegree[t] = indegree.get(t, 0) + 1
+        successors.setdefault(s, []).append(t)
+    ready = [n for n in successors if n not in indegree]
+    seen = 0
+    while ready:
+        node = ready.pop()
+        for t in successors.get(node, ()):
+            seen += 1
+            indegree[t] -= 1
+            if indegree[t] == 0:
+                ready.append(t)
+    return seen == len(sources)
+
+
 def parameters(genomes: Genomes, topology: Topology, rows: np.ndarray) -> np.ndarray:
-    """The ``(len(rows), n_params)`` matrix in :meth:`ncframe.Network.parameters` layout."""
-    return np.concatenate(
-        [genomes.weight[np.ix_(rows, topology.weight_columns)], genomes.bias[np.ix_(rows, topology.bias_nodes)]],
-        axis=1,
-    )
+    """The ``(len(rows), n_params)`` matrix in :meth:`ncframe.Network.parameters` layout.
+
+    A connection a genome lacks or has disabled gets weight 0 (only union carriers have such).
+    """
+    cols = topology.weight_columns
+    weights = genomes.weight[np.ix_(rows, cols)] * genomes.enabled[np.ix_(rows, cols)]
+    if topology.merge is not None:  # a genome carries at most one of the merged columns
+        weights = weights @ topology.merge
+    return np.concatenate([weights, genomes.bias[np.ix_(rows, topology.bias_nodes)]], axis=1)
 
 
 class CompositePolicy:
@@ -162,10 +235,15 @@ def evaluate_population(
     *,
     mode: str,
 ) -> tuple[ncframe.Evaluation, int]:
-    """Evaluate every genome once; returns the evaluation (population order) and the number of topologies."""
-    groups = group_by_topology(genomes, cache)
+    """Evaluate every genome once; returns the evaluation (population order) and the number of compiled groups."""
+    groups = union_groups(genomes, cache) if mode == "union" else group_by_topology(genomes, cache)
     size = len(genomes)
-    if mode == "composite":
+    if mode == "union" and len(groups) == 1:
+        topology, rows = groups[0]
+        evaluation = simulator.evaluate(topology.compiled.bind(parameters(genomes, topology, rows)), seeds=seeds)
+        _check(simulator, evaluation, size)
+        return evaluation, 1
+    if mode in ("union", "composite"):
         parts = [(t.compiled.bind(parameters(genomes, t, rows)), rows) for t, rows in groups]
         policy = CompositePolicy(parts, size, simulator.n_inputs, simulator.n_outputs)
         evaluation = simulator.evaluate(policy, seeds=seeds)

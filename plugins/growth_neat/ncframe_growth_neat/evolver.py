@@ -144,6 +144,7 @@ class NeatEvolver(ncframe.TopologyEvolver):
                 break
 
             tracker.new_generation()
+            self._compact(genomes, species, tracker, cache, score)
             restrict = bool(config.population_stagnation) and (
                 generation - last_population_improvement >= config.population_stagnation
             )
@@ -198,6 +199,26 @@ class NeatEvolver(ncframe.TopologyEvolver):
             evaluations=evaluations,
             extra=extra,
         )
+
+    @staticmethod
+    def _compact(genomes: Genomes, species: list[Species], tracker: InnovationTracker, cache: TopologyCache,
+                 score: Any) -> None:
+        """Drop gene columns no genome carries once they outnumber the living ones (and 64)."""
+        live = genomes.present[:, : tracker.count].any(axis=0)
+        n_live = int(live.sum())
+        if tracker.count - n_live <= max(64, n_live):
+            return
+        genomes.compact(live)
+        for s in species:  # representatives are members of this population, so their genes are live
+            rep_present = np.zeros(tracker.count, dtype=bool)
+            rep_weight = np.zeros(tracker.count)
+            n = min(tracker.count, s.rep_present.shape[0])
+            rep_present[:n], rep_weight[:n] = s.rep_present[:n], s.rep_weight[:n]
+            s.rep_present, s.rep_weight = rep_present[live], rep_weight[live]
+        tracker.compact(live)
+        cache.clear()
+        if score is not None:
+            score.clear()
 
     def _snapshot(
         self,

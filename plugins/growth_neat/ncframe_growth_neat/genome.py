@@ -66,6 +66,16 @@ class Genomes:
             extra = max(n_nodes, 2 * self.bias.shape[1]) - self.bias.shape[1]
             self.bias = np.pad(self.bias, ((0, 0), (0, extra)))
 
+    def compact(self, keep: np.ndarray) -> None:
+        """Drop gene columns where ``keep`` is false (mirrors :meth:`InnovationTracker.compact`)."""
+        n = keep.shape[0]
+        cols = np.flatnonzero(keep)
+        for name in ("present", "enabled", "weight"):
+            matrix = getattr(self, name)
+            kept = matrix[:, cols]
+            matrix[:, : cols.size] = kept
+            matrix[:, cols.size : n] = 0
+
     def gene_count(self) -> np.ndarray:
         return self.present.sum(axis=1)
 
@@ -94,9 +104,10 @@ def to_network(
     neurons = neuron_list(genomes, i, tracker, genomes.hidden_nodes(i, tracker), activation, output_activation,
                           input_labels, output_labels)
     connections = [
-        ncframe.Connection(int(s), int(t), float(w), bool(e), int(c))
-        for c, s, t, w, e in zip(
-            cols, tracker.source[cols], tracker.target[cols], genomes.weight[i, cols], genomes.enabled[i, cols]
+        ncframe.Connection(int(s), int(t), float(w), bool(e), int(k))
+        for k, s, t, w, e in zip(
+            tracker.innovation[cols], tracker.source[cols], tracker.target[cols], genomes.weight[i, cols],
+            genomes.enabled[i, cols],
         )
     ]
     return ncframe.Network(neurons, connections, metadata=metadata or {})

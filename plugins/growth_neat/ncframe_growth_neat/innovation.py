@@ -1,7 +1,9 @@
-"""Historical markings: the innovation number of every connection gene ever created in a run.
+"""Historical markings: the innovation number of every connection gene created in a run.
 
-An innovation number is a column of the population's dense gene matrices, so the table of
-``source``/``target`` per innovation is shared by every genome. As in the paper, the same
+Every innovation is a column of the population's dense gene matrices, so the table of
+``source``/``target`` per column is shared by every genome. Columns stay in innovation
+order; :meth:`InnovationTracker.compact` drops the columns no living genome carries any
+more (their numbers are never reused), which keeps the matrices narrow in long runs. As in the paper, the same
 structural mutation occurring more than once in one generation gets the same number (and,
 for add-node, the same new node id); the per-generation registry is cleared by
 :meth:`InnovationTracker.new_generation`.
@@ -23,7 +25,9 @@ class InnovationTracker:
         self.next_node = n_inputs + n_outputs
         self._source = np.zeros(64, dtype=np.int64)
         self._target = np.zeros(64, dtype=np.int64)
-        self.count = 0
+        self._innovation = np.zeros(64, dtype=np.int64)
+        self.count = 0  # columns in use
+        self.next_innovation = 0
         self._connections: dict[tuple[int, int], int] = {}
         self._splits: dict[tuple[int, int], tuple[int, int, int]] = {}
         for target in self.output_ids:  # the minimal starting topology: every input to every output
@@ -37,6 +41,11 @@ class InnovationTracker:
     @property
     def target(self) -> np.ndarray:
         return self._target[: self.count]
+
+    @property
+    def innovation(self) -> np.ndarray:
+        """The innovation number of every column (increasing)."""
+        return self._innovation[: self.count]
 
     @property
     def n_initial(self) -> int:
@@ -65,11 +74,25 @@ class InnovationTracker:
             found = self._splits[key] = (node, self._append(source, node), self._append(node, target))
         return found
 
+    def compact(self, keep: np.ndarray) -> None:
+        """Keep only the columns where ``keep`` (bool, length ``count``) is true; between generations only."""
+        if self._connections or self._splits:
+            raise RuntimeError("compact() between generations only (after new_generation())")
+        keep = np.asarray(keep, dtype=bool)[: self.count]
+        n = int(keep.sum())
+        for name in ("_source", "_target", "_innovation"):
+            table = getattr(self, name)
+            table[:n] = table[: self.count][keep]
+        self.count = n
+
     def _append(self, source: int, target: int) -> int:
         if self.count == self._source.shape[0]:
             self._source = np.concatenate([self._source, np.zeros_like(self._source)])
             self._target = np.concatenate([self._target, np.zeros_like(self._target)])
+            self._innovation = np.concatenate([self._innovation, np.zeros_like(self._innovation)])
         self._source[self.count] = source
         self._target[self.count] = target
+        self._innovation[self.count] = self.next_innovation
+        self.next_innovation += 1
         self.count += 1
         return self.count - 1

@@ -150,8 +150,18 @@ def mutate(
     stats: ReproductionStats,
     score: StructuralScore | None = None,
 ) -> None:
-    """Weight mutation (vectorised) then the rare structural mutations, one genome at a time."""
-    weights = rows[rng.random(rows.size) < config.weight_mutation]
+    """Structural mutations (rare, one genome at a time) and weight mutation (vectorised).
+
+    With ``structural_excludes_weights`` (as in NEAT's reference implementation) a genome that
+    receives a structural mutation keeps its weights unperturbed, so the new structure is
+    tried with the weights that made its parent good.
+    """
+    new_node = rng.random(rows.size) < config.add_node
+    new_connection = rng.random(rows.size) < config.add_connection
+    weighted = rng.random(rows.size) < config.weight_mutation
+    if config.structural_excludes_weights:
+        weighted &= ~(new_node | new_connection)
+    weights = rows[weighted]
     mutate_weights(
         genomes, weights, rng, n_genes=tracker.count, perturb=config.weight_perturb,
         power=config.weight_perturb_power, replace_range=config.weight_replace_range, bound=config.weight_bound,
@@ -162,8 +172,6 @@ def mutate(
             genomes, biased, rng, first_node=tracker.n_inputs, perturb=config.weight_perturb,
             power=config.weight_perturb_power, replace_range=config.weight_replace_range, bound=config.weight_bound,
         )
-    new_node = rng.random(rows.size) < config.add_node
-    new_connection = rng.random(rows.size) < config.add_connection
     for k in np.flatnonzero(new_node | new_connection):
         i = int(rows[k])
         if new_node[k] and _structural(genomes, i, lambda: add_node(genomes, i, tracker, rng), config, stats, score):

@@ -43,29 +43,42 @@ def compatibility(
     rep_weight: np.ndarray,
     config: NeatConfig,
 ) -> np.ndarray:
-    """delta between every row of ``present``/``weight`` (P, n) and one representative (n,)."""
+    """delta between every row of ``present``/``weight`` (P, n) and one representative (n,).
+
+    Several representatives at once: ``rep_present``/``rep_weight`` of shape (S, n) give (S, P).
+    """
     n = present.shape[1]
-    if rep_present.shape[0] < n:  # the representative predates the newest innovations
-        pad = n - rep_present.shape[0]
-        rep_present = np.pad(rep_present, (0, pad))
-        rep_weight = np.pad(rep_weight, (0, pad))
-    rep_present = rep_present[:n]
-    rep_weight = rep_weight[:n]
+    rep_present, rep_weight = _fit(rep_present, n, bool), _fit(rep_weight, n, float)
+    single = rep_present.ndim == 1
+    rp, rw = np.atleast_2d(rep_present)[:, None, :], np.atleast_2d(rep_weight)[:, None, :]
     columns = np.arange(n)
-    matching = present & rep_present
-    n_matching = matching.sum(axis=1)
-    w = np.where(matching, np.abs(weight - rep_weight), 0.0).sum(axis=1) / np.maximum(n_matching, 1)
-    only_row = present & ~rep_present
-    only_rep = rep_present & ~present
-    rep_max = int(max_innovation(rep_present))
-    row_max = max_innovation(present)
-    excess = (only_row & (columns > rep_max)).sum(axis=1) + (only_rep & (columns > row_max[:, None])).sum(axis=1)
-    disjoint = only_row.sum(axis=1) + only_rep.sum(axis=1) - excess
-    size = np.maximum(present.sum(axis=1), rep_present.sum())
+    matching = present & rp
+    n_matching = matching.sum(axis=-1)
+    w = np.where(matching, np.abs(weight - rw), 0.0).sum(axis=-1) / np.maximum(n_matching, 1)
+    n_row = present.sum(axis=1)
+    n_rep = rp.sum(axis=-1)
+    rep_max = max_innovation(rp)  # (S, 1)
+    row_max = max_innovation(present)  # (P,)
+    # genes beyond the other genome's highest innovation are excess (they cannot match anything there)
+    excess_row = (present & (columns > rep_max[..., None])).sum(axis=-1)
+    excess_rep = (rp & (columns > row_max[:, None])).sum(axis=-1)
+    excess = excess_row + excess_rep
+    disjoint = (n_row - n_matching) + (n_rep - n_matching) - excess
+    size = np.maximum(n_row, n_rep)
     size = np.where(size < config.small_genome_size, 1, size)
-    return (config.excess_coefficient * excess + config.disjoint_coefficient * disjoint) / size + (
+    delta = (config.excess_coefficient * excess + config.disjoint_coefficient * disjoint) / size + (
         config.weight_coefficient * w
     )
+    return delta[0] if single else delta
+
+
+def _fit(rows: np.ndarray, n: int, dtype: type) -> np.ndarray:
+    """Pad (with absent genes) or cut the last axis to ``n`` columns."""
+    if rows.shape[-1] >= n:
+        return rows[..., :n]
+    out = np.zeros((*rows.shape[:-1], n), dtype=dtype)
+    out[..., : rows.shape[-1]] = rows
+    return out
 
 
 def distance(a_present, a_weight, b_present, b_weight, config: NeatConfig) -> float:
@@ -99,12 +112,12 @@ def speciate(
     weight = genomes.weight[:, :n_genes]
     assigned = np.full(len(genomes), -1, dtype=np.intp)
     threshold = config.compatibility_threshold
-    for k, s in enumerate(species):
-        free = assigned < 0
-        if not free.any():
-            break
-        close = compatibility(present, weight, s.rep_present, s.rep_weight, config) < threshold
-        assigned[free & close] = k
+    if species:
+        reps = np.stack([_fit(s.rep_present, n_genes, bool) for s in species])
+        rep_weights = np.stack([_fit(s.rep_weight, n_genes, float) for s in species])
+        close = compatibility(present, weight, reps, rep_weights, config) < threshold  # (S, P)
+        anywhere = close.any(axis=0)
+        assigned[anywhere] = np.argmax(close, axis=0)[anywhere]  # the oldest species that fits
     species = list(species)
     while (assigned < 0).any():
         first = int(np.flatnonzero(assigned < 0)[0])

@@ -1,0 +1,234 @@
+"""NEAT on XOR: evaluations to solve over seeded runs, and throughput against neat-python.
+
+Prints one JSON document. Figures (all measured in this run, on this machine):
+
+- ``ncframe_neat``: over ``--runs`` seeds, mean / median evaluations to solve, failures (not
+  solved within 100 generations of 150), mean hidden neurons of the solutions, beside the
+  NEAT paper's 4,755 evaluations, 2.35 hidden nodes, 0 failures.
+- ``neat_python``: the same protocol with neat-python (a benchmark-only dependency, the
+  ``bench`` extra) configured as closely to the paper as it allows.
+- ``throughput``: evaluations per second of whole runs (evaluation *and* reproduction,
+  speciation, bookkeeping), the median over runs, and the ratio ncframe / neat-python.
+- ``batch_modes``: evaluations per second of ncframe's three evaluation modes on the same
+  fixed 100-generation run (median of ``--repeats``).
+
+    python benchmarks/bench_neat_xor.py --runs 100
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from ncframe.xor import XorSimulator
+from ncframe_growth_neat import NeatEvolver
+
+POPULATION = 150
+GENERATIONS = 100
+PAPER = {"mean_evaluations": 4755, "hidden_nodes": 2.35, "failures": 0, "runs": 100}
+
+NEAT_PYTHON_CONFIG = """
+[NEAT]
+fitness_criterion     = max
+fitness_threshold     = 1000.0
+pop_size              = {population}
+reset_on_extinction   = True
+no_fitness_termination = True
+
+[DefaultGenome]
+activation_default      = sigmoid
+activation_mutate_rate  = 0.0
+activation_options      = sigmoid
+aggregation_default     = sum
+aggregation_mutate_rate = 0.0
+aggregation_options     = sum
+bias_init_mean          = 0.0
+bias_init_stdev         = 0.0
+bias_max_value          = 8.0
+bias_min_value          = -8.0
+bias_mutate_power       = 0.0
+bias_mutate_rate        = 0.0
+bias_replace_rate       = 0.0
+compatibility_disjoint_coefficient = 1.0
+compatibility_weight_coefficient   = 0.4
+conn_add_prob           = 0.05
+conn_delete_prob        = 0.0
+enabled_default         = True
+enabled_mutate_rate     = 0.0
+feed_forward            = True
+initial_connection      = full
+node_add_prob           = 0.03
+node_delete_prob        = 0.0
+num_hidden              = 0
+num_inputs              = 3
+num_outputs             = 1
+response_init_mean      = 1.0
+response_init_stdev     = 0.0
+response_max_value      = 1.0
+response_min_value      = 1.0
+response_mutate_power   = 0.0
+response_mutate_rate    = 0.0
+response_replace_rate   = 0.0
+weight_init_mean        = 0.0
+weight_init_stdev       = 1.0
+weight_max_value        = 8.0
+weight_min_value        = -8.0
+weight_mutate_power     = 2.5
+weight_mutate_rate      = 0.8
+weight_replace_rate     = 0.08
+
+[DefaultSpeciesSet]
+compatibility_threshold = 3.0
+
+[DefaultStagnation]
+species_fitness_func = max
+max_stagnation       = 15
+species_elitism      = 1
+
+[DefaultReproduction]
+elitism            = 1
+survival_threshold = 0.2
+"""
+
+
+def run_ncframe(seeds: range) -> tuple[list[dict], list[float]]:
+    simulator = XorSimulator()
+    evolver = NeatEvolver(population=POPULATION, max_generations=GENERATIONS)
+    runs, rates = [], []
+    for seed in seeds:
+        start = time.perf_counter()
+        result = evolver.evolve(simulator, seed=seed, max_evaluations=POPULATION * GENERATIONS + 1)
+        elapsed = time.perf_counter() - start
+        used = result.history[-1].evaluations
+        rates.append(used / elapsed)
+        runs.append({
+            "solved": result.extra["solved"],
+            "evaluations": result.extra["evaluations_to_solve"] or used,
+            "hidden": len(result.network.hidden),
+        })
+    return runs, rates
+
+
+class _Solved(Exception):
+    pass
+
+
+def run_neat_python(seeds: range) -> tuple[list[dict], list[float]]:
+    import neat  # benchmark-only dependency: pip install 'ncframe-growth-neat[bench]'
+
+    cases = [((0.0, 0.0, 1.0), 0.0), ((0.0, 1.0, 1.0), 1.0), ((1.0, 0.0, 1.0), 1.0), ((1.0, 1.0, 1.0), 0.0)]
+    with tempfile.NamedTemporaryFile("w", suffix=".ini", delete=False) as handle:
+        handle.write(NEAT_PYTHON_CONFIG.format(population=POPULATION))
+        path = handle.name
+    try:
+        config = neat.Config(
+            neat.DefaultGenome, neat.DefaultReproduction, neat.DefaultSpeciesSet, neat.DefaultStagnation, path
+        )
+    finally:
+        os.unlink(path)
+    runs, rates = [], []
+    for seed in seeds:
+        state = {"evaluations": 0, "solution": None}
+
+        def evaluate(genomes, cfg):
+            for _, genome in genomes:
+                net = neat.nn.FeedForwardNetwork.create(genome, cfg)
+                outputs = [net.activate(x)[0] for x, _ in cases]
+                genome.fitness = (4.0 - sum(abs(o - y) for o, (_, y) in zip(outputs, cases))) ** 2
+                state["evaluations"] += 1
+                if state["solution"] is None and all((o > 0.5) == (y > 0.5) for o, (_, y) in zip(outputs, cases)):
+                    state["solution"] = genome
+            if state["solution"] is not None:
+                raise _Solved
+
+        population = neat.Population(config, seed=seed)
+        start = time.perf_counter()
+        try:
+            population.run(evaluate, GENERATIONS)
+        except _Solved:
+            pass
+        elapsed = time.perf_counter() - start
+        rates.append(state["evaluations"] / elapsed)
+        solution = state["solution"]
+        hidden = None
+        if solution is not None:
+            hidden = len([k for k in solution.nodes if k not in config.genome_config.output_keys])
+        runs.append({"solved": solution is not None, "evaluations": state["evaluations"], "hidden": hidden})
+    return runs, rates
+
+
+def summarise(runs: list[dict], rates: list[float]) -> dict:
+    solved = [r for r in runs if r["solved"]]
+    evaluations = [r["evaluations"] for r in solved]
+    return {
+        "runs": len(runs),
+        "failures": len(runs) - len(solved),
+        "mean_evaluations": statistics.fmean(evaluations) if evaluations else None,
+        "median_evaluations": statistics.median(evaluations) if evaluations else None,
+        "sd_evaluations": statistics.pstdev(evaluations) if evaluations else None,
+        "mean_hidden_neurons": statistics.fmean(r["hidden"] for r in solved) if solved else None,
+        "median_evaluations_per_second": statistics.median(rates),
+    }
+
+
+def batch_modes(repeats: int) -> dict:
+    simulator = XorSimulator()
+    out = {}
+    for mode in ("union", "composite", "per_topology"):
+        evolver = NeatEvolver(max_generations=GENERATIONS, stop_when_solved=False, batch_mode=mode)
+        rates = []
+        for seed in range(repeats):
+            start = time.perf_counter()
+            result = evolver.evolve(simulator, seed=seed, max_evaluations=POPULATION * GENERATIONS + 1)
+            rates.append(result.history[-1].evaluations / (time.perf_counter() - start))
+        out[mode] = {"median_evaluations_per_second": statistics.median(rates), "repeats": repeats}
+    base = out["composite"]["median_evaluations_per_second"]
+    out["union_over_composite"] = out["union"]["median_evaluations_per_second"] / base
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=100, help="seeded runs per library (default 100)")
+    parser.add_argument("--neat-python-runs", type=int, default=None, help="neat-python runs (default: --runs)")
+    parser.add_argument("--repeats", type=int, default=3, help="repeats of the batch-mode comparison")
+    parser.add_argument("--skip-neat-python", action="store_true")
+    args = parser.parse_args(argv)
+
+    ours = summarise(*run_ncframe(range(args.runs)))
+    report: dict = {
+        "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()},
+        "protocol": {"population": POPULATION, "max_generations": GENERATIONS, "task": "xor (inputs a, b, bias)"},
+        "paper": PAPER,
+        "ncframe_neat": ours,
+    }
+    if not args.skip_neat_python:
+        try:
+            import neat  # noqa: F401
+        except ImportError:
+            report["neat_python"] = "not installed: pip install 'ncframe-growth-neat[bench]'"
+        else:
+            theirs = summarise(*run_neat_python(range(args.neat_python_runs or args.runs)))
+            report["neat_python"] = theirs
+            report["throughput"] = {
+                "ncframe_median_evaluations_per_second": ours["median_evaluations_per_second"],
+                "neat_python_median_evaluations_per_second": theirs["median_evaluations_per_second"],
+                "ratio": ours["median_evaluations_per_second"] / theirs["median_evaluations_per_second"],
+                "target_ratio": 5.0,
+            }
+    report["batch_modes"] = batch_modes(args.repeats)
+    json.dump(report, sys.stdout, indent=2)
+    print()
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    main()
