@@ -311,7 +311,8 @@ def draw_network(ax, net: Network) -> None:
 
 # ---------------------------------------------------------------- Fig. 8/9
 def draw_track(ax, track) -> None:
-    """The 32 sections in alternating kerb colours, the centreline dashed, the start line."""
+    """The 32 sections in alternating kerb colours on the lower surface (green-grey), the centreline dashed."""
+    ax.set_facecolor("#c9d3bd")
     for k, rects in enumerate(track.section_rectangles()):
         colour = np.array(track.section_colour(k)) / 255.0
         for x0, y0, x1, y1 in rects:
