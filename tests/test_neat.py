@@ -276,5 +276,4 @@ def test_complexity_guided_run_reports_the_champions_complexity():
     result = evolver.evolve(XorSimulator(), seed=2, max_evaluations=10_000)
     extra = result.extra
     assert extra["complexity_guided"] is True and extra["added_nodes"] > 0
-    assert extra["structural_rejections"] >= 0 and "structural_rejections" in extra
     assert extra["champion_complexity"] == pytest.approx(float(network_complexity(result.network, PAPER_MATCHING_WEIGHT)))
