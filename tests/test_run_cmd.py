@@ -143,6 +143,19 @@ def test_same_seed_same_files(tmp_path: Path) -> None:
     assert (tmp_path / "a" / "network.json").read_text() == (tmp_path / "b" / "network.json").read_text()
 
 
+def test_settings_and_warm_start_from_a_file(tmp_path: Path) -> None:
+    first = run_json("--task", "steer", "--generations", "5", "--population", "4", "--out", str(tmp_path / "a"))
+    again = run_json("--task", "steer", "--topology", str(tmp_path / "a" / "network.json"), "--warm-start",
+                     "--generations", "0", "--population", "4", "--trainer-setting", "warm_sigma=0",
+                     "--trainer-setting", "final_episodes=3", "--out", str(tmp_path / "b"))
+    assert again["trainer_settings"]["warm_sigma"] == 0.0 and again["warm_start"] is True
+    assert first["trainer_settings"]["warm_sigma"] == 0.1
+    assert len(pd.read_parquet(tmp_path / "b" / "final_evaluation.parquet")) == 3
+    # warm_sigma 0 and no breeding: every individual is the file's network, so it comes back unchanged.
+    a, b = Network.load(tmp_path / "a" / "network.json"), Network.load(tmp_path / "b" / "network.json")
+    assert np.array_equal(a.parameters(), b.parameters())
+
+
 def test_topology_file_and_xor(tmp_path: Path) -> None:
     path = layered_network(3, [2], 1).save(tmp_path / "xor.json")
     summary = run_json("--task", "xor", "--topology", str(path), "--generations", "2", "--population", "3",
@@ -235,6 +248,10 @@ def test_topology_evolver_json(tmp_path: Path) -> None:
         (["--task", "xor", "--strategy", "fake-neat", "--topology", "start"], "--topology"),
         (["--task", "steer", "--evaluations", "10"], "topology evolver"),
         (["--task", "steer", "--seed", "-3"], "seed"),
+        (["--task", "steer", "--trainer-setting", "sigma"], "KEY=VALUE"),
+        (["--task", "steer", "--trainer-setting", "sigmaa=0.3"], "sigmaa"),
+        (["--task", "steer", "--trainer-setting", "mutation=1.5"], "mutation"),
+        (["--task", "xor", "--sim-setting", "noise=0"], "takes no settings"),
     ],
 )
 def test_bad_commands_refused_before_any_work(tmp_path: Path, args: list[str], message: str) -> None:
@@ -255,3 +272,4 @@ def test_existing_outputs_kept_unless_overwrite(tmp_path: Path) -> None:
     assert (out / "network.json").read_text() == before
     assert run(*args, "--seed", "5", "--overwrite")[0] == 0
     assert (out / "network.json").read_text() != before
+

@@ -100,6 +100,7 @@ class Plan:
     strategy: GrowthStrategy | TopologyEvolver | None = None
     steps: int = 0
     evaluations: int | None = None
+    warm_start: bool = False
 
     @property
     def mode(self) -> str:
@@ -121,9 +122,12 @@ def make_plan(
     steps: int | None,
     evaluations: int | None,
     overwrite: bool,
+    warm_start: bool = False,
+    trainer_settings: dict[str, Any] | None = None,
+    simulator_settings: dict[str, Any] | None = None,
 ) -> Plan:
     """Resolve names, build every object and check the output folder; raise before any work."""
-    simulator = get_simulator(task)()
+    simulator = get_simulator(task)(**(simulator_settings or {}))
     if seed < 0:
         raise ConfigError(f"--seed must be a non-negative integer, got {seed}")
     strategy_obj: GrowthStrategy | TopologyEvolver | None = None
@@ -131,7 +135,9 @@ def make_plan(
         strategy_obj = get_growth_strategy(strategy)()
     if isinstance(strategy_obj, TopologyEvolver):
         given = [flag for flag, value in (("--topology", topology), ("--generations", generations),
-                                          ("--population", population), ("--steps", steps)) if value is not None]
+                                          ("--population", population), ("--steps", steps),
+                                          ("--warm-start", warm_start or None),
+                                          ("--trainer-setting", trainer_settings or None)) if value is not None]
         if given:
             raise ConfigError(
                 f"strategy {strategy!r} is a topology evolver (it builds its own networks); "
@@ -153,7 +159,8 @@ def make_plan(
         topology = topology or "start"
         network = load_topology(topology)
         simulator.check_network(network)
-        settings = {k: v for k, v in (("generations", generations), ("population", population)) if v is not None}
+        settings = dict(trainer_settings or {})
+        settings.update({k: v for k, v in (("generations", generations), ("population", population)) if v is not None})
         trainer = get_trainer(trainer_name)(**settings)
         label = Path(topology).stem if topology.endswith(".json") else topology
         if strategy_obj is None:
@@ -165,7 +172,7 @@ def make_plan(
             out = out or Path("runs") / f"{task}-{label}-{strategy}-seed{seed}"
             outputs = [out / name for name in ("networks", "history", "final_evaluation", "stages", "summary.json")]
         plan = Plan(task, simulator, seed, out, outputs, topology=topology, network=network, trainer=trainer,
-                    strategy_name=strategy, strategy=strategy_obj, steps=n_steps)
+                    strategy_name=strategy, strategy=strategy_obj, steps=n_steps, warm_start=warm_start)
     _prepare_out(plan, overwrite)
     return plan
 
@@ -286,7 +293,7 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
         generations = getattr(plan.trainer, "generations", None)
         per_stage = (generations + 1) if isinstance(generations, int) else 1
         total = per_stage * (plan.steps + 1)
-        summary.update(topology=plan.topology, trainer=plan.trainer.name,
+        summary.update(topology=plan.topology, trainer=plan.trainer.name, warm_start=plan.warm_start,
                        trainer_settings=_jsonable(plan.trainer.settings()))
         constants["topology"] = plan.topology
         assert plan.topology is not None
@@ -296,7 +303,8 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
                 def on_generation(record: GenerationRecord) -> None:
                     bar.advance(1, f"gen {record.generation} best {record.best:.3f} mean {record.mean:.3f}")
 
-                result = plan.trainer.train(plan.network, plan.simulator, seed=plan.seed, progress=on_generation)
+                result = plan.trainer.train(plan.network, plan.simulator, seed=plan.seed,
+                                            warm_start=plan.warm_start, progress=on_generation)
                 write_single(plan.out, result, constants)
                 summary.update(run_summary(result))
             else:
@@ -310,12 +318,27 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
 
                 stages = run_lineage(
                     plan.network, plan.simulator, plan.trainer, plan.strategy, steps=plan.steps, seed=plan.seed,
-                    on_stage=lambda stage: write_stage(plan.out, stage, constants), progress=on_stage_generation,
+                    warm_start_first=plan.warm_start, on_stage=lambda stage: write_stage(plan.out, stage, constants), progress=on_stage_generation,
                 )
                 summary["stages"] = [_jsonable(stage_summary(s.step, s.result, s.growth)) for s in stages]
     summary["wall_s"] = round(time.monotonic() - started, 3)
     atomic_write_text(plan.out / "summary.json", json.dumps(_jsonable(summary), indent=2) + "\n")
     return summary
+
+
+def parse_settings(pairs: tuple[str, ...], option: str) -> dict[str, Any]:
+    """``KEY=VALUE`` pairs to a dict; values are JSON when they parse (0.3, true, [1, 2]), else strings."""
+    settings: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"{option} expects KEY=VALUE, got {pair!r}")
+        try:
+            value: Any = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        settings[key.strip()] = value
+    return settings
 
 
 def _print_human(summary: dict[str, Any]) -> None:
@@ -351,6 +374,12 @@ def _print_human(summary: dict[str, Any]) -> None:
 @click.option("--steps", type=int, default=None, help=f"Growth steps of a lineage (default {DEFAULT_STEPS}).")
 @click.option("--evaluations", type=int, default=None,
               help=f"Episode budget of a topology evolver (default {DEFAULT_EVALUATIONS}).")
+@click.option("--warm-start", is_flag=True,
+              help="Start from the topology file's own weights (kept as one individual) instead of random ones.")
+@click.option("--trainer-setting", "trainer_setting", multiple=True, metavar="KEY=VALUE",
+              help="A trainer setting (value read as JSON, else as text), e.g. sigma=0.3; repeatable.")
+@click.option("--sim-setting", "sim_setting", multiple=True, metavar="KEY=VALUE",
+              help="A simulator setting, e.g. noise=0; repeatable.")
 @click.option("--overwrite", is_flag=True, help="Replace the outputs of an earlier run in --out.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable JSON summary on stdout.")
 @click.option("--quiet", is_flag=True, help="No progress output.")
@@ -365,6 +394,9 @@ def command(
     strategy: str | None,
     steps: int | None,
     evaluations: int | None,
+    warm_start: bool,
+    trainer_setting: tuple[str, ...],
+    sim_setting: tuple[str, ...],
     overwrite: bool,
     as_json: bool,
     quiet: bool,
@@ -372,7 +404,9 @@ def command(
     """Train one network (or one lineage / one NEAT run) and write network, history and final evaluation."""
     plan = make_plan(task=task, topology=topology, trainer_name=trainer_name, generations=generations,
                      population=population, seed=seed, out=out, strategy=strategy, steps=steps,
-                     evaluations=evaluations, overwrite=overwrite)
+                     evaluations=evaluations, overwrite=overwrite, warm_start=warm_start,
+                     trainer_settings=parse_settings(trainer_setting, "--trainer-setting"),
+                     simulator_settings=parse_settings(sim_setting, "--sim-setting"))
     summary = execute(plan, quiet=quiet)
     if as_json:
         click.echo(json.dumps(summary, indent=2))
