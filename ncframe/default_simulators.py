@@ -7,6 +7,8 @@ from .hookspecs import Register, hookimpl
 
 @hookimpl
 def register_simulators(register: Register) -> None:
+    from .racecar import RacecarSimulator
     from .xor import XorSimulator
 
     register(XorSimulator)
+    register(RacecarSimulator)

@@ -1,0 +1,232 @@
+"""The racecar simulator with real MuJoCo: rules, determinism, batching, bad input, recordings."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from ncframe.errors import ConfigError, SimulationError
+from ncframe.network import layered_network
+from ncframe.racecar import TRACK, RacecarSimulator, ReferenceController
+from ncframe.racecar.rules import score
+from ncframe.racecar.simulator import START
+
+
+def seeds(*values: int) -> list[np.random.SeedSequence]:
+    return [np.random.SeedSequence(v) for v in values]
+
+
+@dataclass
+class Constant:
+    """Every row outputs the same (speed, steering) command; NaN rows if asked."""
+
+    size: int = 1
+    command: tuple[float, float] = (0.0, 0.0)
+    n_inputs: int = 5
+    n_outputs: int = 2
+
+    def act(self, observations, rows=None):
+        return np.tile(np.asarray(self.command, dtype=float), (len(observations), 1))
+
+
+@dataclass
+class Snap:
+    """Full throttle straight ahead, then a sudden ``lock`` of steering above ``threshold`` speed."""
+
+    size: int = 1
+    threshold: float = 0.4
+    lock: float = 0.5
+    n_inputs: int = 5
+    n_outputs: int = 2
+
+    def act(self, observations, rows=None):
+        return np.column_stack([np.ones(len(observations)), self.lock * (observations[:, 3] > self.threshold)])
+
+
+@dataclass
+class Mixed:
+    """Row i is driven by policies[i] (each a size-1 policy): a batch of different controllers."""
+
+    policies: list
+    n_inputs: int = 5
+    n_outputs: int = 2
+    size: int = field(init=False)
+
+    def __post_init__(self):
+        self.size = len(self.policies)
+
+    def act(self, observations, rows=None):
+        rows = np.arange(self.size) if rows is None else rows
+        return np.vstack([self.policies[r].act(observations[j : j + 1], np.array([0]))
+                          for j, r in enumerate(rows)])
+
+
+@pytest.fixture(scope="module")
+def sim() -> RacecarSimulator:
+    return RacecarSimulator()
+
+
+# ------------------------------------------------------------------------- settings
+def test_settings_resolved_and_validated():
+    s = RacecarSimulator().settings()
+    assert s["time_limit"] == 120.0 and s["laps"] == 3 and s["noise"] > 0
+    with pytest.raises(ConfigError, match="noise"):
+        RacecarSimulator(noise=-0.1)
+    with pytest.raises(ConfigError, match="wheels"):
+        RacecarSimulator(wheels=4)
+    with pytest.raises(ConfigError, match="control_rate"):
+        RacecarSimulator(control_rate=33.0)
+    with pytest.raises(ConfigError, match="laps"):
+        RacecarSimulator(laps=2.5)
+
+
+# ------------------------------------------------------------------------- geometry
+def test_track_geometry_is_the_papers_lap():
+    assert TRACK.length == pytest.approx(67.0)
+    assert TRACK.n_sections == 32
+    rects = TRACK.section_rectangles()
+    assert len(rects) == 32
+    # every section's rectangles map back to that section
+    for k, rs in enumerate(rects):
+        for x0, y0, x1, y1 in rs:
+            centre = np.array([[(x0 + x1) / 2, (y0 + y1) / 2]])
+            assert TRACK.section_of(centre)[0] == k
+    assert TRACK.section_of(np.array([[10.0, 5.0]]))[0] == -1  # the infield is off the track
+
+
+# ------------------------------------------------------------------------- determinism
+def test_same_seed_same_episode_different_seed_differs(sim):
+    a = sim.evaluate(ReferenceController(size=1), seeds=seeds(7), record=True)
+    b = sim.evaluate(ReferenceController(size=1), seeds=seeds(7), record=True)
+    c = sim.evaluate(ReferenceController(size=1), seeds=seeds(8), record=True)
+    assert a.fitness[0] == b.fitness[0]
+    for key in ("time", "x", "y", "heading", "speed", "steering", "section"):
+        np.testing.assert_array_equal(a.trajectories[0][key], b.trajectories[0][key])
+    n = min(len(a.trajectories[0]["x"]), len(c.trajectories[0]["x"]))
+    assert not np.array_equal(a.trajectories[0]["x"][:n], c.trajectories[0]["x"][:n])
+
+
+def test_reference_controller_finishes_three_laps(sim):
+    ev = sim.evaluate(ReferenceController(size=4), seeds=seeds(0, 1, 2, 3))
+    assert list(ev.details["reason"]) == ["finished"] * 4
+    assert (ev.details["laps"] == 3).all() and (ev.details["sections"] == 0).all()
+    np.testing.assert_allclose(ev.fitness, 96 / ev.details["time"])
+    assert (ev.details["time"] < 120).all()
+
+
+def test_mixed_batch_gives_each_its_solo_result(sim):
+    policies = [ReferenceController(size=1), Constant(command=(0.0, 0.0)), Snap(),
+                ReferenceController(size=1, cruise=0.5), Constant(command=(np.nan, 0.0))]
+    mixed = sim.evaluate(Mixed(policies), seeds=seeds(10, 11, 12, 13, 14), record=True)
+    for i, p in enumerate(policies):
+        solo = sim.evaluate(p, seeds=seeds(10 + i), record=True)
+        assert solo.row(0) == mixed.row(i)
+        np.testing.assert_array_equal(solo.trajectories[0]["x"], mixed.trajectories[i]["x"])
+
+
+# ------------------------------------------------------------------------- rules
+def test_fitness_formula_on_known_episodes():
+    r = score(np.array([0, 40, 95, 96]), np.array([False, False, False, True]), np.array([120, 120, 120, 8.0]),
+              n_sections=32, laps=3, time_limit=120.0)
+    np.testing.assert_allclose(r["fitness"], [1 / 120, 41 / 120, 96 / 120, 96 / 8])
+    assert list(r["laps"]) == [0, 1, 2, 3] and list(r["sections"]) == [1, 9, 32, 0]
+
+
+def test_stalled_car_is_stopped_as_too_slow_and_scores_one_over_120(sim):
+    ev = sim.evaluate(Constant(command=(0.0, 0.0)), seeds=seeds(1), record=True)
+    assert ev.row(0)["reason"] == "too_slow"
+    assert ev.fitness[0] == pytest.approx(1 / 120)
+    assert ev.trajectories[0]["time"][-1] == pytest.approx(sim.settings()["too_slow"], abs=0.1)
+
+
+def test_time_cap_is_120_seconds():
+    sim = RacecarSimulator(too_slow=1000.0, noise=0.0)
+    ev = sim.evaluate(Constant(command=(0.0, 0.0)), seeds=seeds(1))
+    assert ev.row(0)["reason"] == "timeout" and ev.row(0)["time"] == 120.0
+    assert ev.fitness[0] == pytest.approx(1 / 120)
+
+
+def test_time_limit_setting_caps_a_moving_car():
+    ev = RacecarSimulator(time_limit=4.0).evaluate(ReferenceController(size=1), seeds=seeds(2))
+    row = ev.row(0)
+    assert row["reason"] == "timeout" and row["time"] == 4.0
+    assert 1 < row["sections"] < 32
+    assert ev.fitness[0] == pytest.approx(row["sections"] / 4.0)
+
+
+def test_sections_count_only_in_order(sim):
+    # Start in section 0 facing the infield and drive straight across it onto the far straight:
+    # the car crosses the top straight's sections but never entered section 1, so they do not count.
+    start = np.array([[1.0, 0.0, np.pi / 2]])
+    ev = sim.run(Constant(command=(0.35, 0.0)), seeds=seeds(3), record=True, start=start)
+    tr = ev.trajectories[0]
+    visited = set(TRACK.section_of(np.column_stack([tr["x"], tr["y"]])).tolist())
+    assert max(visited) > 20  # it did drive over the top straight's sections
+    assert ev.row(0)["sections"] == 1 and ev.row(0)["laps"] == 0
+    assert ev.row(0)["reason"] == "too_slow"
+
+
+def test_rollover_detection(sim):
+    tipped = np.array([[*START, 1.3]])  # started lying at 75 degrees: out at once
+    ev = sim.run(ReferenceController(size=1), seeds=seeds(4), start=tipped)
+    assert ev.row(0)["reason"] == "rolled_over"
+    assert ev.fitness[0] == pytest.approx(1 / 120)
+    # Driven abruptly (full throttle, then half lock once past 1.6 m/s) it often rolls over.
+    abrupt = sim.evaluate(Snap(size=8), seeds=seeds(*range(8)))
+    assert (abrupt.details["reason"] == "rolled_over").sum() >= 2
+
+
+# ------------------------------------------------------------------------- bad input
+def test_invalid_output_ends_only_that_episode(sim):
+    ev = sim.evaluate(Mixed([ReferenceController(size=1), Constant(command=(np.inf, 0.0))]), seeds=seeds(6, 7))
+    assert ev.row(1)["reason"] == "invalid_output" and ev.fitness[1] == pytest.approx(1 / 120)
+    assert ev.row(0)["reason"] == "finished"
+
+
+def test_instability_is_reported_per_individual(sim):
+    start = np.array([[*START], [np.nan, 0.0, 0.0]])
+    ev = sim.run(ReferenceController(size=2), seeds=seeds(8, 9), start=start)
+    assert ev.row(1)["reason"] == "unstable"
+    assert ev.row(0)["reason"] == "finished"
+
+
+def test_wrong_network_shape_is_refused(sim):
+    with pytest.raises(SimulationError, match="5 inputs and 2 outputs"):
+        sim.check_network(layered_network(4, [3], 2))
+    with pytest.raises(SimulationError, match="5 inputs and 2 outputs"):
+        sim.evaluate(Constant(n_inputs=4), seeds=seeds(1))
+    with pytest.raises(ConfigError, match="seeds"):
+        sim.evaluate(Constant(size=2), seeds=seeds(1))
+
+
+# ------------------------------------------------------------------------- recording + CLI
+def test_recording_round_trip(sim, tmp_path):
+    from ncframe.racecar.recording import recorded_entities, write_route_recording
+
+    ev = sim.evaluate(ReferenceController(size=1), seeds=seeds(1), record=True)
+    path = write_route_recording(tmp_path / "route.rrd", ev.trajectories[0], summary=ev.row(0))
+    entities = recorded_entities(path)
+    steps = len(ev.trajectories[0]["time"])
+    for name in ("/track/sections", "/track/edges", "/episode"):
+        assert entities[name] == 1
+    assert entities["/car/speed"] == steps and entities["/car/steering"] == steps
+    assert entities["/car/position"] == steps and 1 < entities["/car/route"] <= steps
+
+
+def test_simulate_command(tmp_path):
+    import json
+
+    from ncframe.cli import main
+
+    out = CliRunner().invoke(main, ["simulate", "--reference", "--seed", "1", "--json",
+                                    "--record", str(tmp_path / "r.rrd")])
+    assert out.exit_code == 0, out.output
+    row = json.loads(out.output)
+    assert row["reason"] == "finished" and row["laps"] == 3 and (tmp_path / "r.rrd").exists()
+    net = layered_network(4, [], 2)
+    net.save(tmp_path / "bad.json")
+    out = CliRunner().invoke(main, ["simulate", str(tmp_path / "bad.json")])
+    assert out.exit_code != 0 and "5 inputs and 2 outputs" in out.output
