@@ -15,7 +15,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from .errors import SimulationError
+from .errors import ConfigError, SimulationError
 from .network import Network
 
 SeedLike = int | np.random.SeedSequence
@@ -191,6 +191,15 @@ class TopologyEvolver(ABC):
         progress: ProgressCallback | None = None,
     ) -> TrainingResult:
         """Evolve networks for ``simulator`` within ``max_evaluations`` episodes."""
+
+    def check_budget(self, max_evaluations: int) -> None:
+        """Raise :class:`ncframe.errors.ConfigError` if ``max_evaluations`` cannot work with these settings.
+
+        Pipelines call this before anything runs; override it when the budget has a lower bound
+        (e.g. one generation of the population).
+        """
+        if isinstance(max_evaluations, bool) or not isinstance(max_evaluations, int) or max_evaluations < 1:
+            raise ConfigError(f"{self.name}: max_evaluations must be a positive integer, got {max_evaluations!r}")
 
     def settings(self) -> dict[str, Any]:
         return {}

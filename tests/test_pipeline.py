@@ -178,3 +178,31 @@ def test_presets_overrides_and_listing(tmp_path):
         load_pipeline(str(path), preset="huge")
     listing = CliRunner().invoke(main, ["pipeline", "--list"])
     assert listing.exit_code == 0 and "table1" in listing.output and "smoke" in listing.output
+
+
+def test_table1_smoke_preset_end_to_end_with_every_arm(tmp_path):
+    """The real thing at a tiny budget: MuJoCo racecar, GA, growth plugins, NEAT, Parquet."""
+    out = tmp_path / "smoke"
+    result = CliRunner().invoke(
+        main, ["pipeline", "table1", "--preset", "smoke", "--out", str(out), "--workers", "2", "--no-report", "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    config = load_pipeline("table1", preset="smoke")
+    assert summary["stages_run"] == summary["stages_total"] == sum(a.stages for a in config.arms) * config.repeats
+    stages = pd.read_parquet(out / "stages")
+    assert set(stages["arm"]) == {"start", "benchmark1", "benchmark2", "random", "complexity", "neat"}
+    growth = pd.read_parquet(out / "growth")
+    assert set(growth["arm"]) == {"random", "complexity"} and set(growth["step"]) == {1, 2, 3}
+    assert (stages["time"] > 0).all() and stages["reason"].notna().all()
+    accepted = growth[(growth["arm"] == "complexity") & growth["accepted"]]
+    assert (accepted["complexity_after"] > accepted["complexity_before"]).all()
+
+
+def test_evolver_budget_is_checked_before_anything_runs(tmp_path):
+    text = (Path(__file__).resolve().parents[1] / "pipelines" / "table1.toml").read_text()
+    text = text.replace("arms.neat.strategy_settings = { population = 6, final_episodes = 1 }\n", "")
+    path = tmp_path / "table1.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=r"arms\[5\] \(neat\).evaluations \(32\): .*NEAT generation of 150"):
+        load_pipeline(str(path), preset="smoke")

@@ -260,12 +260,16 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any)
         if not isinstance(strategy, str):
             raise ConfigError(f"{where}: {key}.strategy must be a string")
         cls = _lookup(lambda: get_growth_strategy(strategy), where, f"{key}.strategy")
-        _construct(lambda: cls, settings, where, f"{key}.strategy_settings")
+        instance = _construct(lambda: cls, settings, where, f"{key}.strategy_settings")
         if issubclass(cls, TopologyEvolver):
             kind = "evolver"
             if "steps" in raw:
                 raise ConfigError(f"{where}: {key}.steps: strategy {strategy!r} evolves topology itself; use 'evaluations'")
             evaluations = _evaluations(raw, where, key, trainer_obj)
+            try:
+                instance.check_budget(evaluations)
+            except NcframeError as exc:
+                raise ConfigError(f"{where}: {key}.evaluations ({evaluations}): {exc}") from None
         elif issubclass(cls, GrowthStrategy):
             kind = "growth"
             steps = _int(raw, "steps", where, key, minimum=0)

@@ -83,6 +83,7 @@ def run_stage(task: StageTask) -> StageOutput:
     seed = lineage_seed(config, task.arm, task.repeat)
     started = time.perf_counter()
     growth: GrowthResult | None = None
+    network: Network | None = None
     if arm.kind == "evolver":
         result = strategy.evolve(simulator, seed=seed, max_evaluations=arm.evaluations)
     else:
@@ -100,7 +101,7 @@ def run_stage(task: StageTask) -> StageOutput:
             )
             result, growth = stage.result, stage.growth
     wall = time.perf_counter() - started
-    return _rows(task, arm, result, growth, seed, wall)
+    return _rows(task, arm, result, growth, seed, wall, previous=network if task.step > 0 else None)
 
 
 def _rows(
@@ -110,6 +111,7 @@ def _rows(
     growth: GrowthResult | None,
     seed: np.random.SeedSequence,
     wall: float,
+    previous: Network | None = None,
 ) -> StageOutput:
     config = task.config
     key = {"arm": task.arm, "step": task.step, "repeat": task.repeat}
@@ -154,16 +156,18 @@ def _rows(
         for r in result.history
     ]
     growth_rows = []
-    if growth is not None:
+    if growth is not None and previous is not None:
         record = growth.record
+        # Measured here, the same way for every strategy, so arms are comparable.
+        before, after = _complexity(previous), _complexity(growth.network)
         growth_rows.append(
             {
                 **key,
                 "strategy": arm.strategy,
                 "accepted": bool(growth.accepted),
-                "complexity_before": _float(record.get("complexity_before")),
-                "complexity_after": _float(record.get("complexity_after")),
-                "increase_pct": _float(record.get("increase_pct")),
+                "complexity_before": before,
+                "complexity_after": after,
+                "increase_pct": 100.0 * (after - before) / before if before else None,
                 "attempts": _int_or_none(record.get("attempts")),
                 "operators": json.dumps(_jsonable(record.get("operators", [])), sort_keys=True),
                 "record_json": json.dumps(_jsonable(record), sort_keys=True),
@@ -191,10 +195,6 @@ def _mode(values: Any) -> str | None:
     if values is None or len(values) == 0:
         return None
     return str(Counter(str(v) for v in values).most_common(1)[0][0])
-
-
-def _float(value: Any) -> float | None:
-    return None if value is None else float(value)
 
 
 def _int_or_none(value: Any) -> int | None:
