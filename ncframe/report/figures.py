@@ -166,17 +166,16 @@ def learning_curves(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any]
             continue
         label = arm.label
         for ax, xcol in zip(axes, ("lineage_generation", "episodes")):
-            if xcol == "episodes":
-                # episodes differ slightly between repeats (NEAT); bin onto the arm's mean grid per generation
-                curve = g.groupby(["step", "generation"]).agg(x=("episodes", "mean"), m=("best", "mean"),
-                                                              s=("best", "std")).reset_index()
-            else:
-                curve = g.groupby(["step", "generation"]).agg(x=(xcol, "mean"), m=("best", "mean"),
-                                                              s=("best", "std")).reset_index()
+            # x per (step, generation) is the mean over repeats (episodes differ slightly between NEAT repeats)
+            curve = g.groupby(["step", "generation"]).agg(x=(xcol, "mean"), m=("best", "mean"), s=("best", "std"),
+                                                          lo=("best", "min"), hi=("best", "max")).reset_index()
             curve = curve.sort_values("x")
             s = curve["s"].fillna(0.0)
+            # one sd either side, but never outside what the repeats reached (fitness is not negative)
+            low = np.maximum(curve["m"] - s, curve["lo"])
+            high = np.minimum(curve["m"] + s, curve["hi"])
             ax.plot(curve["x"], curve["m"], color=colours[arm.name], lw=1.6, label=label)
-            ax.fill_between(curve["x"], curve["m"] - s, curve["m"] + s, color=colours[arm.name], alpha=0.15, lw=0)
+            ax.fill_between(curve["x"], low, high, color=colours[arm.name], alpha=0.15, lw=0)
             if arm.kind == "growth":
                 for step in sorted(curve["step"].unique())[1:]:
                     x0 = curve.loc[curve["step"] == step, "x"].min()
@@ -301,11 +300,15 @@ def draw_network(ax, net: Network) -> None:
     face = {"input": "#dddddd", "hidden": "#ffd27f", "output": "#9fd89f"}
     for n in net.neurons:
         x, y = pos[n.id]
-        ax.scatter([x], [y], s=260, color=face[n.kind], edgecolor="black", zorder=3, lw=0.8)
-        text = (n.label or str(n.id))[:5]
-        ax.text(x, y, text, ha="center", va="center", fontsize=6, zorder=4)
+        ax.scatter([x], [y], s=200, color=face[n.kind], edgecolor="black", zorder=3, lw=0.8)
+        if n.kind == "hidden" or not n.label:
+            ax.text(x, y, str(n.id), ha="center", va="center", fontsize=6, zorder=4)
+        else:  # inputs labelled on the left, outputs on the right
+            side = -1 if n.kind == "input" else 1
+            ax.text(x + side * 0.12, y, n.label, ha="right" if side < 0 else "left", va="center", fontsize=7,
+                    zorder=4)
     xmax = max(depth.values()) if depth else 1
-    ax.set_xlim(-0.5, xmax + 0.5)
+    ax.set_xlim(-0.9, xmax + 0.9)
     ax.set_ylim(0, 1)
 
 
@@ -355,7 +358,7 @@ def route_figure(path: Path, track, drive: dict[str, Any], title: str) -> Path:
     ov = drive["overshoot"]
     mean = "n/a" if ov["mean"] is None else f"{ov['mean']:.2f}"
     ax.set_title(f"{title}\n{drive['label']} (repeat {drive['repeat']}): fitness {drive['fitness']:.3g}, "
-                 f"{drive['sections']:.0f} sections, {drive['laps']:.0f} laps, {drive['time']:.1f} s "
+                 f"{drive['laps']:.0f} laps + {drive['sections']:.0f} sections, {drive['time']:.1f} s "
                  f"({drive['reason']}); mean overshoot {mean}", fontsize=9)
     ax.set_xlabel("x (paper units)")
     ax.set_ylabel("y (paper units)")
