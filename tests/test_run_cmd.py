@@ -273,3 +273,14 @@ def test_existing_outputs_kept_unless_overwrite(tmp_path: Path) -> None:
     assert run(*args, "--seed", "5", "--overwrite")[0] == 0
     assert (out / "network.json").read_text() != before
 
+
+def test_tiny_racecar_run(tmp_path: Path) -> None:
+    out = tmp_path / "racecar"
+    summary = run_json("--task", "racecar", "--topology", "start", "--population", "4", "--generations", "2",
+                       "--seed", "0", "--out", str(out))
+    final = pd.read_parquet(out / "final_evaluation.parquet")
+    assert {"sections", "laps", "time", "reason", "fitness"} <= set(final.columns)
+    assert len(final) == 5 and (final["time"] > 0).all()
+    assert summary["evaluations"] == 4 * 3 + 5
+    assert len(pd.read_parquet(out / "history.parquet")) == 3
+    assert Network.load(out / "network.json").n_inputs == 5
