@@ -30,7 +30,8 @@ from ..api import (
 )
 from ..errors import ConfigError
 from ..lineage import Stage, run_lineage
-from ..network import Network, atomic_write_text
+from ..atomic import atomic_write_text
+from ..network import Network
 from ..plugins import get_growth_strategy, get_simulator, get_trainer
 from ..storage import detail_means, evaluation_rows, history_rows, json_text, write_rows
 from ..topologies import load_topology
@@ -146,6 +147,9 @@ def make_plan(
         evaluations = DEFAULT_EVALUATIONS if evaluations is None else evaluations
         if evaluations < 1:
             raise ConfigError(f"--evaluations must be a positive integer, got {evaluations}")
+        check_budget = getattr(strategy_obj, "check_budget", None)
+        if check_budget is not None:  # e.g. NEAT refuses a budget below one generation
+            check_budget(evaluations)
         out = out or Path("runs") / f"{task}-{strategy}-seed{seed}"
         plan = Plan(task, simulator, seed, out, _single_outputs(out), strategy_name=strategy,
                     strategy=strategy_obj, evaluations=evaluations)
