@@ -31,6 +31,10 @@ class SimulationError(NcframeError):
     """A simulator was asked to do something it cannot (wrong network shape, bad settings)."""
 
 
+class ReportError(NcframeError):
+    """A folder cannot be reported on at all (no results, not a run folder)."""
+
+
 class PluginError(NcframeError):
     """Base for plugin loading and lookup failures."""
 

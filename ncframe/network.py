@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any, Literal
 import numpy as np
 
 from .activations import ACTIVATIONS
+from .atomic import atomic_write_text
 from .errors import NetworkError, NetworkFormatError
 
 NeuronKind = Literal["input", "output", "hidden"]
@@ -363,22 +363,6 @@ def find_cycle(ids: Iterable[int], edges: Iterable[tuple[int, int]]) -> list[int
                 path.append(nxt)
                 stack.append((nxt, iter(succ[nxt])))
     return []
-
-
-def atomic_write_text(path: Path, text: str) -> Path:
-    """Write ``text`` to ``path`` via a temporary file in the same folder, so no half file is ever seen."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def _kahn(ids: Sequence[int], edges: Sequence[tuple[int, int]]) -> list[int]:

@@ -18,7 +18,7 @@ import click
               help="Re-simulate the best and worst controllers (racecar): route figures and Rerun recordings.")
 def command(run_dir: Path, fmt: str, as_json: bool, figures: bool, routes: bool) -> None:
     """Write DIR/report.md (and report.json, table1.csv, tests.csv, figures/, routes/) from a pipeline's DIR."""
-    from ..network import atomic_write_text
+    from ..atomic import atomic_write_text
     from ..report import make_report, report_json
     from ..report.render import to_html
     from ..report import write_files

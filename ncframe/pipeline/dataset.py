@@ -29,7 +29,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import ConfigError
-from ..network import atomic_write_text
+from ..atomic import atomic_write_text
 from ..storage import write_table
 from .config import PipelineConfig
 from .schema import TABLES

@@ -16,7 +16,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ..network import atomic_write_text
+from ..atomic import atomic_write_text
 from .build import Report, build_report
 from .load import ReportError, RunData, load_run
 from .render import to_html, to_markdown

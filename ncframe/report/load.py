@@ -16,12 +16,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..errors import NcframeError
+from ..errors import ReportError
 from ..pipeline.schema import TABLES
-
-
-class ReportError(NcframeError):
-    """The folder cannot be reported on at all (no results, not a run folder)."""
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..network import atomic_write_text
+from ..atomic import atomic_write_text
 from .load import RunData
 from .paper import paper_table1
 
