@@ -7,8 +7,11 @@ Prints one JSON document. Figures (all measured in this run, on this machine):
   NEAT paper's 4,755 evaluations, 2.35 hidden nodes, 0 failures.
 - ``neat_python``: the same protocol with neat-python (a benchmark-only dependency, the
   ``bench`` extra) configured as closely to the paper as it allows.
-- ``throughput``: evaluations per second of whole runs (evaluation *and* reproduction,
-  speciation, bookkeeping), the median over runs, and the ratio ncframe / neat-python.
+- ``throughput_fixed_100_generations``: evaluations per second of whole runs (evaluation *and*
+  reproduction, speciation, bookkeeping) of exactly 100 generations of 150 for both libraries,
+  median over ``--repeats`` seeds, and the ratio ncframe / neat-python (the headline figure);
+  ``throughput_runs_to_solve``: the same over the runs above (which stop when solved, so the
+  libraries run different numbers of generations).
 - ``batch_modes``: evaluations per second of ncframe's three evaluation modes on the same
   fixed 100-generation run (median of ``--repeats``).
 
@@ -99,29 +102,32 @@ survival_threshold = 0.2
 """
 
 
-def run_ncframe(seeds: range) -> tuple[list[dict], list[float]]:
+def ncframe_runner(stop_when_solved: bool = True):
+    """One seeded ncframe NEAT run -> (run summary, evaluations per second)."""
     simulator = XorSimulator()
-    evolver = NeatEvolver(population=POPULATION, max_generations=GENERATIONS)
-    runs, rates = [], []
-    for seed in seeds:
+    evolver = NeatEvolver(population=POPULATION, max_generations=GENERATIONS, stop_when_solved=stop_when_solved)
+
+    def run(seed: int) -> tuple[dict, float]:
         start = time.perf_counter()
         result = evolver.evolve(simulator, seed=seed, max_evaluations=POPULATION * GENERATIONS + 1)
         elapsed = time.perf_counter() - start
         used = result.history[-1].evaluations
-        rates.append(used / elapsed)
-        runs.append({
+        summary = {
             "solved": result.extra["solved"],
             "evaluations": result.extra["evaluations_to_solve"] or used,
             "hidden": len(result.network.hidden),
-        })
-    return runs, rates
+        }
+        return summary, used / elapsed
+
+    return run
 
 
 class _Solved(Exception):
     pass
 
 
-def run_neat_python(seeds: range) -> tuple[list[dict], list[float]]:
+def neat_python_runner(stop_when_solved: bool = True):
+    """One seeded neat-python run -> (run summary, evaluations per second)."""
     import neat  # benchmark-only dependency: pip install 'ncframe-growth-neat[bench]'
 
     cases = [((0.0, 0.0, 1.0), 0.0), ((0.0, 1.0, 1.0), 1.0), ((1.0, 0.0, 1.0), 1.0), ((1.0, 1.0, 1.0), 0.0)]
@@ -134,8 +140,8 @@ def run_neat_python(seeds: range) -> tuple[list[dict], list[float]]:
         )
     finally:
         os.unlink(path)
-    runs, rates = [], []
-    for seed in seeds:
+
+    def run(seed: int) -> tuple[dict, float]:
         state = {"evaluations": 0, "solution": None}
 
         def evaluate(genomes, cfg):
@@ -146,7 +152,7 @@ def run_neat_python(seeds: range) -> tuple[list[dict], list[float]]:
                 state["evaluations"] += 1
                 if state["solution"] is None and all((o > 0.5) == (y > 0.5) for o, (_, y) in zip(outputs, cases)):
                     state["solution"] = genome
-            if state["solution"] is not None:
+            if stop_when_solved and state["solution"] is not None:
                 raise _Solved
 
         population = neat.Population(config, seed=seed)
@@ -156,13 +162,14 @@ def run_neat_python(seeds: range) -> tuple[list[dict], list[float]]:
         except _Solved:
             pass
         elapsed = time.perf_counter() - start
-        rates.append(state["evaluations"] / elapsed)
         solution = state["solution"]
         hidden = None
         if solution is not None:
             hidden = len([k for k in solution.nodes if k not in config.genome_config.output_keys])
-        runs.append({"solved": solution is not None, "evaluations": state["evaluations"], "hidden": hidden})
-    return runs, rates
+        summary = {"solved": solution is not None, "evaluations": state["evaluations"], "hidden": hidden}
+        return summary, state["evaluations"] / elapsed
+
+    return run
 
 
 def summarise(runs: list[dict], rates: list[float]) -> dict:
@@ -176,6 +183,24 @@ def summarise(runs: list[dict], rates: list[float]) -> dict:
         "sd_evaluations": statistics.pstdev(evaluations) if evaluations else None,
         "mean_hidden_neurons": statistics.fmean(r["hidden"] for r in solved) if solved else None,
         "median_evaluations_per_second": statistics.median(rates),
+    }
+
+
+def fixed_budget_throughput(repeats: int) -> dict:
+    """Both libraries run exactly 100 generations (no stop when solved), alternating seed by seed."""
+    ours, theirs = ncframe_runner(stop_when_solved=False), neat_python_runner(stop_when_solved=False)
+    rates: dict[str, list[float]] = {"ncframe_neat": [], "neat_python": []}
+    for seed in range(repeats):
+        rates["ncframe_neat"].append(ours(seed)[1])
+        rates["neat_python"].append(theirs(seed)[1])
+    a, b = statistics.median(rates["ncframe_neat"]), statistics.median(rates["neat_python"])
+    return {
+        "generations": GENERATIONS,
+        "repeats": repeats,
+        "ncframe_median_evaluations_per_second": a,
+        "neat_python_median_evaluations_per_second": b,
+        "ratio": a / b,
+        "target_ratio": 5.0,
     }
 
 
@@ -203,7 +228,22 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--skip-neat-python", action="store_true")
     args = parser.parse_args(argv)
 
-    ours = summarise(*run_ncframe(range(args.runs)))
+    # The two libraries alternate seed by seed, so both see the same (shared-machine) load.
+    runners = {"ncframe_neat": ncframe_runner()}
+    if not args.skip_neat_python:
+        try:
+            runners["neat_python"] = neat_python_runner()
+        except ImportError:
+            pass
+    counts = {"ncframe_neat": args.runs, "neat_python": args.neat_python_runs or args.runs}
+    results: dict[str, tuple[list, list]] = {name: ([], []) for name in runners}
+    for seed in range(max(counts[name] for name in runners)):
+        for name, run in runners.items():
+            if seed < counts[name]:
+                summary, rate = run(seed)
+                results[name][0].append(summary)
+                results[name][1].append(rate)
+    ours = summarise(*results["ncframe_neat"])
     report: dict = {
         "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()},
         "protocol": {"population": POPULATION, "max_generations": GENERATIONS, "task": "xor (inputs a, b, bias)"},
@@ -211,19 +251,17 @@ def main(argv: list[str] | None = None) -> None:
         "ncframe_neat": ours,
     }
     if not args.skip_neat_python:
-        try:
-            import neat  # noqa: F401
-        except ImportError:
+        if "neat_python" not in runners:
             report["neat_python"] = "not installed: pip install 'ncframe-growth-neat[bench]'"
         else:
-            theirs = summarise(*run_neat_python(range(args.neat_python_runs or args.runs)))
+            theirs = summarise(*results["neat_python"])
             report["neat_python"] = theirs
-            report["throughput"] = {
+            report["throughput_runs_to_solve"] = {
                 "ncframe_median_evaluations_per_second": ours["median_evaluations_per_second"],
                 "neat_python_median_evaluations_per_second": theirs["median_evaluations_per_second"],
                 "ratio": ours["median_evaluations_per_second"] / theirs["median_evaluations_per_second"],
-                "target_ratio": 5.0,
             }
+            report["throughput_fixed_100_generations"] = fixed_budget_throughput(args.repeats)
     report["batch_modes"] = batch_modes(args.repeats)
     json.dump(report, sys.stdout, indent=2)
     print()

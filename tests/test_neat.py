@@ -207,6 +207,33 @@ def test_max_evaluations_is_never_exceeded():
         NeatEvolver(population=20).evolve(XorSimulator(), seed=0, max_evaluations=20)
 
 
+class ShiftedLine(ncframe.Simulator):
+    """y = 0.6 a - 0.8 from a single input without a bias input: needs node biases; fitness <= 0."""
+
+    name = "shifted_line"
+    description = "a task without a bias input"
+    n_inputs = 1
+    n_outputs = 1
+    input_labels = ("a",)
+
+    def evaluate(self, policy, *, seeds, record=False):
+        xs = np.linspace(-1.0, 1.0, 5)
+        out = np.stack([policy.act(np.full((policy.size, 1), x))[:, 0] for x in xs], axis=1)
+        return ncframe.Evaluation(fitness=-np.abs(out - (0.6 * xs - 0.8)).sum(axis=1))
+
+
+def test_auto_settings_follow_the_task():
+    xor = NeatEvolver(population=20, max_generations=2).evolve(XorSimulator(), seed=0, max_evaluations=1000)
+    assert (xor.extra["activation"], xor.extra["evolve_bias"]) == ("neat_sigmoid", False)
+    assert all(n.bias == 0.0 for n in xor.network.neurons)
+    line = NeatEvolver(population=40, max_generations=15).evolve(ShiftedLine(), seed=0, max_evaluations=10_000)
+    assert (line.extra["activation"], line.extra["evolve_bias"]) == ("tanh", True)
+    assert line.extra["solved"] is False and line.extra["stop_reason"] == "max_generations"
+    assert any(n.bias != 0.0 for n in line.network.neurons if n.kind != "input")
+    assert line.history[-1].best > line.history[0].best  # negative fitness is shifted for sharing, still improves
+    assert line.network.neuron(1).activation == "tanh"
+
+
 # ------------------------------------------------------------------ config and plugin
 @pytest.mark.parametrize(
     ("settings", "key"),
@@ -219,6 +246,7 @@ def test_max_evaluations_is_never_exceeded():
         ({"activation": "no_such_fn"}, "activation"),
         ({"batch_mode": "fast"}, "batch_mode"),
         ({"compatibility_threshold": 0}, "compatibility_threshold"),
+        ({"evolve_bias": "yes"}, "evolve_bias"),
     ],
 )
 def test_malformed_config_is_refused_naming_the_key(settings, key):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import ncframe
@@ -46,11 +46,13 @@ class NeatConfig:
     add_connection: float = 0.05
     add_connection_attempts: int = 20
     structural_excludes_weights: bool = False
-    # node biases: NEAT uses a bias input instead, so they stay 0 unless asked for
-    evolve_bias: bool = False
+    # node biases: NEAT uses a bias input instead; "auto": evolve them only when the task has no
+    # input labelled "bias" (racecar), keep them 0 when it has one (xor)
+    evolve_bias: bool | str = "auto"
     bias_mutation: float = 0.8
-    # activations
-    activation: str = "neat_sigmoid"
+    # activations; "auto": neat_sigmoid when the task has a bias input (NEAT's setting, xor),
+    # else tanh (what ncframe's racecar networks use)
+    activation: str = "auto"
     output_activation: str = ""  # empty: same as ``activation``
     # stopping
     stop_when_solved: bool = True
@@ -76,7 +78,10 @@ class NeatConfig:
         values: dict[str, Any] = {}
         for name, value in settings.items():
             default = known[name].default
-            values[name] = _coerce(name, value, type(default))
+            if name == "evolve_bias" and value == "auto":
+                values[name] = value
+                continue
+            values[name] = _coerce(name, value, bool if name == "evolve_bias" else type(default))
             _CHECKS.get(name, lambda _n, _v: None)(name, values[name])
         config = cls(**values)
         config._check_activations()
@@ -101,10 +106,21 @@ class NeatConfig:
     def output_activation_name(self) -> str:
         return self.output_activation or self.activation
 
+    def resolve(self, input_labels: tuple[str, ...] | list[str]) -> NeatConfig:
+        """The config with every ``"auto"`` decided for a task with these input labels."""
+        has_bias_input = "bias" in tuple(input_labels)
+        activation = self.activation
+        if activation == "auto":
+            activation = "neat_sigmoid" if has_bias_input else "tanh"
+        evolve_bias = self.evolve_bias
+        if evolve_bias == "auto":
+            evolve_bias = not has_bias_input
+        return replace(self, activation=activation, evolve_bias=bool(evolve_bias))
+
     def _check_activations(self) -> None:
         for key in ("activation", "output_activation"):
             name = getattr(self, key)
-            if key == "output_activation" and not name:
+            if (key == "output_activation" and not name) or (key == "activation" and name == "auto"):
                 continue
             try:  # the public way to ask whether ncframe knows an activation
                 ncframe.Network(

@@ -40,9 +40,10 @@ class Topology:
     compiled: ncframe.CompiledNetwork
     weight_columns: np.ndarray  # gene columns feeding the network's connections
     bias_nodes: np.ndarray  # node ids of the non-input neurons, in neuron order
-    # (columns, connections) 0/1 matrix when several columns (the same source -> target created in
-    # different generations, carried by different genomes) feed one carrier connection; else None
-    merge: np.ndarray | None = None
+    # When several columns (the same source -> target created in different generations, carried by
+    # different genomes) feed one carrier connection: (first column per connection, the other
+    # columns, their connection); a genome carries at most one of them. None when columns map 1:1.
+    merge: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 class TopologyCache:
@@ -80,8 +81,12 @@ class TopologyCache:
                 connections.append(ncframe.Connection(s, t, 0.0, True, k))
         merge = None
         if len(connections) < cols.size:
-            merge = np.zeros((cols.size, len(connections)))
-            merge[np.arange(cols.size), [slot[(s, t)] for s, t in zip(sources.tolist(), targets.tolist())]] = 1.0
+            slots = np.array([slot[(s, t)] for s, t in zip(sources.tolist(), targets.tolist())], dtype=np.intp)
+            first = np.full(len(connections), -1, dtype=np.intp)
+            for position in range(cols.size - 1, -1, -1):
+                first[slots[position]] = position
+            others = np.setdiff1d(np.arange(cols.size), first)
+            merge = (first, others, slots[others])
         network = ncframe.Network(neurons, connections)
         topology = Topology(
             ncframe.CompiledNetwork(network),
@@ -106,30 +111,82 @@ def group_by_topology(genomes: Genomes, cache: TopologyCache) -> list[tuple[Topo
 
 
 def union_groups(genomes: Genomes, cache: TopologyCache) -> list[tuple[Topology, np.ndarray]]:
-    """``(carrier topology, rows)``: one carrier for everyone when the union of enabled genes is acyclic."""
+    """``(carrier topology, rows)``: one carrier for everyone when the union of enabled genes is acyclic.
+
+    Otherwise a depth-first order of the union's neurons splits the population: genomes whose
+    every enabled connection runs forward in that order share one (acyclic) carrier, and the
+    rest are packed again the same way; what is still left goes greedily, topology by topology.
+    """
     tracker = cache.tracker
     enabled = genomes.enabled[:, : tracker.count]
-    union = enabled.any(axis=0)
-    if _acyclic(union, tracker):
-        return [(cache.get(np.packbits(union).tobytes().rstrip(b"\0"), union), np.arange(len(genomes)))]
+    remaining = np.arange(len(genomes))
+    carriers: list[tuple[np.ndarray, np.ndarray]] = []
+    for _ in range(8):
+        union = enabled[remaining].any(axis=0)
+        if _acyclic(union, tracker):
+            carriers.append((union, remaining))
+            remaining = remaining[:0]
+            break
+        rank = _depth_first_rank(union, tracker)
+        forward = rank[tracker.source] < rank[tracker.target]
+        fits = ~(enabled[remaining] & ~forward).any(axis=1)
+        if not fits.any():
+            break
+        members = remaining[fits]
+        carriers.append((enabled[members].any(axis=0), members))
+        remaining = remaining[~fits]
+    if remaining.size:
+        carriers.extend(_greedy_carriers(enabled, remaining, tracker))
+    return [(cache.get(np.packbits(mask).tobytes().rstrip(b"\0"), mask), rows) for mask, rows in carriers]
+
+
+def _greedy_carriers(
+    enabled: np.ndarray, rows: np.ndarray, tracker: InnovationTracker
+) -> list[tuple[np.ndarray, np.ndarray]]:
     carriers: list[tuple[np.ndarray, list[int]]] = []  # (enabled-gene mask, rows)
-    packed = np.packbits(enabled, axis=1)
+    packed = np.packbits(enabled[rows], axis=1)
     groups: dict[bytes, list[int]] = {}
-    for i, row in enumerate(packed):
+    for i, row in zip(rows.tolist(), packed):
         groups.setdefault(row.tobytes(), []).append(i)
-    for rows in groups.values():
-        mask = enabled[rows[0]]
-        for k, (carrier, members) in enumerate(carriers):
+    # largest topologies first, so that most others are subsets of a carrier (no cycle check needed)
+    for members in sorted(groups.values(), key=lambda r: -int(enabled[r[0]].sum())):
+        mask = enabled[members[0]]
+        for k, (carrier, held) in enumerate(carriers):
             merged = carrier | mask
             if np.array_equal(merged, carrier) or _acyclic(merged, tracker):
-                carriers[k] = (merged, members + rows)
+                carriers[k] = (merged, held + members)
                 break
         else:
-            carriers.append((mask.copy(), list(rows)))
-    return [
-        (cache.get(np.packbits(mask).tobytes().rstrip(b"\0"), mask), np.asarray(sorted(rows), dtype=np.intp))
-        for mask, rows in carriers
-    ]
+            carriers.append((mask.copy(), list(members)))
+    return [(mask, np.asarray(sorted(held), dtype=np.intp)) for mask, held in carriers]
+
+
+def _depth_first_rank(mask: np.ndarray, tracker: InnovationTracker) -> np.ndarray:
+    """Rank of every node id in a reverse post-order of the graph of ``mask``: only back edges run backwards."""
+    cols = np.flatnonzero(mask)
+    successors: dict[int, list[int]] = {}
+    for s, t in zip(tracker.source[cols].tolist(), tracker.target[cols].tolist()):
+        successors.setdefault(s, []).append(t)
+    rank = np.zeros(tracker.next_node, dtype=np.int64)
+    visited: set[int] = set()
+    post: list[int] = []
+    for start in list(tracker.input_ids) + sorted(successors):
+        if start in visited:
+            continue
+        visited.add(start)
+        stack = [(start, iter(successors.get(start, ())))]
+        while stack:
+            node, children = stack[-1]
+            child = next(children, None)
+            if child is None:
+                stack.pop()
+                post.append(node)
+            elif child not in visited:
+                visited.add(child)
+                stack.append((child, iter(successors.get(child, ()))))
+    for position, node in enumerate(reversed(post)):
+        rank[node] = position
+    return rank
 
 
 def _acyclic(mask: np.ndarray, tracker: InnovationTracker) -> bool:
@@ -159,10 +216,20 @@ def parameters(genomes: Genomes, topology: Topology, rows: np.ndarray) -> np.nda
     A connection a genome lacks or has disabled gets weight 0 (only union carriers have such).
     """
     cols = topology.weight_columns
+    if rows.size == len(genomes):  # one carrier for everyone: rows are 0..P-1
+        weights = genomes.weight[:, cols] * genomes.enabled[:, cols]
+        return _with_biases(weights, genomes.bias[:, topology.bias_nodes], topology)
     weights = genomes.weight[np.ix_(rows, cols)] * genomes.enabled[np.ix_(rows, cols)]
+    return _with_biases(weights, genomes.bias[np.ix_(rows, topology.bias_nodes)], topology)
+
+
+def _with_biases(weights: np.ndarray, biases: np.ndarray, topology: Topology) -> np.ndarray:
     if topology.merge is not None:  # a genome carries at most one of the merged columns
-        weights = weights @ topology.merge
-    return np.concatenate([weights, genomes.bias[np.ix_(rows, topology.bias_nodes)]], axis=1)
+        first, others, slots = topology.merge
+        merged = weights[:, first]
+        np.add.at(merged, (slice(None), slots), weights[:, others])
+        weights = merged
+    return np.concatenate([weights, biases], axis=1)
 
 
 class CompositePolicy:

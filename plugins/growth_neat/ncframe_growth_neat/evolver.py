@@ -60,7 +60,7 @@ class NeatEvolver(ncframe.TopologyEvolver):
         max_evaluations: int,
         progress: ProgressCallback | None = None,
     ) -> ncframe.TrainingResult:
-        config = self.config
+        config = self.config.resolve(simulator.input_labels)
         root = ncframe.as_seed_sequence(seed)
         size = config.population
         if isinstance(max_evaluations, bool) or not isinstance(max_evaluations, (int, np.integer)):
@@ -127,7 +127,9 @@ class NeatEvolver(ncframe.TopologyEvolver):
             newly_solved = solved_at is None and bool(solved.any())
             improved = fitness[champion] > best["fitness"] and (solved_at is None or bool(solved[champion]))
             if newly_solved or improved:
-                best = self._snapshot(genomes, champion, fitness, evaluation, species, generation, tracker, simulator)
+                best = self._snapshot(
+                    genomes, champion, fitness, evaluation, species, generation, tracker, simulator, config
+                )
             if newly_solved:
                 solved_at, evaluations_to_solve = generation, evaluations
 
@@ -183,6 +185,9 @@ class NeatEvolver(ncframe.TopologyEvolver):
             "added_nodes": totals.added_nodes,
             "added_connections": totals.added_connections,
             "elites": totals.elites,
+            "activation": config.activation,
+            "output_activation": config.output_activation_name,
+            "evolve_bias": config.evolve_bias,
             "complexity_guided": config.complexity_guided,
             "structural_rejections": totals.structural_rejections,
             "final_episodes": config.final_episodes,
@@ -230,6 +235,7 @@ class NeatEvolver(ncframe.TopologyEvolver):
         generation: int,
         tracker: InnovationTracker,
         simulator: ncframe.Simulator,
+        config: NeatConfig,
     ) -> dict[str, Any]:
         """The champion so far as a Network (with its fitness and where it came from)."""
         species_id = next(int(s.id) for s in species if i in s.members)
@@ -237,7 +243,7 @@ class NeatEvolver(ncframe.TopologyEvolver):
                     "fitness": float(fitness[i])}
         network = to_network(
             genomes, i, tracker,
-            activation=self.config.activation, output_activation=self.config.output_activation_name,
+            activation=config.activation, output_activation=config.output_activation_name,
             input_labels=simulator.input_labels, output_labels=simulator.output_labels, metadata=metadata,
         )
         row = evaluation.row(i)

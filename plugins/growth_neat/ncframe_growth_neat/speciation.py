@@ -46,30 +46,39 @@ def compatibility(
     """delta between every row of ``present``/``weight`` (P, n) and one representative (n,).
 
     Several representatives at once: ``rep_present``/``rep_weight`` of shape (S, n) give (S, P).
+    Matching genes are among the representative's few genes, so the weight term only looks at
+    those columns; excess counts come from cumulative gene counts.
     """
     n = present.shape[1]
     rep_present, rep_weight = _fit(rep_present, n, bool), _fit(rep_weight, n, float)
     single = rep_present.ndim == 1
-    rp, rw = np.atleast_2d(rep_present)[:, None, :], np.atleast_2d(rep_weight)[:, None, :]
-    columns = np.arange(n)
-    matching = present & rp
-    n_matching = matching.sum(axis=-1)
-    w = np.where(matching, np.abs(weight - rw), 0.0).sum(axis=-1) / np.maximum(n_matching, 1)
-    n_row = present.sum(axis=1)
-    n_rep = rp.sum(axis=-1)
-    rep_max = max_innovation(rp)  # (S, 1)
+    reps, rep_weights = np.atleast_2d(rep_present), np.atleast_2d(rep_weight)
+    n_row = present.sum(axis=1)  # (P,)
     row_max = max_innovation(present)  # (P,)
+    # the representatives' genes as padded column lists: (S, K) with a validity mask
+    counts = reps.sum(axis=1)  # (S,)
+    k_max = max(int(counts.max()), 1)
+    order = np.argsort(~reps, axis=1, kind="stable")[:, :k_max]  # each rep's gene columns first, in order
+    valid = np.arange(k_max)[None, :] < counts[:, None]
+    cols = np.where(valid, order, 0)
+    sub = present[:, cols] & valid[None]  # (P, S, K): the genome has the rep's k-th gene
+    n_matching = sub.sum(axis=2)  # (P, S)
+    diff = np.abs(weight[:, cols] - np.take_along_axis(rep_weights, cols, axis=1)[None])
+    w = np.where(sub, diff, 0.0).sum(axis=2) / np.maximum(n_matching, 1)
+    rep_max = np.where(counts > 0, cols[np.arange(cols.shape[0]), np.maximum(counts - 1, 0)], -1)  # (S,)
+    cumulative = np.zeros((present.shape[0], n + 1), dtype=np.int64)
+    np.cumsum(present, axis=1, out=cumulative[:, 1:])
     # genes beyond the other genome's highest innovation are excess (they cannot match anything there)
-    excess_row = (present & (columns > rep_max[..., None])).sum(axis=-1)
-    excess_rep = (rp & (columns > row_max[:, None])).sum(axis=-1)
+    excess_row = n_row[:, None] - cumulative[:, rep_max + 1]  # (P, S)
+    excess_rep = ((cols[None] > row_max[:, None, None]) & valid[None]).sum(axis=2)  # (P, S)
     excess = excess_row + excess_rep
-    disjoint = (n_row - n_matching) + (n_rep - n_matching) - excess
-    size = np.maximum(n_row, n_rep)
+    disjoint = (n_row[:, None] - n_matching) + (counts[None] - n_matching) - excess
+    size = np.maximum(n_row[:, None], counts[None])
     size = np.where(size < config.small_genome_size, 1, size)
     delta = (config.excess_coefficient * excess + config.disjoint_coefficient * disjoint) / size + (
         config.weight_coefficient * w
     )
-    return delta[0] if single else delta
+    return delta[:, 0] if single else delta.T
 
 
 def _fit(rows: np.ndarray, n: int, dtype: type) -> np.ndarray:
@@ -124,8 +133,9 @@ def speciate(
         founder = Species(next_id, present[first].copy(), weight[first].copy(), created=generation,
                           last_improved=generation)
         next_id += 1
-        close = compatibility(present, weight, founder.rep_present, founder.rep_weight, config) < threshold
-        assigned[(assigned < 0) & close] = len(species)
+        free = np.flatnonzero(assigned < 0)  # only the still unassigned genomes can join it
+        close = compatibility(present[free], weight[free], founder.rep_present, founder.rep_weight, config) < threshold
+        assigned[free[close]] = len(species)
         assigned[first] = len(species)
         species.append(founder)
     kept = []
