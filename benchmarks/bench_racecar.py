@@ -1,9 +1,13 @@
 """Racecar evaluator throughput against bare batched MuJoCo stepping, and per-generation cost.
 
 Prints JSON. Physics steps per second count only running cars (each running car advanced by
-one MuJoCo step is one step). The bare baseline steps the same model in a ``mujoco.batch.Batch``
-of the same size with fixed controls and no sensors, rules or network: the ceiling the
-evaluator can approach. Every figure is the median of ``--repeats`` runs in this process.
+one MuJoCo step is one step). The bare baseline *replays* the evaluator's own episode: a fresh
+``mujoco.batch.Batch`` of the same size and thread count, from the same start state, is given
+the same controls for the same running cars at every control step and stepped with
+``Batch.step(ids=...)`` -- the same physics work with no sensors, rules, noise or network in
+between, i.e. the ceiling the evaluator can approach. (Noise is off for the throughput runs so
+the recorded controls are exactly what was applied.) Every figure is the median of
+``--repeats`` runs in this process.
 
     python benchmarks/bench_racecar.py [--repeats 5] [--population 25]
 """
@@ -27,16 +31,20 @@ from ncframe.racecar import RacecarSimulator, ReferenceController
 
 
 class CountingPolicy:
-    """Wraps a policy and counts the running cars it is asked about (= cars stepped next)."""
+    """Wraps a policy; counts the running cars it is asked about and keeps (rows, outputs)."""
 
-    def __init__(self, policy):
+    def __init__(self, policy, keep: bool = False):
         self.policy = policy
         self.size, self.n_inputs, self.n_outputs = policy.size, policy.n_inputs, policy.n_outputs
         self.car_steps = 0
+        self.log: list[tuple[np.ndarray, np.ndarray]] | None = [] if keep else None
 
     def act(self, observations, rows=None):
         self.car_steps += len(observations)
-        return self.policy.act(observations, rows)
+        out = self.policy.act(observations, rows)
+        if self.log is not None:
+            self.log.append((np.array(rows), np.array(out)))
+        return out
 
 
 def evaluator_rate(sim: RacecarSimulator, make_policy, population: int, seed: int) -> tuple[float, float]:
@@ -49,18 +57,30 @@ def evaluator_rate(sim: RacecarSimulator, make_policy, population: int, seed: in
     return policy.car_steps * sim.substeps / wall, wall
 
 
-def bare_rate(sim: RacecarSimulator, population: int, threads: int, control_steps: int) -> float:
-    """Steps per second of plain ``Batch.step`` on the racecar model, fixed controls, all cars."""
-    batch = mujoco.batch.Batch(sim.model, population, nthread=threads)
-    batch.reset()
-    ctrl = batch.bind("ctrl")
-    ctrl[:, 0] = 0.4 * sim._omega_max
-    ctrl[:, 1] = 0.05
+def replay_pair(sim: RacecarSimulator, make_policy, population: int, seed: int) -> tuple[float, float]:
+    """(evaluator steps/s, bare replay steps/s) for one episode of the population."""
+    policy = CountingPolicy(make_policy(), keep=True)
+    seeds = [np.random.SeedSequence([seed, i]) for i in range(population)]
     t0 = time.perf_counter()
-    for _ in range(control_steps):
-        batch.step(nstep=sim.substeps)
+    sim.evaluate(policy, seeds=seeds)
     wall = time.perf_counter() - t0
-    return population * sim.substeps * control_steps / wall
+    steps = policy.car_steps * sim.substeps
+    bare = mujoco.batch.Batch(sim.model, population, nthread=sim.settings()["threads"])
+    # the evaluator's start state: reset, place the cars as the evaluator does
+    from ncframe.racecar.simulator import _Episode
+
+    _Episode(sim, policy, seeds, False, None)
+    start_state = sim._batch(population).state.copy()
+    bare.state[:] = start_state
+    ctrl = bare.bind("ctrl")
+    log = [(rows.astype(np.int64), np.clip(out, -1, 1) * [sim._omega_max, sim.spec.max_steer])
+           for rows, out in policy.log]
+    t0 = time.perf_counter()
+    for rows, c in log:
+        ctrl[rows] = c
+        bare.step(ids=rows, nstep=sim.substeps)
+    bare_wall = time.perf_counter() - t0
+    return steps / wall, steps / bare_wall
 
 
 def random_network_policy(hidden: list[int], population: int, seed: int):
@@ -79,17 +99,16 @@ def main() -> None:
     out: dict = {"population": P, "repeats": R, "cores": cores, "mujoco": mujoco.__version__,
                  "machine": platform.processor() or platform.machine(), "threads": {}}
     for threads in sorted({1, cores}):
+        quiet = RacecarSimulator(threads=threads, noise=0.0)
         sim = RacecarSimulator(threads=threads)
         ref = lambda: ReferenceController(size=P)  # noqa: E731
         evaluate(sim, ref, P, 0)  # warm-up
         ev_rates, ref_walls, bare_rates = [], [], []
         for r in range(R):
-            rate, wall = evaluate(sim, ref, P, r)
+            rate, bare = replay_pair(quiet, ref, P, r)
             ev_rates.append(rate)
-            ref_walls.append(wall)
-            # bare stepping for as many control periods as the reference episode lasts
-            steps = int(round(26.0 / sim.control_dt))
-            bare_rates.append(bare_rate(sim, P, threads, steps))
+            bare_rates.append(bare)
+            ref_walls.append(evaluate(sim, ref, P, r)[1])
         row = {
             "evaluator_steps_per_s": statistics.median(ev_rates),
             "bare_steps_per_s": statistics.median(bare_rates),
@@ -97,7 +116,7 @@ def main() -> None:
         }
         row["evaluator_over_bare"] = row["evaluator_steps_per_s"] / row["bare_steps_per_s"]
         for name, hidden in (("random_start_topology", []), ("random_benchmark1", [3])):
-            walls, fits = [], []
+            walls = []
             for r in range(R):
                 make = random_network_policy(hidden, P, 100 + r)
                 _, wall = evaluate(sim, make, P, r)

@@ -87,13 +87,16 @@ def test_settings_resolved_and_validated():
 def test_track_geometry_is_the_papers_lap():
     assert TRACK.length == pytest.approx(67.0)
     assert TRACK.n_sections == 32
-    rects = TRACK.section_rectangles()
-    assert len(rects) == 32
-    # every section's rectangles map back to that section
-    for k, rs in enumerate(rects):
-        for x0, y0, x1, y1 in rs:
-            centre = np.array([[(x0 + x1) / 2, (y0 + y1) / 2]])
-            assert TRACK.section_of(centre)[0] == k
+    polys = TRACK.section_polygons()
+    assert len(polys) == 32
+    area = 0.0
+    for k, ps in enumerate(polys):
+        for p in ps:  # each polygon's centroid maps back to its section
+            assert TRACK.section_of(p.mean(axis=0)[None, :])[0] == k
+            x, y = p[:, 0], p[:, 1]
+            area += 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
+    (olo, ohi), (ilo, ihi) = TRACK.outer, TRACK.inner
+    assert area == pytest.approx(np.prod(ohi - olo) - np.prod(ihi - ilo))  # they tile the track
     assert TRACK.section_of(np.array([[10.0, 5.0]]))[0] == -1  # the infield is off the track
 
 

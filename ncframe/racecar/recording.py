@@ -1,9 +1,10 @@
 """Rerun recordings of a racecar episode: the track's sections, and the car's route over time.
 
-Entities: ``track/sections`` (static boxes, alternating colours), ``track/edges`` (static
-outer/inner edge lines), ``car/route`` (the route so far, growing along the ``time`` timeline),
-``car/position`` (the car now), ``car/speed`` and ``car/steering`` (scalars), and
-``episode`` (a static text summary). Coordinates are paper units.
+Entities: ``track/sections`` (a static mesh of the 32 section polygons, alternating colours),
+``track/edges`` and ``track/centreline`` (static lines), ``car/route`` (the route so far,
+growing along the ``time`` timeline), ``car/position`` (the car now), ``car/speed`` (m/s) and
+``car/steering`` (rad) as scalars, and ``episode`` (a static text summary). Coordinates are
+paper units in the plane z = 0 (a 3D view, seen from above).
 """
 
 from __future__ import annotations
@@ -21,15 +22,21 @@ APPLICATION_ID = "ncframe-racecar"
 _MAX_ROUTE_UPDATES = 300  # route strips logged at most this often per episode (file size stays linear-ish)
 
 
-def _rect_boxes(track: Track):
-    mins, sizes, colours, labels = [], [], [], []
-    for k, rects in enumerate(track.section_rectangles()):
-        for x0, y0, x1, y1 in rects:
-            mins.append((x0, y0))
-            sizes.append((x1 - x0, y1 - y0))
-            colours.append(track.section_colour(k))
-            labels.append(str(k))
-    return np.array(mins), np.array(sizes), np.array(colours, dtype=np.uint8), labels
+def _section_mesh(track: Track):
+    """Vertices, triangles (fans of the convex polygons) and per-vertex colours of the sections."""
+    verts, tris, colours = [], [], []
+    for k, polys in enumerate(track.section_polygons()):
+        for poly in polys:
+            base = len(verts)
+            verts.extend((x, y, 0.0) for x, y in poly)
+            colours.extend([track.section_colour(k)] * len(poly))
+            tris.extend((base, base + i, base + i + 1) for i in range(1, len(poly) - 1))
+    return np.array(verts), np.array(tris, dtype=np.uint32), np.array(colours, dtype=np.uint8)
+
+
+def _flat(points) -> np.ndarray:
+    points = np.asarray(points, dtype=float)
+    return np.column_stack([points, np.full(len(points), 0.02)])
 
 
 def write_route_recording(
@@ -46,22 +53,21 @@ def write_route_recording(
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     rec = rr.RecordingStream(APPLICATION_ID, send_properties=False)
     rec.save(str(tmp))
-    mins, sizes, colours, labels = _rect_boxes(track)
-    rec.log("track/sections", rr.Boxes2D(mins=mins, sizes=sizes, colors=colours, labels=labels, draw_order=0.0),
+    verts, tris, colours = _section_mesh(track)
+    rec.log("track/sections", rr.Mesh3D(vertex_positions=verts, triangle_indices=tris, vertex_colors=colours),
             static=True)
     strips = []
     for lo, hi in (track.outer, track.inner):
-        strips.append([(lo[0], lo[1]), (hi[0], lo[1]), (hi[0], hi[1]), (lo[0], hi[1]), (lo[0], lo[1])])
-    rec.log("track/edges", rr.LineStrips2D(strips, colors=[(40, 40, 40)], radii=0.05, draw_order=1.0), static=True)
-    centre = track.centreline
-    rec.log("track/centreline", rr.LineStrips2D([centre], colors=[(120, 120, 120)], radii=0.02, draw_order=1.0),
+        strips.append(_flat([(lo[0], lo[1]), (hi[0], lo[1]), (hi[0], hi[1]), (lo[0], hi[1]), (lo[0], lo[1])]))
+    rec.log("track/edges", rr.LineStrips3D(strips, colors=[(40, 40, 40)], radii=0.05), static=True)
+    rec.log("track/centreline", rr.LineStrips3D([_flat(track.centreline)], colors=[(120, 120, 120)], radii=0.02),
             static=True)
     if summary:
         text = "\n".join(f"{k}: {v}" for k, v in summary.items())
         rec.log("episode", rr.TextDocument(text), static=True)
 
     t = np.asarray(trajectory["time"], dtype=float)
-    xy = np.column_stack([trajectory["x"], trajectory["y"]])
+    xyz = np.column_stack([trajectory["x"], trajectory["y"], np.full(len(trajectory["x"]), 0.05)])
     n = len(t)
     if n:
         times = rr.TimeColumn("time", duration=t)
@@ -71,10 +77,9 @@ def write_route_recording(
         every = max(1, int(np.ceil(n / _MAX_ROUTE_UPDATES)))
         for i in range(n):
             rec.set_time("time", duration=float(t[i]))
-            rec.log("car/position", rr.Points2D([xy[i]], radii=0.4, colors=[(30, 90, 220)], draw_order=3.0))
+            rec.log("car/position", rr.Points3D([xyz[i]], radii=0.4, colors=[(30, 90, 220)]))
             if i % every == 0 or i == n - 1:
-                rec.log("car/route", rr.LineStrips2D([xy[: i + 1]], radii=0.08, colors=[(30, 90, 220)],
-                                                     draw_order=2.0))
+                rec.log("car/route", rr.LineStrips3D([xyz[: i + 1]], radii=0.08, colors=[(30, 90, 220)]))
     rec.flush()
     rec.disconnect()
     del rec

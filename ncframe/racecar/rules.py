@@ -13,32 +13,6 @@ REASONS = ("running", "finished", "timeout", "too_slow", "rolled_over", "invalid
 RUNNING, FINISHED, TIMEOUT, TOO_SLOW, ROLLED_OVER, INVALID_OUTPUT, UNSTABLE = range(len(REASONS))
 
 
-class SectionRects:
-    """Each section's rectangles packed as (32, 2, 4) so "is car i in section k_i" is one numpy test.
-
-    A section is one rectangle, or two for the sections holding a corner square; the
-    one-rectangle sections repeat their rectangle.
-    """
-
-    def __init__(self, track: Track = TRACK):
-        rects = track.section_rectangles()
-        packed = np.zeros((track.n_sections, 2, 4))
-        for k, rs in enumerate(rects):
-            if not 1 <= len(rs) <= 2:
-                raise AssertionError(f"section {k} has {len(rs)} rectangles; the packing expects 1 or 2")
-            packed[k, 0] = rs[0]
-            packed[k, 1] = rs[-1]
-        self.packed = packed
-
-    def contains(self, xy: np.ndarray, sections: np.ndarray) -> np.ndarray:
-        """True where point ``xy[i]`` (paper units) lies in section ``sections[i]``."""
-        r = self.packed[sections]  # (k, 2, 4)
-        x = xy[:, 0, None]
-        y = xy[:, 1, None]
-        inside = (x >= r[:, :, 0]) & (y >= r[:, :, 1]) & (x <= r[:, :, 2]) & (y <= r[:, :, 3])
-        return inside.any(axis=1)
-
-
 def distance_covered(entries: np.ndarray, finished: np.ndarray, n_sections: int, laps: int) -> np.ndarray:
     """Sections covered: the start section counts, plus every section entered in order.
 

@@ -16,10 +16,10 @@ import numpy as np
 
 from .track import TRACK, Track
 
-#: Front sensor range (paper units): longer than the longest straight plus the track width.
-FRONT_RANGE = 25.0
-#: Side sensors' range (paper units): one track width.
-SIDE_RANGE = 3.0
+#: Front sensor range (paper units, 1.8 m): longer than the longest straight plus the track width.
+FRONT_RANGE = 30.0
+#: Side sensors' range (paper units): one track width (0.3 m).
+SIDE_RANGE = TRACK.width
 
 INPUT_LABELS = ("front_distance", "left_distance", "right_distance", "speed", "steering")
 OUTPUT_LABELS = ("speed_command", "steering_command")

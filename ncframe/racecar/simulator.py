@@ -18,7 +18,7 @@ from ..api import Evaluation, Policy, Simulator, as_seed_sequence
 from ..errors import ConfigError, SimulationError
 from .model import CarSpec, build_model
 from .rules import (
-    FINISHED, INVALID_OUTPUT, REASONS, ROLLED_OVER, RUNNING, TIMEOUT, TOO_SLOW, UNSTABLE, SectionRects, score,
+    FINISHED, INVALID_OUTPUT, REASONS, ROLLED_OVER, RUNNING, TIMEOUT, TOO_SLOW, UNSTABLE, score,
 )
 from .sensors import INPUT_LABELS, OUTPUT_LABELS, RaySensors
 from .track import SCALE, TRACK
@@ -94,7 +94,6 @@ class RacecarSimulator(Simulator):
         self.substeps = int(round(1.0 / (self._settings["control_rate"] * self._settings["timestep"])))
         self.control_dt = self.substeps * self._settings["timestep"]
         self._sensors = RaySensors(self.track)
-        self._rects = SectionRects(self.track)
         m = self.model
         self._steer_q = int(m.jnt_qposadr[m.joint("steer").id])
         spec = self.spec
@@ -223,7 +222,8 @@ class _Episode:
         prev_x = self.qpos[:, 0] / SCALE
         steer_q = sim._steer_q
         omega_max, max_steer = sim._omega_max, sim.spec.max_steer
-        rects, sensors = sim._rects, sim._sensors
+        sections, sensors = sim.track, sim._sensors
+        prev_sec = self.current.copy()
         amp = self.noise
         for step in range(self.max_steps + 1):
             t = step * dt
@@ -241,13 +241,19 @@ class _Episode:
             if rec is not None:
                 rec.add(step, ids, t, xy, cos_h, sin_h, speed, steer, self.current[ids])
             # --- sections, in order only
-            entered = rects.contains(xy, nxt[ids])
+            # A car faster than one section per control period can sample "current" and then
+            # "next + 1": driving forward on the track it crossed "next" in between, so both count.
+            sec = sections.section_of(xy)
+            gain = (sec == nxt[ids]).astype(np.int64)
+            gain += 2 * ((sec == (nxt[ids] + 1) % n_sec) & (prev_sec[ids] == self.current[ids]))
+            prev_sec[ids] = sec
+            entered = gain > 0
             if entered.any():
                 hit = ids[entered]
-                entries[hit] += 1
+                entries[hit] += gain[entered]
                 last_entry[hit] = t
-                self.current[hit] = nxt[hit]
-                nxt[hit] = (nxt[hit] + 1) % n_sec
+                self.current[hit] = (self.current[hit] + gain[entered]) % n_sec
+                nxt[hit] = (self.current[hit] + 1) % n_sec
                 done = hit[entries[hit] >= goal]
                 if done.size:
                     # interpolate the finish-line crossing (x = 0 on the bottom straight)
