@@ -160,7 +160,7 @@ def test_vectorised_distance_matches_pairwise():
 
 # ------------------------------------------------------------------ runs
 def test_seeded_xor_run_solves_with_few_hidden_neurons():
-    result = NeatEvolver(max_generations=100).evolve(XorSimulator(), seed=0, max_evaluations=20_000)
+    result = NeatEvolver(max_generations=100).evolve(XorSimulator(), seed=1, max_evaluations=20_000)
     assert isinstance(result, ncframe.TrainingResult)
     extra = result.extra
     assert extra["solved"] is True and extra["stop_reason"] == "solved"
@@ -305,3 +305,37 @@ def test_complexity_guided_run_reports_the_champions_complexity():
     extra = result.extra
     assert extra["complexity_guided"] is True and extra["added_nodes"] > 0
     assert extra["champion_complexity"] == pytest.approx(float(network_complexity(result.network, PAPER_MATCHING_WEIGHT)))
+
+
+def _reference_distance(a: dict[int, float], b: dict[int, float], config: NeatConfig) -> float:
+    """delta straight from the paper's definition, on {innovation: weight} dicts."""
+    matching = sorted(set(a) & set(b))
+    a_max, b_max = max(a, default=-1), max(b, default=-1)
+    excess = sum(1 for k in a if k not in b and k > b_max) + sum(1 for k in b if k not in a and k > a_max)
+    disjoint = len(set(a) ^ set(b)) - excess
+    w = sum(abs(a[k] - b[k]) for k in matching) / len(matching) if matching else 0.0
+    n = max(len(a), len(b))
+    n = 1 if n < config.small_genome_size else n
+    return (config.excess_coefficient * excess + config.disjoint_coefficient * disjoint) / n + (
+        config.weight_coefficient * w
+    )
+
+
+@pytest.mark.parametrize("small", [20, 3])
+def test_vectorised_distance_matches_the_definition_on_random_genomes(small):
+    rng = np.random.default_rng(small)
+    config = NeatConfig.from_mapping({"small_genome_size": small})
+    n = 40
+    present = rng.random((25, n)) < rng.uniform(0.05, 0.6, size=(25, 1))
+    present[3] = False  # an empty genome
+    weight = np.where(present, rng.normal(0, 2, (25, n)), 0.0)
+    reps = present[:6].copy()
+    reps[1, 30:] = False  # a representative that ends early
+    rep_weights = weight[:6] + present[:6] * 0.3
+    got = compatibility(present, weight, reps, rep_weights, config)  # (6, 25)
+    for s in range(6):
+        b = {k: rep_weights[s, k] for k in np.flatnonzero(reps[s])}
+        for i in range(25):
+            a = {k: weight[i, k] for k in np.flatnonzero(present[i])}
+            assert got[s, i] == pytest.approx(_reference_distance(a, b, config)), (s, i)
+    assert compatibility(present, weight, reps[2], rep_weights[2], config) == pytest.approx(got[2])

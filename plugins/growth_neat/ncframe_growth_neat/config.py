@@ -35,6 +35,8 @@ class NeatConfig:
     interspecies_mating: float = 0.001
     mutation_only: float = 0.25
     disabled_stays_disabled: float = 0.75
+    mate_average: float = 0.0  # crossovers averaging matching weights instead of picking one parent's
+    mate_only: float = 0.0  # crossovers that are not mutated afterwards
     # mutation
     weight_mutation: float = 0.8
     weight_perturb: float = 0.9
@@ -198,6 +200,8 @@ _CHECKS: dict[str, Callable[[str, Any], None]] = {
     "interspecies_mating": _probability,
     "mutation_only": _probability,
     "disabled_stays_disabled": _probability,
+    "mate_average": _probability,
+    "mate_only": _probability,
     "weight_mutation": _probability,
     "weight_perturb": _probability,
     "weight_perturb_power": _non_negative,

@@ -150,13 +150,15 @@ def crossover(
     *,
     disabled_stays_disabled: float,
     evolve_bias: bool,
+    average: np.ndarray | None = None,
 ) -> Genomes:
     """Children of pairs ``(fitter[k], other[k])`` aligned by innovation number, all at once.
 
     Matching genes take their weight from either parent at random; disjoint and excess genes
     come from the fitter parent only (so the child's structure is the fitter parent's, which
     keeps it acyclic); a gene disabled in either parent is disabled with probability
-    ``disabled_stays_disabled``.
+    ``disabled_stays_disabled``. Children flagged in ``average`` get the mean of the two
+    parents' weights on matching genes instead (NEAT's "multipoint average" mating).
     """
     n_genes = tracker.count
     child = genomes.take(fitter)
@@ -165,7 +167,11 @@ def crossover(
     matching = child.present[:, :n_genes] & other_present
     draw = rng.random((len(fitter), n_genes))
     from_other = matching & (draw < 0.5)
-    child.weight[:, :n_genes] = np.where(from_other, genomes.weight[other, :n_genes], child.weight[:, :n_genes])
+    other_weight = genomes.weight[other, :n_genes]
+    child.weight[:, :n_genes] = np.where(from_other, other_weight, child.weight[:, :n_genes])
+    if average is not None and average.any():
+        mean = 0.5 * (genomes.weight[fitter, :n_genes] + other_weight)
+        child.weight[:, :n_genes] = np.where(matching & average[:, None], mean, child.weight[:, :n_genes])
     either_disabled = matching & ~(child.enabled[:, :n_genes] & other_enabled)
     stays = rng.random((len(fitter), n_genes)) < disabled_stays_disabled
     child.enabled[:, :n_genes] = np.where(either_disabled, ~stays, child.enabled[:, :n_genes])

@@ -10,7 +10,6 @@ with a parent from another species at rate ``interspecies_mating``.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -83,39 +82,43 @@ def reproduce(
     if restrict_to_top_two:
         eligible = sorted(eligible, key=lambda s: -float(fitness[s.members].max()))[:2]
     shifted = fitness - min(0.0, float(fitness.min()))
-    shares = np.array([shifted[s.members].sum() / s.members.size for s in eligible])
+    sizes = np.array([s.members.size for s in eligible])
+    shares = np.array([shifted[s.members].sum() for s in eligible]) / sizes
     counts = allocate(shares, len(genomes))
-
-    order = {id(s): s.members[np.argsort(-fitness[s.members], kind="stable")] for s in eligible}
-    survivors = {
-        id(s): order[id(s)][: max(1, math.ceil(config.survival_threshold * s.members.size))] for s in eligible
-    }
-    elites: list[int] = []
-    clones: list[int] = []
-    mothers: list[int] = []
-    fathers: list[int] = []
     for s, n in zip(eligible, counts):
-        n = int(n)
-        stats.offspring[s.id] = n
-        if n == 0:
-            continue
-        if s.members.size >= config.elitism_min_species_size:
-            elites.append(int(order[id(s)][0]))
-            n -= 1
-        pool = survivors[id(s)]
-        mutation_only = rng.random(n) < config.mutation_only
-        first = pool[rng.integers(pool.size, size=n)]
-        second = pool[rng.integers(pool.size, size=n)]
-        foreign = (rng.random(n) < config.interspecies_mating) & (len(eligible) > 1)
-        for k in np.flatnonzero(foreign & ~mutation_only):
-            others = [o for o in eligible if o is not s]
-            other_pool = survivors[id(others[int(rng.integers(len(others)))])]
-            second[k] = other_pool[rng.integers(other_pool.size)]
-        clones.extend(first[mutation_only].tolist())
-        mothers.extend(first[~mutation_only].tolist())
-        fathers.extend(second[~mutation_only].tolist())
+        stats.offspring[s.id] = int(n)
 
-    mothers_a, fathers_a = np.asarray(mothers, dtype=np.intp), np.asarray(fathers, dtype=np.intp)
+    # every eligible species' members, fittest first (ties: lower index), as one flat array
+    species_of = np.concatenate([np.full(s.members.size, k) for k, s in enumerate(eligible)])
+    members = np.concatenate([s.members for s in eligible])
+    ranked = members[np.lexsort((-fitness[members], species_of))]
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    pool_sizes = np.maximum(1, np.ceil(config.survival_threshold * sizes).astype(int))
+    has_elite = (sizes >= config.elitism_min_species_size) & (counts > 0)
+    elites = ranked[starts[has_elite]]
+    slots = counts - has_elite  # offspring bred (not copied) per species
+    parent_species = np.repeat(np.arange(len(eligible)), slots)
+    n = parent_species.size
+
+    def pick(from_species: np.ndarray) -> np.ndarray:
+        """A uniformly chosen survivor (parent pool member) of each given species."""
+        offset = np.floor(rng.random(from_species.size) * pool_sizes[from_species]).astype(np.intp)
+        return ranked[starts[from_species] + offset]
+
+    mutation_only = rng.random(n) < config.mutation_only
+    first = pick(parent_species)
+    second_species = parent_species.copy()
+    if len(eligible) > 1:
+        foreign = (rng.random(n) < config.interspecies_mating) & ~mutation_only
+        other_species = rng.integers(len(eligible) - 1, size=int(foreign.sum()))
+        other_species += other_species >= parent_species[foreign]  # any species but its own
+        second_species[foreign] = other_species
+    second = pick(second_species)
+    clones = first[mutation_only]
+    mothers = first[~mutation_only]
+    fathers = second[~mutation_only]
+
+    mothers_a, fathers_a = mothers, fathers
     # the fitter parent gives the structure; equal fitness: a coin decides which one that is
     swap = (fitness[fathers_a] > fitness[mothers_a]) | (
         (fitness[fathers_a] == fitness[mothers_a]) & (rng.random(mothers_a.size) < 0.5)
@@ -123,10 +126,11 @@ def reproduce(
     fitter = np.where(swap, fathers_a, mothers_a)
     other = np.where(swap, mothers_a, fathers_a)
     parts = [genomes.take(elites), genomes.take(clones)]
+    average = rng.random(fitter.size) < config.mate_average
     parts.append(
         crossover(
             genomes, fitter, other, rng, tracker,
-            disabled_stays_disabled=config.disabled_stays_disabled, evolve_bias=config.evolve_bias,
+            disabled_stays_disabled=config.disabled_stays_disabled, evolve_bias=config.evolve_bias, average=average,
         )
     )
     children = Genomes(
@@ -136,7 +140,11 @@ def reproduce(
         np.concatenate([p.bias for p in parts]),
     )
     stats.elites = len(elites)
-    mutate(children, np.arange(len(elites), len(children)), config, tracker, rng, stats, score)
+    # every child but the champions is mutated, except crossovers picked by ``mate_only``
+    unmutated = np.zeros(len(children), dtype=bool)
+    unmutated[: len(elites)] = True
+    unmutated[len(elites) + len(clones) :] = rng.random(fitter.size) < config.mate_only
+    mutate(children, np.flatnonzero(~unmutated), config, tracker, rng, stats, score)
     kept = [s for s in eligible if stats.offspring[s.id] > 0]
     return children, kept, stats
 
