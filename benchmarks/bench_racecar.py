@@ -78,7 +78,7 @@ def replay_pair(sim: RacecarSimulator, make_policy, population: int, seed: int) 
     t0 = time.perf_counter()
     for rows, c in log:
         ctrl[rows] = c
-        bare.step(ids=rows, nstep=sim.substeps)
+        bare.step(ids=None if len(rows) == population else rows, nstep=sim.substeps)
     bare_wall = time.perf_counter() - t0
     return steps / wall, steps / bare_wall
 
@@ -114,7 +114,9 @@ def main() -> None:
             "bare_steps_per_s": statistics.median(bare_rates),
             "reference_generation_s": statistics.median(ref_walls),
         }
-        row["evaluator_over_bare"] = row["evaluator_steps_per_s"] / row["bare_steps_per_s"]
+        # each repeat's evaluator run and its replay run back to back: the median of the
+        # per-repeat ratios is less exposed to other load on the machine than a ratio of medians
+        row["evaluator_over_bare"] = statistics.median(e / b for e, b in zip(ev_rates, bare_rates))
         for name, hidden in (("random_start_topology", []), ("random_benchmark1", [3])):
             walls = []
             for r in range(R):
@@ -123,6 +125,7 @@ def main() -> None:
                 walls.append(wall)
             row[f"{name}_generation_s"] = statistics.median(walls)
         out["threads"][str(threads)] = row
+    out["load_average_1min"] = os.getloadavg()[0]
     if cores > 1:
         one, many = out["threads"]["1"], out["threads"][str(cores)]
         out["evaluator_speedup_all_cores_over_1"] = many["evaluator_steps_per_s"] / one["evaluator_steps_per_s"]

@@ -26,34 +26,36 @@ OUTPUT_LABELS = ("speed_command", "steering_command")
 
 
 class RaySensors:
-    """Three range sensors (front, left, right) against the track's axis-aligned edges.
+    """Three range sensors (front, left, right) against the track's two edge rectangles.
 
-    The 8 edges are pre-packed so one call is a handful of numpy operations on (k, 3, 8)
-    arrays, with no Python loop over edges.
+    Slab method for both rectangles at once: a ray inside a rectangle leaves it at the exit
+    distance, a ray outside enters it at the entry distance (if it meets it at all); the
+    sensor reads the nearest such crossing, capped at the range. About fifteen numpy
+    operations on (k, 3, 2, 2) arrays, no Python loop over edges.
     """
 
     def __init__(self, track: Track = TRACK):
         (olo, ohi), (ilo, ihi) = track.outer, track.inner
-        # edges perpendicular to x: at x = value, spanning y in [lo, hi]; likewise for y
-        self._xv = np.array([olo[0], ohi[0], ilo[0], ihi[0]])
-        self._x_span = np.array([[olo[1], ohi[1]], [olo[1], ohi[1]], [ilo[1], ihi[1]], [ilo[1], ihi[1]]])
-        self._yv = np.array([olo[1], ohi[1], ilo[1], ihi[1]])
-        self._y_span = np.array([[olo[0], ohi[0]], [olo[0], ohi[0]], [ilo[0], ihi[0]], [ilo[0], ihi[0]]])
+        self._lo = np.array([olo, ilo], dtype=float)  # (box, axis)
+        self._hi = np.array([ohi, ihi], dtype=float)
         self.max_range = np.array([FRONT_RANGE, SIDE_RANGE, SIDE_RANGE])
 
     def distances(self, xy: np.ndarray, cos_h: np.ndarray, sin_h: np.ndarray) -> np.ndarray:
         """Front/left/right ranges (k, 3) in paper units for cars at ``xy`` (k, 2) with heading (cos, sin)."""
-        # ray directions: front (c, s), left (-s, c), right (s, -c)
-        dx = np.stack([cos_h, -sin_h, sin_h], axis=1)[:, :, None]  # (k, 3, 1)
-        dy = np.stack([sin_h, cos_h, -cos_h], axis=1)[:, :, None]
-        x = xy[:, 0, None, None]
-        y = xy[:, 1, None, None]
+        k = len(xy)
+        d = np.empty((k, 3, 1, 2))
+        d[:, 0, 0, 0] = cos_h  # front (c, s)
+        d[:, 0, 0, 1] = sin_h
+        d[:, 1, 0, 0] = -sin_h  # left (-s, c)
+        d[:, 1, 0, 1] = cos_h
+        d[:, 2, 0, 0] = sin_h  # right (s, -c)
+        d[:, 2, 0, 1] = -cos_h
+        p = xy[:, None, None, :]
         with np.errstate(divide="ignore", invalid="ignore"):
-            tx = (self._xv - x) / dx  # (k, 3, 4): hits of the x = const edges
-            wy = y + tx * dy
-            okx = (tx > 0) & (wy >= self._x_span[:, 0]) & (wy <= self._x_span[:, 1])
-            ty = (self._yv - y) / dy
-            wx = x + ty * dx
-            oky = (ty > 0) & (wx >= self._y_span[:, 0]) & (wx <= self._y_span[:, 1])
-        t = np.concatenate([np.where(okx, tx, np.inf), np.where(oky, ty, np.inf)], axis=2)
-        return np.minimum(t.min(axis=2), self.max_range)
+            inv = 1.0 / d
+            t1 = (self._lo - p) * inv  # (k, 3, 2, 2)
+            t2 = (self._hi - p) * inv
+        near = np.fmax.reduce(np.fmin(t1, t2), axis=3)  # entry distance per box (k, 3, 2)
+        far = np.fmin.reduce(np.fmax(t1, t2), axis=3)  # exit distance
+        hit = np.where(near > 0, np.where(near <= far, near, np.inf), np.where(far > 0, far, np.inf))
+        return np.minimum(hit.min(axis=2), self.max_range)

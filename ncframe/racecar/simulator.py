@@ -7,6 +7,7 @@ once for the running rows, and step only the running simulations with ``mujoco.b
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -21,7 +22,7 @@ from .rules import (
     FINISHED, INVALID_OUTPUT, REASONS, ROLLED_OVER, RUNNING, TIMEOUT, TOO_SLOW, UNSTABLE, score,
 )
 from .sensors import INPUT_LABELS, OUTPUT_LABELS, RaySensors
-from .track import SCALE, TRACK
+from .track import SCALE, TRACK, TrackGrid
 
 DEFAULTS: dict[str, Any] = {
     "noise": 0.05,  # uniform noise amplitude on every (scaled) input and output
@@ -101,6 +102,9 @@ class RacecarSimulator(Simulator):
         # wheel contact points in the car frame, paper units (x forward, y left)
         self._wheel_xy = np.array([[spec.front_x, 0.0], [spec.rear_x, spec.rear_track / 2],
                                    [spec.rear_x, -spec.rear_track / 2]]) / SCALE
+        # a wheel can be off the track only if the car's centre is this close to an edge (or off)
+        self._wheel_reach = float(np.linalg.norm(self._wheel_xy, axis=1).max()) + 0.1
+        self._grid = _track_grid()
         self._drag_per_wheel = spec.floor_drag * float(m.body_subtreemass[m.body("car").id]) * 9.81 / 3.0
         self._omega_max = self.spec.max_speed / self.spec.wheel_radius
         self._batches: dict[int, mujoco.batch.Batch] = {}
@@ -158,10 +162,14 @@ class RacecarSimulator(Simulator):
 class _Episode:
     """The state of one batched evaluation (kept out of the simulator so it stays reentrant)."""
 
-    def _floor_drag(self, ids, xy, cos_h, sin_h, v) -> None:
+    def _floor_drag(self, ids, xy, cos_h, sin_h, v, dragging) -> None:
         sim = self.sim
-        f = _drag_forces(sim.track, sim._wheel_xy, xy, cos_h, sin_h, v[:, :2], sim._drag_per_wheel)
-        self.xfrc[ids[:, None], sim._wheel_bodies[None, :], :2] = f
+        f, off = _drag_forces(sim._grid, sim._wheel_xy, xy, cos_h, sin_h, v[:, :2], sim._drag_per_wheel)
+        now = off.any(axis=1)
+        write = now | dragging[ids]  # set the new forces, and clear those of cars back on the track
+        if write.any():
+            self.xfrc[ids[write, None], sim._wheel_bodies[None, :], :2] = f[write]
+        dragging[ids] = now
 
     def __init__(self, sim: RacecarSimulator, policy: Policy, seeds, record: bool, start):
         self.sim, self.policy, self.record = sim, policy, record
@@ -207,53 +215,62 @@ class _Episode:
     def run(self) -> Evaluation:
         sim, s, n = self.sim, self.sim._settings, self.n
         n_sec = sim.track.n_sections
-        laps = s["laps"]
-        goal = laps * n_sec
+        goal = s["laps"] * n_sec
         dt = sim.control_dt
+        too_slow, time_limit = s["too_slow"], s["time_limit"]
         reason = np.zeros(n, dtype=np.int64)
         entries = np.zeros(n, dtype=np.int64)
         last_entry = np.zeros(n)
-        finish_time = np.full(n, s["time_limit"])
-        nxt = (self.current + 1) % n_sec
+        finish_time = np.full(n, time_limit)
+        current = self.current
+        nxt = (current + 1) % n_sec
+        prev_sec = current.copy()
+        prev_x = self.qpos[:, 0] / SCALE
+        dragging = np.zeros(n, dtype=bool)
+        warnings = self.batch.warning[:, _BAD_WARNINGS[0] : _BAD_WARNINGS[-1] + 1, 1]  # live view
         warn0 = self.warn0
         noise_buf = np.zeros((n, _NOISE_CHUNK, 7))
         rec = _Recorder(n, self.max_steps + 1) if self.record else None
         ids = np.arange(n, dtype=np.int64)
-        prev_x = self.qpos[:, 0] / SCALE
         steer_q = sim._steer_q
-        omega_max, max_steer = sim._omega_max, sim.spec.max_steer
-        sections, sensors = sim.track, sim._sensors
-        prev_sec = self.current.copy()
+        out_scale = np.array([sim._omega_max, sim.spec.max_steer])
+        obs_scale = np.array([1.0 / sim.spec.max_speed, 1.0 / sim.spec.max_steer])
+        grid, sensors = sim._grid, sim._sensors
+        reach = sim._wheel_reach
+        inv_range = 1.0 / sensors.max_range
         amp = self.noise
         for step in range(self.max_steps + 1):
             t = step * dt
             q = self.qpos[ids]
             v = self.qvel[ids]
-            xy = q[:, :2] / SCALE
-            w, qx, qy, qz = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
-            hx = 1.0 - 2.0 * (qy * qy + qz * qz)
-            hy = 2.0 * (qx * qy + w * qz)
-            hn = np.sqrt(hx * hx + hy * hy) + 1e-12
-            cos_h, sin_h = hx / hn, hy / hn
-            up = 1.0 - 2.0 * (qx * qx + qy * qy)
-            speed = (v[:, 0] * cos_h + v[:, 1] * sin_h)
-            steer = q[:, steer_q]
+            x = q[:, 0] * (1.0 / SCALE)
+            y = q[:, 1] * (1.0 / SCALE)
+            # heading (first column of the rotation matrix, projected on the ground) and the
+            # z component of the body's up axis, from the quaternion (w, x, y, z)
+            sq = q[:, 3:7] * q[:, 3:7]
+            hx = 1.0 - 2.0 * (sq[:, 2] + sq[:, 3])
+            hy = 2.0 * (q[:, 4] * q[:, 5] + q[:, 3] * q[:, 6])
+            hn = 1.0 / (np.sqrt(hx * hx + hy * hy) + 1e-12)
+            cos_h, sin_h = hx * hn, hy * hn
+            up = 1.0 - 2.0 * (sq[:, 1] + sq[:, 2])
             if rec is not None:
-                rec.add(step, ids, t, xy, cos_h, sin_h, speed, steer, self.current[ids])
-            # --- sections, in order only
+                rec.add(step, ids, t, np.column_stack([x, y]), cos_h, sin_h, v[:, 0] * cos_h + v[:, 1] * sin_h,
+                        q[:, steer_q], current[ids])
+            # --- sections, in order only (grid lookup: section and signed edge distance)
+            ix, iy = grid.cells(x, y)
+            sec = grid.section[ix, iy]
             # A car faster than one section per control period can sample "current" and then
             # "next + 1": driving forward on the track it crossed "next" in between, so both count.
-            sec = sections.section_of(xy)
-            gain = (sec == nxt[ids]).astype(np.int64)
-            gain += 2 * ((sec == (nxt[ids] + 1) % n_sec) & (prev_sec[ids] == self.current[ids]))
+            nx_ids = nxt[ids]
+            gain = (sec == nx_ids) + 2 * ((sec == (nx_ids + 1) % n_sec) & (prev_sec[ids] == current[ids]))
             prev_sec[ids] = sec
-            entered = gain > 0
-            if entered.any():
+            if gain.any():
+                entered = gain > 0
                 hit = ids[entered]
                 entries[hit] += gain[entered]
                 last_entry[hit] = t
-                self.current[hit] = (self.current[hit] + gain[entered]) % n_sec
-                nxt[hit] = (self.current[hit] + 1) % n_sec
+                current[hit] = (current[hit] + gain[entered]) % n_sec
+                nxt[hit] = (current[hit] + 1) % n_sec
                 done = hit[entries[hit] >= goal]
                 if done.size:
                     # interpolate the finish-line crossing (x = 0 on the bottom straight)
@@ -262,35 +279,38 @@ class _Episode:
                                    0.0, 1.0)
                     finish_time[done] = t - dt + frac * dt if step > 0 else t
                     reason[done] = FINISHED
-            # --- other ends of the episode
-            bad = ~np.isfinite(q).all(axis=1) | ~np.isfinite(v).all(axis=1)
-            bad |= self.batch.warning[ids][:, _BAD_WARNINGS, 1].sum(axis=1) > warn0[ids]
-            still = reason[ids] == RUNNING
-            reason[ids[still & bad]] = UNSTABLE
-            still &= ~bad
-            rolled = still & (up < self.cos_tilt)
-            reason[ids[rolled]] = ROLLED_OVER
-            still &= ~rolled
-            slow = still & (t - last_entry[ids] > s["too_slow"])
-            reason[ids[slow]] = TOO_SLOW
-            still &= ~slow
-            if step == self.max_steps or t >= s["time_limit"] - 1e-9:
-                reason[ids[still]] = TIMEOUT
-                still[:] = False
-            if not still.all():
-                keep = still
-                ids, xy, cos_h, sin_h, speed, steer, v = (
-                    ids[keep], xy[keep], cos_h[keep], sin_h[keep], speed[keep], steer[keep], v[keep])
-            if ids.size == 0:
-                break
-            prev_x[ids] = xy[:, 0]
+            # --- other ends of the episode: one combined test, details only when something ends
+            bad = ~np.isfinite(q.sum(axis=1) + v.sum(axis=1)) | (warnings[ids].sum(axis=1) > warn0[ids])
+            rolled = up < self.cos_tilt
+            slow = (t - last_entry[ids]) > too_slow
+            stop = bad | rolled | slow | (reason[ids] != RUNNING)
+            if step == self.max_steps or t >= time_limit - 1e-9:
+                stop[:] = True
+            if stop.any():
+                still = reason[ids] == RUNNING
+                for mask, code in ((bad, UNSTABLE), (rolled, ROLLED_OVER), (slow, TOO_SLOW)):
+                    ended = still & mask
+                    reason[ids[ended]] = code
+                    still &= ~ended
+                if step == self.max_steps or t >= time_limit - 1e-9:
+                    reason[ids[still]] = TIMEOUT
+                    still[:] = False
+                ids, x, y, cos_h, sin_h, q, v, ix, iy = (
+                    ids[still], x[still], y[still], cos_h[still], sin_h[still], q[still], v[still], ix[still], iy[still])
+                if ids.size == 0:
+                    break
+            prev_x[ids] = x
             # --- sensors, noise, one vectorised policy call
             k = step % _NOISE_CHUNK
             if k == 0 and amp > 0:
                 for i in ids:
                     noise_buf[i] = self.rngs[i].uniform(-1.0, 1.0, (_NOISE_CHUNK, 7))
-            dist = sensors.distances(xy, cos_h, sin_h) / sensors.max_range
-            obs = np.column_stack([dist, speed / sim.spec.max_speed, steer / max_steer])
+            xy = np.column_stack([x, y])
+            obs = np.empty((ids.size, 5))
+            obs[:, :3] = sensors.distances(xy, cos_h, sin_h) * inv_range
+            obs[:, 3] = v[:, 0] * cos_h + v[:, 1] * sin_h
+            obs[:, 4] = q[:, steer_q]
+            obs[:, 3:] *= obs_scale
             if amp > 0:
                 nz = noise_buf[ids, k]
                 obs += amp * nz[:, :5]
@@ -299,27 +319,31 @@ class _Episode:
                 raise SimulationError(
                     f"the controller returned outputs of shape {out.shape}; expected ({ids.size}, 2)"
                 )
-            finite = np.isfinite(out).all(axis=1)
-            if not finite.all():
+            if not np.isfinite(out.sum()):
+                finite = np.isfinite(out).all(axis=1)
                 reason[ids[~finite]] = INVALID_OUTPUT
-                ids, out, xy, cos_h, sin_h, v = ids[finite], out[finite], xy[finite], cos_h[finite], sin_h[finite], v[finite]
+                ids, out, xy, cos_h, sin_h, v, ix, iy = (
+                    ids[finite], out[finite], xy[finite], cos_h[finite], sin_h[finite], v[finite], ix[finite],
+                    iy[finite])
                 if amp > 0:
                     nz = nz[finite]
                 if ids.size == 0:
                     break
             if amp > 0:
                 out = out + amp * nz[:, 5:]
-            out = np.clip(out, -1.0, 1.0)
-            self._floor_drag(ids, xy, cos_h, sin_h, v)
-            self.ctrl[ids, 0] = out[:, 0] * omega_max
-            self.ctrl[ids, 1] = out[:, 1] * max_steer
+            # floor drag, only for cars that have a wheel off the track (or had one last step)
+            margin = grid.margin[ix, iy]
+            near = (margin < reach) | dragging[ids]
+            if near.any():
+                self._floor_drag(ids[near], xy[near], cos_h[near], sin_h[near], v[near], dragging)
+            self.ctrl[ids] = np.clip(out, -1.0, 1.0) * out_scale
             try:
-                self.batch.step(ids=ids, nstep=sim.substeps)
+                self.batch.step(ids=None if ids.size == n else ids, nstep=sim.substeps)
             except mujoco.batch.SimulationError as exc:
                 failed = np.asarray(exc.ids, dtype=np.int64)
                 reason[failed] = UNSTABLE
                 # the others of the call ran to completion
-        result = score(entries, reason == FINISHED, finish_time, n_sections=n_sec, laps=laps,
+        result = score(entries, reason == FINISHED, finish_time, n_sections=n_sec, laps=s["laps"],
                        time_limit=s["time_limit"])
         details = {
             "sections": result["sections"],
@@ -331,15 +355,21 @@ class _Episode:
                           trajectories=rec.finish() if rec is not None else None)
 
 
-def _drag_forces(track, wheel_xy, xy, cos_h, sin_h, vxy, per_wheel):
-    """Rolling resistance of the floor: (k, 3, 2) forces on the wheels that are off the track."""
+@functools.cache
+def _track_grid() -> TrackGrid:
+    """The lookup grid of the built-in track, built once per process (about half a second)."""
+    return TrackGrid(TRACK)
+
+
+def _drag_forces(grid, wheel_xy, xy, cos_h, sin_h, vxy, per_wheel):
+    """Rolling resistance of the floor: (k, 3, 2) forces on the wheels off the track, and which are off."""
     wx = xy[:, None, 0] + cos_h[:, None] * wheel_xy[:, 0] - sin_h[:, None] * wheel_xy[:, 1]
     wy = xy[:, None, 1] + sin_h[:, None] * wheel_xy[:, 0] + cos_h[:, None] * wheel_xy[:, 1]
-    off = ~track.on_track(np.stack([wx, wy], axis=-1))  # (k, 3)
+    off = grid.section[grid.cells(wx, wy)] < 0  # (k, 3)
     speed = np.sqrt((vxy * vxy).sum(axis=1)) + 1e-9
     # Coulomb-like, smoothed below 5 cm/s so a car at rest feels no force
     scale = per_wheel * np.tanh(speed / 0.05) / speed
-    return -(off[:, :, None] * scale[:, None, None]) * vxy[:, None, :]
+    return -(off[:, :, None] * scale[:, None, None]) * vxy[:, None, :], off
 
 
 def _quat(yaw: np.ndarray, roll: np.ndarray) -> np.ndarray:

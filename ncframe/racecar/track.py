@@ -172,3 +172,43 @@ def point_in_convex(poly: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 
 TRACK = Track()
+
+
+class TrackGrid:
+    """Section index and signed edge distance of the track sampled on a fine grid.
+
+    The evaluator looks both up for every car at every control step; a lookup is a handful of
+    numpy operations however the track is shaped, against some twenty for the exact
+    nearest-centreline computation. ``resolution`` (paper units) bounds the error: a point
+    within one cell of a section boundary may be given the neighbouring section.
+    """
+
+    def __init__(self, track: Track = TRACK, resolution: float = 0.05, pad: float = 3.0):
+        (olo, ohi) = track.outer
+        self.origin = olo - pad
+        self.inv = 1.0 / resolution
+        shape = np.ceil((ohi - olo + 2 * pad) * self.inv).astype(int) + 1
+        self.shape = tuple(int(s) for s in shape)
+        gx = self.origin[0] + (np.arange(self.shape[0]) + 0.5) * resolution
+        gy = self.origin[1] + (np.arange(self.shape[1]) + 0.5) * resolution
+        pts = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1)
+        self.section = track.section_of(pts).astype(np.int16)
+        self.margin = edge_margin(track, pts).astype(np.float32)
+        self._max = (float(self.shape[0] - 1), float(self.shape[1] - 1))
+
+    def cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # minimum/maximum rather than np.clip: two ufunc calls cost less than clip's wrapper
+        ix = np.minimum(np.maximum((x - self.origin[0]) * self.inv, 0.0), self._max[0]).astype(np.intp)
+        iy = np.minimum(np.maximum((y - self.origin[1]) * self.inv, 0.0), self._max[1]).astype(np.intp)
+        return ix, iy
+
+
+def edge_margin(track: Track, xy: np.ndarray) -> np.ndarray:
+    """Signed distance (paper units) from points ``(..., 2)`` to the nearest track edge: > 0 on the track."""
+
+    def box_sdf(lo, hi):  # negative inside the box
+        c, half = (lo + hi) / 2, (hi - lo) / 2
+        q = np.abs(xy - c) - half
+        return np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
+
+    return np.minimum(-box_sdf(*track.outer), box_sdf(*track.inner))
