@@ -100,6 +100,18 @@ def test_track_geometry_is_the_papers_lap():
     assert TRACK.section_of(np.array([[10.0, 5.0]]))[0] == -1  # the infield is off the track
 
 
+def test_lookup_grid_agrees_with_exact_sections():
+    from ncframe.racecar.track import TrackGrid
+
+    grid = TrackGrid(TRACK, resolution=0.1)
+    s = np.linspace(0, TRACK.length, 400, endpoint=False)
+    pts = np.array([TRACK.point_at(v)[0] for v in s]) + np.array([0.013, 0.017])  # off the cell edges
+    ix, iy = grid.cells(pts[:, 0], pts[:, 1])
+    exact = TRACK.section_of(pts)
+    assert np.mean(grid.section[ix, iy] == exact) > 0.97
+    assert (grid.margin[ix, iy] > 2.0).all()  # the centreline is half a width from both edges
+
+
 # ------------------------------------------------------------------------- determinism
 def test_same_seed_same_episode_different_seed_differs(sim):
     a = sim.evaluate(ReferenceController(size=1), seeds=seeds(7), record=True)
