@@ -52,6 +52,18 @@ class NeatEvolver(ncframe.TopologyEvolver):
     def settings(self) -> dict[str, Any]:
         return self.config.settings()
 
+    def check_budget(self, max_evaluations: int) -> None:
+        """Refuse a budget below one generation plus the final episodes (pipelines call this first)."""
+        if isinstance(max_evaluations, bool) or not isinstance(max_evaluations, (int, np.integer)):
+            raise ConfigError(f"max_evaluations must be an integer, got {max_evaluations!r}")
+        needed = self.config.population + self.config.final_episodes
+        if max_evaluations < needed:
+            raise ConfigError(
+                f"max_evaluations = {max_evaluations} does not fit one NEAT generation of "
+                f"{self.config.population} plus {self.config.final_episodes} final episode(s); "
+                "raise max_evaluations or lower 'population'"
+            )
+
     def evolve(
         self,
         simulator: ncframe.Simulator,
@@ -60,16 +72,10 @@ class NeatEvolver(ncframe.TopologyEvolver):
         max_evaluations: int,
         progress: ProgressCallback | None = None,
     ) -> ncframe.TrainingResult:
+        self.check_budget(max_evaluations)
         config = self.config.resolve(simulator.input_labels)
         root = ncframe.as_seed_sequence(seed)
         size = config.population
-        if isinstance(max_evaluations, bool) or not isinstance(max_evaluations, (int, np.integer)):
-            raise ConfigError(f"max_evaluations must be an integer, got {max_evaluations!r}")
-        if max_evaluations < size + config.final_episodes:
-            raise ConfigError(
-                f"max_evaluations = {max_evaluations} does not fit one NEAT generation of {size} plus "
-                f"{config.final_episodes} final episode(s); raise max_evaluations or lower 'population'"
-            )
         tracker = InnovationTracker(simulator.n_inputs, simulator.n_outputs)
         genomes = Genomes.initial(size, tracker, _rng(root, _INIT, 0), config.weight_init_range)
         cache = TopologyCache(tracker, config.activation, config.output_activation_name)
