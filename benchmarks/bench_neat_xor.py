@@ -6,7 +6,8 @@ Prints one JSON document. Figures (all measured in this run, on this machine):
   solved within 100 generations of 150), mean hidden neurons of the solutions, beside the
   NEAT paper's 4,755 evaluations, 2.35 hidden nodes, 0 failures.
 - ``neat_python``: the same protocol with neat-python (a benchmark-only dependency, the
-  ``bench`` extra) configured as closely to the paper as it allows.
+  ``bench`` extra) configured as closely to the paper as it allows;
+  ``neat_python_example_config``: neat-python with the settings of its own XOR example.
 - ``throughput_fixed_100_generations``: evaluations per second of whole runs (evaluation *and*
   reproduction, speciation, bookkeeping) of exactly 100 generations of 150 for both libraries,
   median over ``--repeats`` seeds, and the ratio ncframe / neat-python (the headline figure);
@@ -102,6 +103,45 @@ survival_threshold = 0.2
 """
 
 
+# neat-python's own XOR example settings (2 inputs, evolved node biases, frequent structural
+# mutation with deletions): how its users run XOR, for context beside the paper-like settings.
+NEAT_PYTHON_EXAMPLE_OVERRIDES = {
+    "num_inputs": "2",
+    "bias_init_stdev": "1.0",
+    "bias_max_value": "30.0",
+    "bias_min_value": "-30.0",
+    "bias_mutate_power": "0.5",
+    "bias_mutate_rate": "0.7",
+    "bias_replace_rate": "0.1",
+    "compatibility_weight_coefficient": "0.5",
+    "conn_add_prob": "0.5",
+    "conn_delete_prob": "0.5",
+    "enabled_mutate_rate": "0.01",
+    "node_add_prob": "0.2",
+    "node_delete_prob": "0.2",
+    "weight_max_value": "30",
+    "weight_min_value": "-30",
+    "weight_mutate_power": "0.5",
+    "weight_replace_rate": "0.1",
+    "max_stagnation": "20",
+    "species_elitism": "2",
+    "elitism": "2",
+}
+
+
+def _neat_python_config_text(example: bool) -> str:
+    text = NEAT_PYTHON_CONFIG.format(population=POPULATION)
+    if not example:
+        return text
+    lines = []
+    for line in text.splitlines():
+        key = line.split("=")[0].strip()
+        if "=" in line and key in NEAT_PYTHON_EXAMPLE_OVERRIDES:
+            line = f"{key} = {NEAT_PYTHON_EXAMPLE_OVERRIDES[key]}"
+        lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
 def ncframe_runner(stop_when_solved: bool = True):
     """One seeded ncframe NEAT run -> (run summary, evaluations per second)."""
     simulator = XorSimulator()
@@ -126,13 +166,15 @@ class _Solved(Exception):
     pass
 
 
-def neat_python_runner(stop_when_solved: bool = True):
+def neat_python_runner(stop_when_solved: bool = True, example: bool = False):
     """One seeded neat-python run -> (run summary, evaluations per second)."""
     import neat  # benchmark-only dependency: pip install 'ncframe-growth-neat[bench]'
 
     cases = [((0.0, 0.0, 1.0), 0.0), ((0.0, 1.0, 1.0), 1.0), ((1.0, 0.0, 1.0), 1.0), ((1.0, 1.0, 1.0), 0.0)]
+    if example:  # no bias input: neat-python's example evolves node biases instead
+        cases = [(x[:2], y) for x, y in cases]
     with tempfile.NamedTemporaryFile("w", suffix=".ini", delete=False) as handle:
-        handle.write(NEAT_PYTHON_CONFIG.format(population=POPULATION))
+        handle.write(_neat_python_config_text(example))
         path = handle.name
     try:
         config = neat.Config(
@@ -233,9 +275,11 @@ def main(argv: list[str] | None = None) -> None:
     if not args.skip_neat_python:
         try:
             runners["neat_python"] = neat_python_runner()
+            runners["neat_python_example_config"] = neat_python_runner(example=True)
         except ImportError:
             pass
-    counts = {"ncframe_neat": args.runs, "neat_python": args.neat_python_runs or args.runs}
+    n_np = args.neat_python_runs or args.runs
+    counts = {"ncframe_neat": args.runs, "neat_python": n_np, "neat_python_example_config": n_np}
     results: dict[str, tuple[list, list]] = {name: ([], []) for name in runners}
     for seed in range(max(counts[name] for name in runners)):
         for name, run in runners.items():
@@ -256,6 +300,7 @@ def main(argv: list[str] | None = None) -> None:
         else:
             theirs = summarise(*results["neat_python"])
             report["neat_python"] = theirs
+            report["neat_python_example_config"] = summarise(*results["neat_python_example_config"])
             report["throughput_runs_to_solve"] = {
                 "ncframe_median_evaluations_per_second": ours["median_evaluations_per_second"],
                 "neat_python_median_evaluations_per_second": theirs["median_evaluations_per_second"],
