@@ -27,6 +27,7 @@ class NeatConfig:
     weight_coefficient: float = 0.4  # c3
     compatibility_threshold: float = 3.0  # delta_t
     small_genome_size: int = 20  # N = 1 when both genomes have fewer genes than this
+    representative: str = "random"  # or "champion": which member represents a species next generation
     # selection
     survival_threshold: float = 0.2
     elitism_min_species_size: int = 6  # champion copied when a species has at least this many (> 5)
@@ -216,6 +217,7 @@ _CHECKS: dict[str, Callable[[str, Any], None]] = {
     "max_generations": _at_least(0),
     "final_episodes": _at_least(0),
     "batch_mode": _one_of("union", "composite", "per_topology"),
+    "representative": _one_of("random", "champion"),
     "complexity_attempts": _at_least(1),
     "complexity_weight": _non_negative,
 }

@@ -111,7 +111,8 @@ class NeatEvolver(ncframe.TopologyEvolver):
             )
             rng = _rng(root, _BREED, generation)
             species, next_species = speciate(
-                genomes, species, config, n_genes=tracker.count, generation=generation, next_id=next_species, rng=rng
+                genomes, species, config, n_genes=tracker.count, generation=generation, next_id=next_species, rng=rng,
+                fitness=fitness,
             )
             update_species_fitness(species, fitness, generation)
             species_counts.append(len(species))

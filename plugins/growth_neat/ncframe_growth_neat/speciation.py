@@ -109,12 +109,15 @@ def speciate(
     generation: int,
     next_id: int,
     rng: np.random.Generator,
+    fitness: np.ndarray | None = None,
 ) -> tuple[list[Species], int]:
     """Assign every genome to the first species (oldest first) whose representative is within delta_t.
 
     Genomes that fit none found new species in population order, exactly as the sequential
     algorithm of the paper would. Empty species disappear; every surviving species then picks
-    a random member as the representative the next generation is compared with.
+    a random member (the paper) or, with ``representative = "champion"`` and ``fitness``, its
+    fittest member (NEAT's reference code) as the representative the next generation is
+    compared with.
     Returns the species and the next unused species id.
     """
     present = genomes.present[:, :n_genes]
@@ -144,7 +147,10 @@ def speciate(
         if members.size == 0:
             continue
         s.members = members
-        pick = int(members[rng.integers(members.size)])
+        if config.representative == "champion" and fitness is not None:
+            pick = int(members[np.argmax(fitness[members])])
+        else:
+            pick = int(members[rng.integers(members.size)])
         s.rep_present = present[pick].copy()
         s.rep_weight = weight[pick].copy()
         kept.append(s)
