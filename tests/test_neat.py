@@ -205,6 +205,9 @@ def test_max_evaluations_is_never_exceeded():
     assert result.evaluations <= 75 and len(result.history) == 3 and result.extra["stop_reason"] == "max_evaluations"
     with pytest.raises(ConfigError, match="max_evaluations"):
         NeatEvolver(population=20).evolve(XorSimulator(), seed=0, max_evaluations=20)
+    with pytest.raises(ConfigError, match="population"):
+        NeatEvolver(population=20).check_budget(20)  # pipelines ask before running anything
+    NeatEvolver(population=20).check_budget(21)
 
 
 class ShiftedLine(ncframe.Simulator):
