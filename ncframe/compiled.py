@@ -20,6 +20,10 @@ from .network import Network
 class _Layer:
     targets: np.ndarray  # column indices of the neurons this layer computes
     groups: tuple[tuple[object, np.ndarray], ...]  # (activation fn, positions within targets)
+    weight_params: np.ndarray  # parameter indices of the weights into this layer
+    weight_sources: np.ndarray  # their source columns
+    weight_targets: np.ndarray  # their target positions within the layer
+    bias_params: np.ndarray  # parameter index of each target's bias
 
 
 class CompiledNetwork:
@@ -49,30 +53,37 @@ class CompiledNetwork:
         self.n_params = self.n_weights + len(self._bias_columns)
         self.layers = self._layers(network, index)
 
-    @staticmethod
-    def _layers(network: Network, index: dict[int, int]) -> tuple[_Layer, ...]:
-        depth = {i: 0 for i in network.inputs}
-        order = network.topological_order()
+    def _layers(self, network: Network, index: dict[int, int]) -> tuple[_Layer, ...]:
+        neurons = {n.id: n for n in network.neurons}
         incoming: dict[int, list[int]] = {i: [] for i in network.neuron_ids}
         for c in network.enabled_connections:
             incoming[c.target].append(c.source)
-        for node in order:
-            if network.neuron(node).kind == "input":
-                continue
-            depth[node] = 1 + max((depth[s] for s in incoming[node]), default=0)
-        by_depth: dict[int, list[int]] = {}
-        for node, d in depth.items():
-            if d > 0:
-                by_depth.setdefault(d, []).append(node)
+        depth = {i: 0 for i in network.inputs}
+        for node in network.topological_order():
+            if neurons[node].kind != "input":
+                depth[node] = 1 + max((depth[s] for s in incoming[node]), default=0)
+        bias_param = {col: self.n_weights + k for k, col in enumerate(self._bias_columns.tolist())}
         layers = []
-        for d in sorted(by_depth):
-            ids = sorted(by_depth[d], key=lambda i: index[i])
-            names = [network.neuron(i).activation for i in ids]
+        for d in sorted({v for v in depth.values() if v > 0}):
+            ids = sorted((i for i, v in depth.items() if v == d), key=lambda i: index[i])
+            targets = np.array([index[i] for i in ids], dtype=np.intp)
+            position = {col: k for k, col in enumerate(targets.tolist())}
+            into = [k for k, row in enumerate(self._weight_rows.tolist()) if row in position]
+            names = [neurons[i].activation for i in ids]
             groups = tuple(
                 (get_activation(name), np.array([k for k, n in enumerate(names) if n == name], dtype=np.intp))
                 for name in dict.fromkeys(names)
             )
-            layers.append(_Layer(np.array([index[i] for i in ids], dtype=np.intp), groups))
+            layers.append(
+                _Layer(
+                    targets=targets,
+                    groups=groups,
+                    weight_params=np.array(into, dtype=np.intp),
+                    weight_sources=self._weight_cols[into],
+                    weight_targets=np.array([position[self._weight_rows[k]] for k in into], dtype=np.intp),
+                    bias_params=np.array([bias_param[col] for col in targets.tolist()], dtype=np.intp),
+                )
+            )
         return tuple(layers)
 
     def bind(self, params: np.ndarray) -> "PopulationPolicy":
@@ -98,15 +109,14 @@ class PopulationPolicy:
         self.size = params.shape[0]
         self.n_inputs = compiled.n_inputs
         self.n_outputs = compiled.n_outputs
-        n = compiled.n_neurons
-        weights = np.zeros((self.size, n, n))
-        weights[:, compiled._weight_rows, compiled._weight_cols] = params[:, : compiled.n_weights]
-        biases = np.zeros((self.size, n))
-        biases[:, compiled._bias_columns] = params[:, compiled.n_weights :]
-        # Per layer: (P, n_sources, n_targets) so that activations @ W gives the layer's inputs.
-        self._layer_weights = [np.ascontiguousarray(weights[:, layer.targets, :].transpose(0, 2, 1))
-                               for layer in compiled.layers]
-        self._layer_biases = [biases[:, layer.targets] for layer in compiled.layers]
+        # Per layer: (P, n_neurons, n_targets), so that activations @ W gives the layer's inputs.
+        self._layer_weights = []
+        self._layer_biases = []
+        for layer in compiled.layers:
+            w = np.zeros((self.size, compiled.n_neurons, len(layer.targets)))
+            w[:, layer.weight_sources, layer.weight_targets] = params[:, layer.weight_params]
+            self._layer_weights.append(w)
+            self._layer_biases.append(params[:, layer.bias_params])
 
     def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """Outputs for ``observations`` of shape ``(k, n_inputs)`` or ``(k, batch, n_inputs)``.
