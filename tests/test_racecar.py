@@ -109,7 +109,7 @@ def test_lookup_grid_agrees_with_exact_sections():
     ix, iy = grid.cells(pts[:, 0], pts[:, 1])
     exact = TRACK.section_of(pts)
     assert np.mean(grid.section[ix, iy] == exact) > 0.97
-    assert (grid.margin[ix, iy] > 2.0).all()  # the centreline is half a width from both edges
+    assert (grid.margin[ix, iy] > TRACK.width / 2 - 0.2).all()  # the centreline is half a width from both edges
 
 
 # ------------------------------------------------------------------------- determinism

@@ -22,16 +22,16 @@ class ReferenceController:
     size: int = 1
     n_inputs: int = 5
     n_outputs: int = 2
-    turn_distance: float = 6.0  # front range (paper units) at which the car turns left
-    brake_distance: float = 17.9  # front range below which the speed target falls
-    cruise: float = 0.25  # speed command on straights (fraction of top speed)
-    corner: float = 0.13  # speed command in the turns
-    centring_gain: float = 0.35  # steering command per paper unit off the centre
+    turn_distance: float = 4.8  # front range (paper units) at which the car turns left
+    brake_distance: float = 10.0  # front range below which the speed target falls
+    cruise: float = 0.3  # speed command on straights (fraction of top speed)
+    corner: float = 0.1  # speed command in the turns
+    centring_gain: float = 0.5  # steering command per paper unit off the centre
     damping: float = 0.28  # steering command per unit of actual steering (anti-wobble)
-    outside: float = 0.65  # paper units right of the centreline the car keeps on straights
+    outside: float = 0.6  # paper units right of the centreline the car keeps on straights
     committed: float = 0.12  # actual steering (fraction of full lock) that marks a turn under way
-    exit_distance: float = 2.5  # front range at which a turn under way ends
-    margin: float = 1.8  # paper units by which the left may read closer and still mean "the outer wall"
+    exit_distance: float = 1.5  # front range at which a turn under way ends
+    margin: float = 1.0  # paper units by which the left may read closer and still mean "the outer wall"
 
     def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         obs = np.asarray(observations, dtype=float)

@@ -17,13 +17,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: Metres per paper unit: the 22.5 x 11 unit lap becomes a 0.81 m x 0.40 m table-top track.
-SCALE = 0.036
+#: Metres per paper unit: the 22.5 x 11 unit lap becomes a 1.125 m x 0.55 m table-top track.
+SCALE = 0.05
 #: The lap's centreline, driven counter-clockwise, starting and finishing at (0, 0).
 CENTRELINE = np.array([(0.0, 0.0), (20.0, 0.0), (20.0, 11.0), (-2.5, 11.0), (-2.5, 0.0), (0.0, 0.0)])
 N_SECTIONS = 32
-#: Track width: 5 paper units (0.18 m), about 1.8 robot widths.
-TRACK_WIDTH = 5.0
+#: Track width: 4 paper units (0.20 m), about 2 robot widths.
+TRACK_WIDTH = 4.0
 SECTION_COLOURS = ((214, 39, 40), (240, 240, 240))  # alternating red / white, as kerbs
 
 
