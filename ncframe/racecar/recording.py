@@ -41,18 +41,19 @@ def _flat(points) -> np.ndarray:
 
 def write_route_recording(
     path: str | os.PathLike, trajectory: dict[str, np.ndarray], *, summary: dict[str, Any] | None = None,
-    track: Track = TRACK,
+    track: Track = TRACK, blueprint: Any = None,
 ) -> Path:
     """Write one episode's ``trajectory`` (from ``evaluate(..., record=True)``) to an .rrd file.
 
     Written to a temporary file in the same folder and moved into place, so a reader never
-    sees half a recording.
+    sees half a recording. ``blueprint`` (a ``rerun.blueprint.Blueprint``) is the layout the
+    viewer opens on.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     rec = rr.RecordingStream(APPLICATION_ID, send_properties=False)
-    rec.save(str(tmp))
+    rec.save(str(tmp), default_blueprint=blueprint)
     verts, tris, colours = _section_mesh(track)
     rec.log("track/sections", rr.Mesh3D(vertex_positions=verts, triangle_indices=tris, vertex_colors=colours),
             static=True)

@@ -19,7 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-from matplotlib.patches import Rectangle  # noqa: E402
+from matplotlib.patches import Polygon  # noqa: E402
 
 from ..network import Network  # noqa: E402
 from .load import RunData  # noqa: E402
@@ -316,11 +316,11 @@ def draw_network(ax, net: Network) -> None:
 def draw_track(ax, track) -> None:
     """The 32 sections in alternating kerb colours on the lower surface (green-grey), the centreline dashed."""
     ax.set_facecolor("#c9d3bd")
-    for k, rects in enumerate(track.section_rectangles()):
+    for k, polygons in enumerate(track.section_polygons()):
         colour = np.array(track.section_colour(k)) / 255.0
-        for x0, y0, x1, y1 in rects:
-            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=colour, edgecolor="#999999", lw=0.3,
-                                   zorder=1))
+        for polygon in polygons:
+            ax.add_patch(Polygon(np.asarray(polygon), closed=True, facecolor=colour, edgecolor="#999999", lw=0.3,
+                                 zorder=1))
     c = np.asarray(track.centreline)
     ax.plot(c[:, 0], c[:, 1], color="#555555", lw=0.8, ls="--", zorder=2)
     (olo, ohi) = track.outer

@@ -2,16 +2,13 @@
 every arm's learning curve as scalar series in one recording.
 
 The route recordings are written by :func:`ncframe.racecar.recording.write_route_recording`
-(the racecar package owns the track's look); this module adds the blueprint (the layout the
-viewer opens on) by merging a blueprint store into the file with rerun's own ``rerun rrd merge``.
+(the racecar package owns the track's look); this module chooses the blueprint (the layout the
+viewer opens on).
 """
 
 from __future__ import annotations
 
 import os
-import shutil
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -25,17 +22,11 @@ from .render import Bullets, Heading, Para
 CURVES_APP = "ncframe-report"
 
 
-def rerun_executable() -> str | None:
-    """The ``rerun`` binary installed with rerun-sdk: beside this Python first, then on PATH."""
-    beside = Path(sys.executable).with_name("rerun.exe" if sys.platform == "win32" else "rerun")
-    return str(beside) if beside.is_file() else shutil.which("rerun")
-
-
 def route_blueprint() -> rrb.Blueprint:
     """Track and route on the left (most of the window), speed / steering / summary on the right."""
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial2DView(name="track and route", origin="/",
+            rrb.Spatial3DView(name="track and route", origin="/",
                               contents=["+ /track/**", "+ /car/route", "+ /car/position"]),
             rrb.Vertical(
                 rrb.TimeSeriesView(name="speed", origin="/car/speed"),
@@ -60,26 +51,6 @@ def curves_blueprint(arms: list[str]) -> rrb.Blueprint:
     )
 
 
-def add_blueprint(path: Path, blueprint: rrb.Blueprint, application_id: str) -> bool:
-    """Merge ``blueprint`` into the .rrd at ``path`` (atomically); False when rerun's binary is missing."""
-    exe = rerun_executable()
-    if exe is None:
-        return False
-    rbl = path.with_name(f".{path.stem}.{os.getpid()}.rbl")
-    merged = path.with_name(f".{path.name}.{os.getpid()}.merged.tmp")
-    try:
-        blueprint.save(application_id, str(rbl))
-        result = subprocess.run([exe, "rrd", "merge", str(path), str(rbl), "-o", str(merged)],
-                                capture_output=True, text=True, timeout=120)
-        if result.returncode != 0 or not merged.is_file():
-            return False
-        os.replace(merged, path)
-        return True
-    finally:
-        rbl.unlink(missing_ok=True)
-        merged.unlink(missing_ok=True)
-
-
 def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
     """Write the recordings; returns report blocks and a data summary."""
     folder = run.root / "routes"
@@ -94,10 +65,9 @@ def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
     if drives.get("note") and not drives.get("drives"):
         blocks.append(Para(drives["note"] + "."))
     else:
-        from ..racecar.recording import APPLICATION_ID, write_route_recording
+        from ..racecar.recording import write_route_recording
 
         bp = route_blueprint()
-        no_blueprint = False
         for c in drives["choices"]:
             if c.role not in ("best", "worst"):
                 continue
@@ -109,14 +79,10 @@ def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
                        "sections": d["sections"], "laps": d["laps"], "time": f"{d['time']:.2f} s",
                        "end": d["reason"],
                        "mean overshoot": "n/a" if d["overshoot"]["mean"] is None else f"{d['overshoot']['mean']:.3f}"}
-            write_route_recording(path, d["trajectory"], summary=summary)
-            no_blueprint |= not add_blueprint(path, bp, APPLICATION_ID)
+            write_route_recording(path, d["trajectory"], summary=summary, blueprint=bp)
             data["files"].append(str(path))
             written.append(f"`{path.relative_to(run.root)}`: {d['label']}, repeat {c.repeat}, the {c.role} final "
                            f"controller (fitness {d['fitness']:.3g} on this drive)")
-        if no_blueprint:
-            blocks.append(Para("The `rerun` binary was not found, so the recordings carry no blueprint (the viewer "
-                               "picks its own layout)."))
         if drives.get("note"):
             blocks.append(Para(drives["note"] + "."))
     if written:
