@@ -309,6 +309,55 @@ def check_float(strategy: str, key: str, value: Any, minimum: float = 0.0) -> fl
     return float(value)
 
 
+def refuse_unknown(strategy: str, rest: Mapping[str, Any], known: Iterable[str]) -> None:
+    """Raise a ConfigError listing ``rest``'s keys (settings nobody consumed) and the known ones."""
+    if rest:
+        raise ConfigError(
+            f"growth strategy {strategy!r}: unknown setting(s) {sorted(rest)}; known: {', '.join(known)}"
+        )
+
+
+@dataclass(frozen=True)
+class ComplexityMeasure:
+    """The C_N convention a strategy measures with: the constant weight and the method.
+
+    Checked once on construction, so a bad weight or method is refused when the strategy is
+    configured, not in the middle of a lineage.
+    """
+
+    weight: float
+    method: str
+
+    KEYS = ("weight", "method")
+
+    @classmethod
+    def pop_from(cls, rest: dict[str, Any], *, strategy: str) -> ComplexityMeasure:
+        """Take ``weight`` and ``method`` out of ``rest`` (defaults: ncframe.complexity's) and check them."""
+        from .complexity import DEFAULT_WEIGHT, network_complexity
+        from .errors import NcframeError
+        from .network import layered_network
+
+        weight = check_float(strategy, "weight", rest.pop("weight", DEFAULT_WEIGHT))
+        if weight == 0:
+            raise setting_error(strategy, "weight", "must be positive: with weight 0 every network has C_N = 0")
+        method = rest.pop("method", "auto")
+        try:
+            network_complexity(layered_network(2, [], 1), weight=weight, method=method)
+        except (NcframeError, ValueError, TypeError) as exc:
+            key = "method" if "method" in str(exc) else "weight"
+            raise setting_error(strategy, key, f"was refused by ncframe.complexity: {exc}") from None
+        return cls(weight, method)
+
+    def __call__(self, network: Network) -> float:
+        """C_N of ``network`` in nats under this convention."""
+        from .complexity import network_complexity
+
+        return float(network_complexity(network, weight=self.weight, method=self.method))
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"weight": self.weight, "method": self.method}
+
+
 @dataclass(frozen=True)
 class GrowthPlan:
     """How many of each addition one step makes (drawn by :meth:`GrowthSettings.draw`)."""

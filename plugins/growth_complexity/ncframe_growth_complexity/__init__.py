@@ -26,9 +26,9 @@ import numpy as np
 
 import ncframe
 from ncframe.api import GrowthResult, GrowthStrategy
-from ncframe.complexity import DEFAULT_WEIGHT, network_complexity
-from ncframe.errors import ConfigError, NcframeError
+from ncframe.errors import NcframeError
 from ncframe.growth import (
+    ComplexityMeasure,
     GrowthSettings,
     add_connection,
     add_neuron,
@@ -37,13 +37,14 @@ from ncframe.growth import (
     connection_candidates,
     neuron_target_candidates,
     random_step,
+    refuse_unknown,
     setting_error,
     source_candidates,
     split_candidates,
     split_connection,
     topology_summary,
 )
-from ncframe.network import Network, layered_network
+from ncframe.network import Network
 
 __version__ = "0.1.0"
 
@@ -67,20 +68,9 @@ class ComplexityGrowth(GrowthStrategy):
         if self.mode not in MODES:
             raise setting_error(self.name, "mode", f"must be one of {', '.join(MODES)}, got {self.mode!r}")
         self.min_increase = check_float(self.name, "min_increase", rest.pop("min_increase", 0.0))
-        self.weight = rest.pop("weight", DEFAULT_WEIGHT)
-        self.method = rest.pop("method", "auto")
-        if rest:
-            known = ", ".join(GrowthSettings.keys() + OWN_KEYS)
-            raise ConfigError(f"growth strategy {self.name!r}: unknown setting(s) {sorted(rest)}; known: {known}")
-        self.weight = check_float(self.name, "weight", self.weight)
-        if self.weight == 0:
-            raise setting_error(self.name, "weight", "must be positive: with weight 0 every network has C_N = 0")
-        self._complexity_kwargs = {"weight": self.weight, "method": self.method}
-        try:  # refuse a bad weight/method now, not in the middle of a lineage
-            network_complexity(layered_network(2, [], 1), **self._complexity_kwargs)
-        except (NcframeError, ValueError, TypeError) as exc:
-            key = "method" if "method" in str(exc) else "weight"
-            raise setting_error(self.name, key, f"was refused by ncframe.complexity: {exc}") from None
+        self.measure = ComplexityMeasure.pop_from(rest, strategy=self.name)
+        self.weight, self.method = self.measure.weight, self.measure.method
+        refuse_unknown(self.name, rest, GrowthSettings.keys() + OWN_KEYS)
 
     def settings(self) -> dict[str, Any]:
         return {**self.growth.as_dict(), "max_attempts": self.max_attempts, "mode": self.mode,
@@ -89,7 +79,7 @@ class ComplexityGrowth(GrowthStrategy):
     # ------------------------------------------------------------------ helpers
     def complexity(self, network: Network) -> float:
         """C_N of ``network`` under this strategy's weight and method."""
-        return float(network_complexity(network, **self._complexity_kwargs))
+        return self.measure(network)
 
     def _threshold(self, cn: float) -> float:
         return cn + max(self.min_increase, RELATIVE_EPS * max(1.0, abs(cn)))

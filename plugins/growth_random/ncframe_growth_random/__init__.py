@@ -17,10 +17,15 @@ import numpy as np
 
 import ncframe
 from ncframe.api import GrowthResult, GrowthStrategy
-from ncframe.complexity import DEFAULT_WEIGHT, network_complexity
-from ncframe.errors import ConfigError, NcframeError
-from ncframe.growth import GrowthSettings, check_float, random_step, setting_error, topology_summary
-from ncframe.network import Network, layered_network
+from ncframe.growth import (
+    ComplexityMeasure,
+    GrowthSettings,
+    random_step,
+    refuse_unknown,
+    setting_error,
+    topology_summary,
+)
+from ncframe.network import Network
 
 __version__ = "0.1.0"
 
@@ -40,27 +45,16 @@ class RandomGrowth(GrowthStrategy):
         self.record_complexity = rest.pop("record_complexity", True)
         if not isinstance(self.record_complexity, bool):
             raise setting_error(self.name, "record_complexity", f"must be true or false, got {self.record_complexity!r}")
-        self.weight = rest.pop("weight", DEFAULT_WEIGHT)
-        self.method = rest.pop("method", "auto")
-        if rest:
-            known = ", ".join(GrowthSettings.keys() + OWN_KEYS)
-            raise ConfigError(f"growth strategy {self.name!r}: unknown setting(s) {sorted(rest)}; known: {known}")
-        self.weight = check_float(self.name, "weight", self.weight)
-        if self.weight == 0:
-            raise setting_error(self.name, "weight", "must be positive: with weight 0 every network has C_N = 0")
-        self._complexity_kwargs = {"weight": self.weight, "method": self.method}
-        try:  # refuse a bad weight/method now, not in the middle of a lineage
-            network_complexity(layered_network(2, [], 1), **self._complexity_kwargs)
-        except (NcframeError, ValueError, TypeError) as exc:
-            key = "method" if "method" in str(exc) else "weight"
-            raise setting_error(self.name, key, f"was refused by ncframe.complexity: {exc}") from None
+        self.measure = ComplexityMeasure.pop_from(rest, strategy=self.name)
+        self.weight, self.method = self.measure.weight, self.measure.method
+        refuse_unknown(self.name, rest, GrowthSettings.keys() + OWN_KEYS)
 
     def settings(self) -> dict[str, Any]:
         return {**self.growth.as_dict(), "record_complexity": self.record_complexity,
                 "weight": self.weight, "method": self.method}
 
     def _cn(self, network: Network) -> float:
-        return float(network_complexity(network, **self._complexity_kwargs))
+        return self.measure(network)
 
     def grow(self, network: Network, *, rng: np.random.Generator) -> GrowthResult:
         grown, ops, plan = random_step(network, self.growth, rng)
