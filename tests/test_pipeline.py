@@ -206,3 +206,17 @@ def test_evolver_budget_is_checked_before_anything_runs(tmp_path):
     path.write_text(text)
     with pytest.raises(ConfigError, match=r"arms\[5\] \(neat\).evaluations \(32\): .*NEAT generation of 150"):
         load_pipeline(str(path), preset="smoke")
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[1] / "pipelines").glob("*.toml")),
+                         ids=lambda p: p.stem)
+def test_every_shipped_pipeline_and_preset_validates(path):
+    import tomllib
+
+    presets = tomllib.loads(path.read_text())["presets"]
+    for preset in presets:
+        config = load_pipeline(str(path), preset=preset)
+        assert config.arms and config.repeats >= 1
+    paper = load_pipeline(str(path), preset="paper")
+    assert paper.repeats == 15 and paper.trainer_settings["population"] == 25
+    assert paper.trainer_settings["generations"] == 500
