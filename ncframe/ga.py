@@ -36,6 +36,7 @@ from .network import Network
 _BREED = 0  # selection, crossover, mutation of one generation (generation 0 = initial population)
 _EPISODE = 1  # one individual's episode in one generation
 _FINAL = 2  # the final re-evaluation episodes
+_SELECT = 3  # episodes that pick the final network among candidates (final_candidates > 1)
 
 DEFAULTS: dict[str, Any] = {
     "population": 25,
@@ -49,6 +50,7 @@ DEFAULTS: dict[str, Any] = {
     "init_scale": 1.0,
     "warm_sigma": 0.1,
     "final_episodes": 5,
+    "final_candidates": 1,
 }
 
 
@@ -159,6 +161,12 @@ class GATrainer(Trainer):
         self.init_scale = _number(merged, "init_scale", minimum=0.0)
         self.warm_sigma = _number(merged, "warm_sigma", minimum=0.0)
         self.final_episodes = _int(merged, "final_episodes", minimum=1)
+        self.final_candidates = _int(merged, "final_candidates", minimum=1)
+        if self.final_candidates > self.population:
+            raise ConfigError(
+                f"trainer 'ga': final_candidates must be at most population ({self.population}), "
+                f"got {self.final_candidates}"
+            )
 
     def settings(self) -> dict[str, Any]:
         return {key: getattr(self, key) for key in DEFAULTS}
@@ -225,7 +233,8 @@ class GATrainer(Trainer):
             if progress is not None:
                 progress(record)
 
-        best = population[int(np.argmax(fitness))]
+        best, selection = self._pick_final(simulator, compiled, population, fitness, root)
+        evaluations += selection
         trained = network.with_parameters(best)
         final = _evaluate(
             simulator,
@@ -245,9 +254,33 @@ class GATrainer(Trainer):
                 "final_episodes": self.final_episodes,
                 "final_fitness_sd": float(final.fitness.std()),
                 "final_details": [final.row(i) for i in range(len(final.fitness))],
+                "selection_evaluations": selection,
                 "warm_start": bool(warm_start),
             },
         )
+
+    def _pick_final(
+        self,
+        simulator: Simulator,
+        compiled: CompiledNetwork,
+        population: np.ndarray,
+        fitness: np.ndarray,
+        root: np.random.SeedSequence,
+    ) -> tuple[np.ndarray, int]:
+        """The trained parameter vector and the episodes spent choosing it.
+
+        ``final_candidates == 1``: the best of the final generation by its one episode. Otherwise
+        the ``final_candidates`` fittest each run ``final_episodes`` selection episodes (seeds
+        never used elsewhere) and the best mean wins, so one lucky episode cannot pick it.
+        """
+        if self.final_candidates == 1:
+            return population[int(np.argmax(fitness))], 0
+        k, m = self.final_candidates, self.final_episodes
+        candidates = population[np.argsort(-fitness, kind="stable")[:k]]
+        seeds = [derive_seed(root, _SELECT, j) for j in range(m)] * k  # same noise for every candidate
+        evaluation = _evaluate(simulator, compiled, np.repeat(candidates, m, axis=0), seeds)
+        means = evaluation.fitness.reshape(k, m).mean(axis=1)
+        return candidates[int(np.argmax(means))], k * m
 
 
 def _evaluate(

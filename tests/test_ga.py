@@ -228,3 +228,44 @@ def test_passes_the_trainer_conformance_checker() -> None:
 
     check_trainer(GATrainer, generations=2, population=4, final_episodes=2)
     check_trainer(GATrainer, simulator=LinearTarget(), generations=2, population=3)
+
+
+class NoisyBias(Simulator):
+    """Fitness = -(first parameter - 0.3)^2 hidden under noise of sd 1: one episode says little."""
+
+    name: ClassVar[str] = "noisy-bias"
+    n_inputs: ClassVar[int] = 5
+    n_outputs: ClassVar[int] = 2
+
+    def evaluate(self, policy: Policy, *, seeds: Sequence[np.random.SeedSequence], record: bool = False) -> Evaluation:
+        true = -((policy.params[:, 0] - 0.3) ** 2)
+        noise = np.array([np.random.default_rng(s).normal() for s in seeds])
+        return Evaluation(fitness=true + noise)
+
+
+def test_final_candidates_pick_by_mean_over_episodes() -> None:
+    from ncframe.ga import derive_seed
+
+    net = load_topology("start")
+    ga = GATrainer(population=6, generations=0, final_candidates=6, final_episodes=400)
+    result = ga.train(net, NoisyBias(), seed=21)
+    # With no breeding the final population is the initial one, which we can rebuild from the seed tree.
+    population = ga.initial_population(net, warm_start=False,
+                                       rng=np.random.default_rng(derive_seed(np.random.SeedSequence(21), 0, 0)))
+    true = -((population[:, 0] - 0.3) ** 2)
+    assert np.array_equal(result.network.parameters(), population[int(np.argmax(true))])
+    assert result.extra["selection_evaluations"] == 6 * 400
+    assert result.evaluations == 6 + 6 * 400 + 400
+    # The default (one noisy episode decides) picks another individual here: the setting matters.
+    single = GATrainer(population=6, generations=0, final_episodes=400).train(net, NoisyBias(), seed=21)
+    assert not np.array_equal(single.network.parameters(), result.network.parameters())
+
+
+def test_final_candidates_on_a_deterministic_task_change_nothing_but_the_cost() -> None:
+    one = GATrainer(population=6, generations=5).train(load_topology("start"), LinearTarget(noisy=False), seed=2)
+    many = GATrainer(population=6, generations=5, final_candidates=3).train(
+        load_topology("start"), LinearTarget(noisy=False), seed=2)
+    assert one.network == many.network and one.final_fitness == many.final_fitness
+    assert many.evaluations == one.evaluations + 3 * 5
+    with pytest.raises(ConfigError, match="final_candidates"):
+        GATrainer(population=4, final_candidates=5)
