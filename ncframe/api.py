@@ -60,7 +60,10 @@ class Evaluation:
         out: dict[str, Any] = {"fitness": float(self.fitness[i])}
         for key, values in self.details.items():
             value = values[i]
-            out[key] = value.item() if hasattr(value, "item") else value
+            if isinstance(value, np.ndarray):
+                out[key] = value.tolist()
+            else:
+                out[key] = value.item() if isinstance(value, np.generic) else value
         return out
 
 

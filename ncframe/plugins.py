@@ -29,6 +29,7 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
 )
 
 # kind -> (hook name, accepted base classes, human name)
+PLURALS = {"growth strategy": "growth strategies"}
 KINDS: dict[str, tuple[str, tuple[type, ...], str]] = {
     "growth_strategy": ("register_growth_strategies", (GrowthStrategy, TopologyEvolver), "growth strategy"),
     "simulator": ("register_simulators", (Simulator,), "simulator"),
@@ -222,7 +223,7 @@ def get_entry(kind: str, name: str) -> PluginEntry:
     except KeyError:
         human = KINDS[kind][2]
         known = ", ".join(sorted(reg.entries[kind])) or "(none)"
-        message = f"unknown {human} {name!r}; known {human}s: {known}"
+        message = f"unknown {human} {name!r}; known {PLURALS.get(human, human + 's')}: {known}"
         if reg.broken:
             names = ", ".join(b.plugin for b in reg.broken)
             message += f". Broken plugins that may have provided it: {names} (see `ncframe plugins`)"

@@ -147,3 +147,8 @@ def test_no_hook_runs_at_import_time():
     code = "import ncframe, ncframe.plugins, ncframe.cli; print(ncframe.plugins._registry is None)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "True"
+
+
+def test_unknown_strategy_message_uses_the_right_plural():
+    with pytest.raises(UnknownPluginError, match=r"known growth strategies: .*random"):
+        plugins.get_growth_strategy("nope")
