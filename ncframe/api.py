@@ -67,6 +67,25 @@ class Evaluation:
         return out
 
 
+def check_fitness(simulator: "Simulator", evaluation: Evaluation, size: int) -> np.ndarray:
+    """Refuse an evaluation whose fitness would silently corrupt selection; returns it as floats.
+
+    Trainers and evolvers call this on every batch: wrong length or non-finite values name
+    the simulator and the individuals.
+    """
+    fitness = np.asarray(evaluation.fitness, dtype=float)
+    if fitness.shape != (size,):
+        raise SimulationError(
+            f"simulator {simulator.name!r} returned {fitness.shape} fitness values for a batch of {size}"
+        )
+    if not np.isfinite(fitness).all():
+        raise SimulationError(
+            f"simulator {simulator.name!r} returned non-finite fitness for individuals "
+            f"{np.flatnonzero(~np.isfinite(fitness)).tolist()}; fitness must be a finite number"
+        )
+    return fitness
+
+
 class Simulator(ABC):
     """A task: evaluates a batch of controllers, one episode each.
 

@@ -27,6 +27,7 @@ from .api import (
     Trainer,
     TrainingResult,
     as_seed_sequence,
+    check_fitness,
 )
 from .compiled import CompiledNetwork
 from .errors import ConfigError, SimulationError
@@ -288,16 +289,7 @@ def _evaluate(
 ) -> Evaluation:
     """One batched simulator call; refuse results that would silently corrupt selection."""
     evaluation = simulator.evaluate(compiled.bind(params), seeds=seeds)
-    fitness = np.asarray(evaluation.fitness, dtype=float)
-    if fitness.shape != (params.shape[0],):
-        raise SimulationError(
-            f"simulator {simulator.name!r} returned {fitness.shape} fitness values for a batch of {params.shape[0]}"
-        )
-    if not np.isfinite(fitness).all():
-        raise SimulationError(
-            f"simulator {simulator.name!r} returned non-finite fitness for individuals "
-            f"{np.flatnonzero(~np.isfinite(fitness)).tolist()}; fitness must be a finite number"
-        )
+    fitness = check_fitness(simulator, evaluation, params.shape[0])
     evaluation.fitness = fitness
     return evaluation
 

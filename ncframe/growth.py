@@ -53,39 +53,33 @@ Operation = dict[str, Any]
 
 
 # ------------------------------------------------------------------ graph helpers
-def _successors(network: Network) -> dict[int, list[int]]:
-    succ: dict[int, list[int]] = {i: [] for i in network.neuron_ids}
-    for c in network.enabled_connections:
-        succ[c.source].append(c.target)
-    return succ
-
-
-def descendants(network: Network, sources: Iterable[int]) -> set[int]:
-    """Neurons reachable from ``sources`` along enabled connections (``sources`` included)."""
-    succ = _successors(network)
-    seen = set(sources)
+def _reachable(edges: dict[int, list[int]], start: Iterable[int]) -> set[int]:
+    seen = set(start)
     stack = list(seen)
     while stack:
-        for nxt in succ[stack.pop()]:
+        for nxt in edges[stack.pop()]:
             if nxt not in seen:
                 seen.add(nxt)
                 stack.append(nxt)
     return seen
 
 
+def _edges(network: Network, *, forward: bool) -> dict[int, list[int]]:
+    edges: dict[int, list[int]] = {i: [] for i in network.neuron_ids}
+    for c in network.enabled_connections:
+        a, b = (c.source, c.target) if forward else (c.target, c.source)
+        edges[a].append(b)
+    return edges
+
+
+def descendants(network: Network, sources: Iterable[int]) -> set[int]:
+    """Neurons reachable from ``sources`` along enabled connections (``sources`` included)."""
+    return _reachable(_edges(network, forward=True), sources)
+
+
 def ancestors(network: Network, targets: Iterable[int]) -> set[int]:
     """Neurons from which some of ``targets`` can be reached (``targets`` included)."""
-    pred: dict[int, list[int]] = {i: [] for i in network.neuron_ids}
-    for c in network.enabled_connections:
-        pred[c.target].append(c.source)
-    seen = set(targets)
-    stack = list(seen)
-    while stack:
-        for prev in pred[stack.pop()]:
-            if prev not in seen:
-                seen.add(prev)
-                stack.append(prev)
-    return seen
+    return _reachable(_edges(network, forward=False), targets)
 
 
 def source_candidates(network: Network) -> list[int]:

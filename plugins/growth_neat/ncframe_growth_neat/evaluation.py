@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import ncframe
+from ncframe.api import check_fitness
 from ncframe.errors import SimulationError
 
 from .genome import Genomes, neuron_list
@@ -339,13 +340,4 @@ def _select(seeds: Sequence[np.random.SeedSequence], rows: np.ndarray) -> Sequen
 
 
 def _check(simulator: ncframe.Simulator, evaluation: ncframe.Evaluation, size: int) -> None:
-    fitness = np.asarray(evaluation.fitness, dtype=float)
-    if fitness.shape != (size,):
-        raise SimulationError(
-            f"simulator {simulator.name!r} returned {fitness.shape} fitness values for a batch of {size}"
-        )
-    if not np.isfinite(fitness).all():
-        raise SimulationError(
-            f"simulator {simulator.name!r} returned non-finite fitness for individuals "
-            f"{np.flatnonzero(~np.isfinite(fitness)).tolist()}; fitness must be a finite number"
-        )
+    check_fitness(simulator, evaluation, size)
