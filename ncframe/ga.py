@@ -30,7 +30,7 @@ from .api import (
     check_fitness,
 )
 from .compiled import CompiledNetwork
-from .errors import ConfigError, SimulationError
+from .errors import ConfigError
 from .network import Network
 
 # Purposes in the seed tree: (purpose, generation[, individual]) under the trainer seed.
