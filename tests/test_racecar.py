@@ -112,6 +112,29 @@ def test_lookup_grid_agrees_with_exact_sections():
     assert (grid.margin[ix, iy] > TRACK.width / 2 - 0.2).all()  # the centreline is half a width from both edges
 
 
+def test_range_sensors_read_the_distance_to_the_first_edge_crossing():
+    """The compiled slab-method rays against marching along each ray until on/off track flips."""
+    from ncframe.racecar.sensors import RaySensors
+
+    sensors = RaySensors(TRACK)
+    rng = np.random.default_rng(4)
+    s = rng.uniform(0, TRACK.length, 60)
+    xy = np.array([TRACK.point_at(v)[0] for v in s]) + rng.uniform(-2.8, 2.8, (60, 2))  # some off the track
+    angle = rng.uniform(-np.pi, np.pi, 60)
+    angle[:4] = [0.0, np.pi / 2, np.pi, -np.pi / 2]  # along the axes: infinite inverse directions
+    heading = np.column_stack([np.cos(angle), np.sin(angle)])
+    got = sensors.ranges(xy, heading)
+    step = np.arange(1, 32001) * 0.001  # 0.001 .. 32 units
+    for ray, turn in enumerate((0.0, np.pi / 2, -np.pi / 2)):
+        d = np.column_stack([np.cos(angle + turn), np.sin(angle + turn)])
+        pts = xy[:, None, :] + step[None, :, None] * d[:, None, :]
+        on = TRACK.on_track(pts)
+        flips = on != TRACK.on_track(xy)[:, None]
+        first = np.where(flips.any(axis=1), step[flips.argmax(axis=1)], np.inf)
+        expected = np.minimum(first, sensors.max_range[ray])
+        np.testing.assert_allclose(got[:, ray], expected, atol=0.0015)
+
+
 # ------------------------------------------------------------------------- determinism
 def test_same_seed_same_episode_different_seed_differs(sim):
     a = sim.evaluate(ReferenceController(size=1), seeds=seeds(7), record=True)

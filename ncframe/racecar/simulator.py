@@ -1,8 +1,10 @@
 """The batched racecar evaluator: one MuJoCo simulation per individual, stepped closed-loop together.
 
-Per control step: read every running car's pose from the batch's state rows, count sections,
-end the episodes that are over, compute the five sensors in numpy, evaluate the whole policy
-once for the running rows, and step only the running simulations with ``mujoco.batch.Batch``.
+Per control step: one compiled pass over the running cars (kernels.py) reads their poses from
+the batch's state rows, counts sections, ends the episodes that are over and computes the five
+noisy sensors; the whole policy is evaluated once for the running rows; a second compiled pass
+turns its outputs into commands and floor drag; ``mujoco.batch.Batch`` steps only the running
+simulations.
 """
 
 from __future__ import annotations
@@ -18,9 +20,8 @@ import numpy as np
 from ..api import Evaluation, Policy, Simulator, as_seed_sequence
 from ..errors import ConfigError, SimulationError
 from .model import CarSpec, build_model
-from .rules import (
-    FINISHED, INVALID_OUTPUT, REASONS, ROLLED_OVER, RUNNING, TIMEOUT, TOO_SLOW, UNSTABLE, score,
-)
+from .rules import FINISHED, REASONS, UNSTABLE, score
+from . import kernels
 from .sensors import INPUT_LABELS, OUTPUT_LABELS, RaySensors
 from .track import SCALE, TRACK, TrackGrid
 
@@ -162,17 +163,6 @@ class RacecarSimulator(Simulator):
 class _Episode:
     """The state of one batched evaluation (kept out of the simulator so it stays reentrant)."""
 
-    def _floor_drag(self, ids, xy, cos_h, sin_h, v, dragging) -> None:
-        """Set the floor's drag on the wheels now off the track, and clear it where none is any more."""
-        sim = self.sim
-        off = _wheels_off(sim._grid, sim._wheel_xy, xy, cos_h, sin_h)
-        now = off[:, 0] | off[:, 1] | off[:, 2]  # cheaper than off.any(axis=1) on small arrays
-        write = now | dragging.take(ids)
-        if write.any():
-            f = _drag_forces(off[write], v[write, :2], sim._drag_per_wheel)
-            self.xfrc[ids[write, None], sim._wheel_bodies[None, :], :2] = f
-        dragging[ids] = now
-
     def __init__(self, sim: RacecarSimulator, policy: Policy, seeds, record: bool, start):
         self.sim, self.policy, self.record = sim, policy, record
         s = sim._settings
@@ -217,9 +207,9 @@ class _Episode:
     def run(self) -> Evaluation:
         sim, s, n = self.sim, self.sim._settings, self.n
         n_sec = sim.track.n_sections
-        goal = s["laps"] * n_sec
         dt = sim.control_dt
-        too_slow, time_limit = s["too_slow"], s["time_limit"]
+        time_limit = s["time_limit"]
+        # per-car state, updated in place by the compiled passes (kernels.py)
         reason = np.zeros(n, dtype=np.int64)
         entries = np.zeros(n, dtype=np.int64)
         last_entry = np.zeros(n)
@@ -228,141 +218,60 @@ class _Episode:
         nxt = (current + 1) % n_sec
         prev_sec = current.copy()
         prev_x = self.qpos[:, 0] / SCALE
-        dragging = np.zeros(n, dtype=bool)
+        dragging = np.zeros(n, dtype=np.bool_)
+        pose = np.zeros((n, 4))
+        cell = np.zeros(n, dtype=np.int64)
+        ids = np.arange(n, dtype=np.int64)  # the running cars in ids[:n_run], in order
+        n_run = n
         warnings = self.batch.warning[:, _BAD_WARNINGS[0] : _BAD_WARNINGS[-1] + 1, 1]  # live view
-        warn0 = self.warn0
-        warn_total = int(warn0.sum())
         noise_buf = np.zeros((n, _NOISE_CHUNK, 7))
-        rec = _Recorder(n, self.max_steps + 1) if self.record else None
-        ids = np.arange(n, dtype=np.int64)
-        failed_call = False
-        everyone = True  # ids is every simulation: read the state views without copying
-        steer_q = sim._steer_q
+        obs_buf = np.zeros((n, 5))
+        drag_ids = np.zeros(n, dtype=np.int64)
+        drag_off = np.zeros((n, 3))
+        drag_speed = np.zeros(n)
+        rec = np.full((8, n, self.max_steps + 1) if self.record else (8, 1, 1), np.nan)
+        rules = (s["laps"] * n_sec, n_sec, s["too_slow"], self.cos_tilt)
+        grid = sim._grid
+        grid_args = (float(grid.origin[0]), float(grid.origin[1]), float(grid.inv),
+                     float(grid._max[0]), float(grid._max[1]), int(grid.shape[1]))
+        sensors = sim._sensors
         out_scale = np.array([sim._omega_max, sim.spec.max_steer])
         obs_scale = np.array([1.0 / sim.spec.max_speed, 1.0 / sim.spec.max_steer])
-        grid, sensors = sim._grid, sim._sensors
-        reach = sim._wheel_reach
-        inv_range = 1.0 / sensors.max_range
         amp = self.noise
         for step in range(self.max_steps + 1):
             t = step * dt
             final = step == self.max_steps or t >= time_limit - 1e-9
-            q = self.qpos if everyone else self.qpos[ids]
-            v = self.qvel if everyone else self.qvel[ids]
-            xy = q[:, :2] * (1.0 / SCALE)
-            # heading (first column of the rotation matrix, projected on the ground) and the
-            # z component of the body's up axis, from the quaternion (w, x, y, z)
-            sq = q[:, 3:7] * q[:, 3:7]
-            heading = np.empty((ids.size, 2))
-            heading[:, 0] = 1.0 - 2.0 * (sq[:, 2] + sq[:, 3])
-            heading[:, 1] = 2.0 * (q[:, 4] * q[:, 5] + q[:, 3] * q[:, 6])
-            hsq = heading * heading
-            heading *= (1.0 / (np.sqrt(hsq[:, 0] + hsq[:, 1]) + 1e-12))[:, None]
-            cos_h, sin_h = heading[:, 0], heading[:, 1]
-            up = 1.0 - 2.0 * (sq[:, 1] + sq[:, 2])
-            if rec is not None:
-                rec.add(step, ids, t, xy, cos_h, sin_h, v[:, 0] * cos_h + v[:, 1] * sin_h,
-                        q[:, steer_q], current[ids])
-            # --- sections, in order only (grid lookup: section and signed edge distance)
-            cell = grid.flat_index(xy)
-            sec = grid.section_flat.take(cell)
-            # A car faster than one section per control period can sample "current" and then
-            # "next + 1": driving forward on the track it crossed "next" in between, so both count.
-            nx_ids = nxt.take(ids)
-            gain = (sec == nx_ids) + 2 * ((sec == (nx_ids + 1) % n_sec) & (prev_sec.take(ids) == current.take(ids)))
-            prev_sec[ids] = sec
-            ended_elsewhere, failed_call = failed_call, False  # a failed Batch call ended some cars
-            finished_now = False
-            if gain.any():
-                entered = gain > 0
-                hit = ids[entered]
-                entries[hit] += gain[entered]
-                last_entry[hit] = t
-                current[hit] = (current[hit] + gain[entered]) % n_sec
-                nxt[hit] = (current[hit] + 1) % n_sec
-                done = hit[entries[hit] >= goal]
-                if done.size:
-                    # interpolate the finish-line crossing (x = 0 on the bottom straight)
-                    x_now, x_before = self.qpos[done, 0] / SCALE, prev_x[done]
-                    frac = np.clip(np.where(x_now > x_before, (0.0 - x_before) / (x_now - x_before + 1e-12), 1.0),
-                                   0.0, 1.0)
-                    finish_time[done] = t - dt + frac * dt if step > 0 else t
-                    reason[done] = FINISHED
-                    finished_now = True
-            # --- other ends of the episode: cheap whole-batch tests first, details only when something ends
-            rolled = up < self.cos_tilt
-            slow = (t - last_entry.take(ids)) > too_slow
-            trouble = int(warnings.sum()) != warn_total or not np.isfinite(q.sum() + v.sum())
-            if trouble or finished_now or ended_elsewhere or final or (rolled | slow).any():
-                bad = (~np.isfinite(q.sum(axis=1) + v.sum(axis=1)) | (warnings[ids].sum(axis=1) > warn0[ids])
-                       if trouble else np.zeros(ids.size, dtype=bool))
-                still = reason.take(ids) == RUNNING
-                for mask, code in ((bad, UNSTABLE), (rolled, ROLLED_OVER), (slow, TOO_SLOW)):
-                    ended = still & mask
-                    reason[ids[ended]] = code
-                    still &= ~ended
-                if final:
-                    reason[ids[still]] = TIMEOUT
-                    still[:] = False
-                if trouble:  # the cars it ended are stepped no more: their warnings stay counted
-                    warn_total = int(warnings.sum())
-                if not still.all():
-                    ids, xy, heading, q, v, cell = (
-                        ids[still], xy[still], heading[still], q[still], v[still], cell[still])
-                    cos_h, sin_h = heading[:, 0], heading[:, 1]
-                    everyone = False
-                    if ids.size == 0:
-                        break
-            prev_x[ids] = xy[:, 0]
-            # --- sensors, noise, one vectorised policy call
             k = step % _NOISE_CHUNK
             if k == 0 and amp > 0:
-                for i in ids:
+                for i in ids[:n_run]:
                     noise_buf[i] = self.rngs[i].uniform(-1.0, 1.0, (_NOISE_CHUNK, 7))
-            obs = np.empty((ids.size, 5))
-            obs[:, :3] = sensors.ranges(xy, heading) * inv_range
-            obs[:, 3] = v[:, 0] * cos_h + v[:, 1] * sin_h
-            obs[:, 4] = q[:, steer_q]
-            obs[:, 3:] *= obs_scale
-            if amp > 0:
-                nz = noise_buf[ids, k]
-                obs += amp * nz[:, :5]
-            out = np.asarray(self.policy.act(obs, None if everyone else ids), dtype=float)  # None: all rows, in order
-            if out.shape != (ids.size, 2):
+            n_run = kernels.sense(
+                step, t, dt, final, self.qpos, self.qvel, warnings, self.warn0, ids, n_run, reason, entries,
+                last_entry, finish_time, current, nxt, prev_sec, prev_x, pose, cell, rules, grid_args,
+                grid.section_flat, sensors._lo, sensors._hi, sensors.max_range, obs_scale, sim._steer_q,
+                noise_buf, k, amp, obs_buf, rec, self.record)
+            if n_run == 0:
+                break
+            everyone = n_run == n  # then ids is 0..n-1: the policy and the batch take "all rows"
+            out = np.asarray(self.policy.act(obs_buf[:n_run], None if everyone else ids[:n_run]), dtype=float)
+            if out.shape != (n_run, 2):
                 raise SimulationError(
-                    f"the controller returned outputs of shape {out.shape}; expected ({ids.size}, 2)"
+                    f"the controller returned outputs of shape {out.shape}; expected ({n_run}, 2)"
                 )
-            if not np.isfinite(out.sum()):
-                finite = np.isfinite(out).all(axis=1)
-                reason[ids[~finite]] = INVALID_OUTPUT
-                ids, out, xy, heading, v, cell = (
-                    ids[finite], out[finite], xy[finite], heading[finite], v[finite], cell[finite])
-                cos_h, sin_h = heading[:, 0], heading[:, 1]
-                everyone = False
-                if amp > 0:
-                    nz = nz[finite]
-                if ids.size == 0:
-                    break
-            if amp > 0:
-                out = out + amp * nz[:, 5:]
-            # floor drag, only for cars that have a wheel off the track (or had one last step)
-            # floor drag: only when some car has a wheel near an edge (or had one off last step);
-            # then for every running car at once (a car far from the edges gets no force, exactly
-            # as if left out, and selecting the near ones costs more than including the others)
-            if (grid.margin_flat.take(cell) < reach).any() or dragging.take(ids).any():
-                self._floor_drag(ids, xy, cos_h, sin_h, v, dragging)
-            command = np.minimum(np.maximum(out, -1.0), 1.0) * out_scale
-            if everyone:
-                self.ctrl[:] = command
-            else:
-                self.ctrl[ids] = command
+            n_run, n_drag = kernels.command(
+                out, ids, n_run, reason, noise_buf, k, amp, out_scale, self.ctrl, self.qvel, pose, cell,
+                dragging, grid.margin_flat, sim._wheel_reach, grid.section_flat, grid_args, sim._wheel_xy,
+                drag_ids, drag_off, drag_speed)
+            if n_drag:
+                scale = kernels.drag_scale(drag_speed[:n_drag], sim._drag_per_wheel)
+                kernels.apply_drag(self.xfrc, self.qvel, sim._wheel_bodies, drag_ids, drag_off, scale, n_drag)
+            if n_run == 0:
+                break
             try:
-                self.batch.step(ids=None if everyone else ids, nstep=sim.substeps)
+                self.batch.step(ids=None if n_run == n else ids[:n_run], nstep=sim.substeps)
             except mujoco.batch.SimulationError as exc:
-                failed = np.asarray(exc.ids, dtype=np.int64)
-                reason[failed] = UNSTABLE
-                failed_call = True
-                # the others of the call ran to completion
+                # the others of the call ran to completion; the next sense pass drops these
+                reason[np.asarray(exc.ids, dtype=np.int64)] = UNSTABLE
         result = score(entries, reason == FINISHED, finish_time, n_sections=n_sec, laps=s["laps"],
                        time_limit=s["time_limit"])
         details = {
@@ -372,28 +281,13 @@ class _Episode:
             "reason": np.array([REASONS[r] for r in reason], dtype=object),
         }
         return Evaluation(fitness=result["fitness"], details=details,
-                          trajectories=rec.finish() if rec is not None else None)
+                          trajectories=_trajectories(rec) if self.record else None)
 
 
 @functools.cache
 def _track_grid() -> TrackGrid:
     """The lookup grid of the built-in track, built once per process (about half a second)."""
     return TrackGrid(TRACK)
-
-
-def _wheels_off(grid, wheel_xy, xy, cos_h, sin_h):
-    """(k, 3): which of each car's wheels stand off the track (a grid lookup at the wheel points)."""
-    wx = xy[:, None, 0] + cos_h[:, None] * wheel_xy[:, 0] - sin_h[:, None] * wheel_xy[:, 1]
-    wy = xy[:, None, 1] + sin_h[:, None] * wheel_xy[:, 0] + cos_h[:, None] * wheel_xy[:, 1]
-    return grid.section[grid.cells(wx, wy)] < 0
-
-
-def _drag_forces(off, vxy, per_wheel):
-    """Rolling resistance of the floor: (k, 3, 2) forces on the wheels that are off the track."""
-    speed = np.sqrt((vxy * vxy).sum(axis=1)) + 1e-9
-    # Coulomb-like, smoothed below 5 cm/s so a car at rest feels no force
-    scale = per_wheel * np.tanh(speed / 0.05) / speed
-    return -(off[:, :, None] * scale[:, None, None]) * vxy[:, None, :]
 
 
 def _quat(yaw: np.ndarray, roll: np.ndarray) -> np.ndarray:
@@ -403,30 +297,12 @@ def _quat(yaw: np.ndarray, roll: np.ndarray) -> np.ndarray:
     return np.stack([cy * cr, cy * sr, sy * sr, sy * cr], axis=1)
 
 
-class _Recorder:
-    """Per-individual trajectories at the control rate, preallocated, trimmed at the end."""
-
-    FIELDS = ("time", "x", "y", "heading", "speed", "steering", "section")
-
-    def __init__(self, n: int, steps: int):
-        self.data = {f: np.full((n, steps), np.nan) for f in self.FIELDS}
-        self.count = np.zeros(n, dtype=np.int64)
-
-    def add(self, step, ids, t, xy, cos_h, sin_h, speed, steer, section) -> None:
-        d = self.data
-        d["time"][ids, step] = t
-        d["x"][ids, step] = xy[:, 0]
-        d["y"][ids, step] = xy[:, 1]
-        d["heading"][ids, step] = np.arctan2(sin_h, cos_h)
-        d["speed"][ids, step] = speed
-        d["steering"][ids, step] = steer
-        d["section"][ids, step] = section
-        self.count[ids] = step + 1
-
-    def finish(self) -> list[dict[str, np.ndarray]]:
-        out = []
-        for i, c in enumerate(self.count):
-            row = {f: self.data[f][i, :c].copy() for f in self.FIELDS}
-            row["section"] = row["section"].astype(np.int64)
-            out.append(row)
-        return out
+def _trajectories(rec: np.ndarray) -> list[dict[str, np.ndarray]]:
+    """Per-car trajectories from the (8, cars, steps) table :func:`kernels.sense` fills (NaN: not running)."""
+    out = []
+    for i in range(rec.shape[1]):
+        c = int(np.count_nonzero(~np.isnan(rec[0, i])))  # recorded steps are 0..c-1
+        r = rec[:, i, :c]
+        out.append({"time": r[0].copy(), "x": r[1].copy(), "y": r[2].copy(), "heading": np.arctan2(r[4], r[3]),
+                    "speed": r[5].copy(), "steering": r[6].copy(), "section": r[7].astype(np.int64)})
+    return out
