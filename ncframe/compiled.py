@@ -117,6 +117,8 @@ class PopulationPolicy:
             w[:, layer.weight_sources, layer.weight_targets] = params[:, layer.weight_params]
             self._layer_weights.append(w)
             self._layer_biases.append(params[:, None, layer.bias_params])  # (P, 1, n_targets): broadcasts over batch
+        self._rows_key: bytes | None = None
+        self._rows_cached: tuple[list[np.ndarray], list[np.ndarray]] = ([], [])
 
     def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """Outputs for ``observations`` of shape ``(k, n_inputs)`` or ``(k, batch, n_inputs)``.
@@ -134,14 +136,14 @@ class PopulationPolicy:
         if rows is None:
             if k != self.size:
                 raise NetworkError(f"got {k} observation rows for a population of {self.size}; pass rows=")
-            select = slice(None)
+            weights, biases = self._layer_weights, self._layer_biases
         else:
-            select = np.asarray(rows, dtype=np.intp)
+            weights, biases = self._rows(np.asarray(rows, dtype=np.intp))
         compiled = self.compiled
         values = np.zeros((k, batch, compiled.n_neurons))
         values[:, :, compiled.input_columns] = obs
-        for layer, w, b in zip(compiled.layers, self._layer_weights, self._layer_biases):
-            z = np.matmul(values, w[select]) + b[select]
+        for layer, w, b in zip(compiled.layers, weights, biases):
+            z = np.matmul(values, w) + b
             if len(layer.groups) == 1:  # one activation for the whole layer: no per-group gather
                 values[:, :, layer.targets] = layer.groups[0][0](z)
                 continue
@@ -149,6 +151,18 @@ class PopulationPolicy:
                 values[:, :, layer.targets[positions]] = fn(z[:, :, positions])
         out = values[:, :, compiled.output_columns]
         return out[:, 0, :] if squeeze else out
+
+    def _rows(self, select: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """The layers' weights and biases of individuals ``select``, gathered once per distinct set.
+
+        A simulator asks for the same running rows step after step until an episode ends, and
+        the gather costs more than the layer's product.
+        """
+        key = select.tobytes()
+        if key != self._rows_key:
+            self._rows_key = key
+            self._rows_cached = ([w[select] for w in self._layer_weights], [b[select] for b in self._layer_biases])
+        return self._rows_cached
 
     def evaluate_all(self, inputs: np.ndarray) -> np.ndarray:
         """Every individual on the same inputs ``(batch, n_inputs)``: returns ``(P, batch, n_outputs)``."""
