@@ -149,6 +149,11 @@ def test_compiled_rows_select_individuals_and_batches_broadcast():
     obs = rng.normal(size=(5, 2))
     full = policy.act(obs)
     np.testing.assert_allclose(policy.act(obs[[4, 1]], rows=np.array([4, 1])), full[[4, 1]])
+    # a row set gathered once is reused only while the rows stay the same (here: as a view that changes)
+    ids = np.array([0, 2, 3])
+    for select in (ids[:3], ids[:2], np.array([3, 2]), ids[:2]):
+        np.testing.assert_array_equal(policy.act(obs[select], rows=select), full[select])
+        ids[1] = 3 if ids[1] == 2 else 2
     batch = rng.normal(size=(4, 2))
     all_out = policy.evaluate_all(batch)
     assert all_out.shape == (5, 4, 1)
