@@ -458,3 +458,84 @@ def test_pairwise_leftover_distances_decide_like_the_general_function():
         full = compatibility(present, weight, present, weight, config)
         for threshold in (1.0, 3.0, 5.0):
             assert (pairwise_close(present, weight, config, threshold) == (full < threshold)).all()
+
+
+# ------------------------------------------------------------------ reproduction as in NEAT's reference code
+def _config(**settings) -> NeatConfig:
+    return NeatConfig(evolve_bias=False, activation="neat_sigmoid", **settings)  # as resolved for XOR
+
+
+def _one_species_population(size: int, genes: int = 3, seed: int = 0):
+    tracker = InnovationTracker(3, 1)
+    genomes = Genomes.initial(size, tracker, np.random.default_rng(seed), 1.0, biases=False)
+    members = np.arange(size)
+    species = [Species(0, genomes.present[0, : tracker.count].copy(), genomes.weight[0, : tracker.count].copy(),
+                       created=0, members=members, best_fitness=1.0, last_improved=0)]
+    return genomes, tracker, species
+
+
+def test_reference_weight_mutation_leaves_the_old_genes_alone_less_often_than_the_newest_fifth():
+    from ncframe_growth_neat.genome import mutate_weights_reference
+
+    tracker = InnovationTracker(20, 1)  # 20 genes: the newest fifth is genes 17-19 (position > 16)
+    genomes = Genomes.initial(4000, tracker, np.random.default_rng(0), 1.0, biases=False)
+    before = genomes.weight[:, :20].copy()
+    mutate_weights_reference(genomes, np.arange(4000), np.random.default_rng(1), n_genes=20, power=2.5,
+                             replace_range=2.5, bound=8.0)
+    unchanged = (genomes.weight[:, :20] == before).mean(axis=0)
+    assert np.allclose(unchanged[:17], 0.05, atol=0.015)  # severe half: 10 % left alone, else always perturbed
+    assert np.allclose(unchanged[17:], 0.20, atol=0.025)  # severe 10 %, else 30 %: (0.1 + 0.3) / 2
+    assert np.abs(genomes.weight[:, :20]).max() <= 8.0
+
+
+def test_a_self_mated_child_is_always_mutated_with_reference_mating():
+    from ncframe_growth_neat.reproduction import reproduce
+
+    genomes, tracker, species = _one_species_population(4)  # size 4: a pool of one, no champion copied
+    fitness = np.array([3.0, 2.0, 1.0, 0.5])
+    for reference, expect_copies in ((False, True), (True, False)):
+        config = _config(mate_only=1.0, mutation_only=0.0, weight_mutation=1.0, add_node=0.0,
+                            add_connection=0.0, reference_mating=reference)
+        children, _, _ = reproduce(genomes, fitness, species, config, tracker, np.random.default_rng(0),
+                                   generation=1, champion=0, restrict_to_top_two=False)
+        copies = (children.weight[:, :3] == genomes.weight[0, :3]).all(axis=1)
+        assert copies.all() if expect_copies else not copies.any()
+
+
+def test_stagnant_species_are_penalised_or_dropped():
+    from ncframe_growth_neat.reproduction import reproduce
+
+    genomes, tracker, species = _one_species_population(20)
+    old = Species(1, species[0].rep_present, species[0].rep_weight, created=0, members=np.arange(10, 20),
+                  best_fitness=1.0, last_improved=0)
+    species[0].members, species[0].last_improved = np.arange(10), 20
+    fitness = np.ones(20)
+    for penalty, expected in ((0.01, {0: 20, 1: 0}), (0.5, {0: 13, 1: 7})):
+        config = _config(stagnation_penalty=penalty)
+        _, _, stats = reproduce(genomes, fitness, [species[0], old], config, tracker, np.random.default_rng(0),
+                                generation=20, champion=0, restrict_to_top_two=False)
+        assert stats.offspring == expected and stats.stagnant_species == 1
+    _, _, stats = reproduce(genomes, fitness, [species[0], old], _config(stagnation_penalty=0.0), tracker,
+                            np.random.default_rng(0), generation=20, champion=0, restrict_to_top_two=False)
+    assert stats.offspring == {0: 20}  # the paper's rule: no offspring at all
+
+
+def test_refocusing_breeds_the_two_best_champions_as_super_champions():
+    from ncframe_growth_neat.reproduction import reproduce
+
+    genomes, tracker, species = _one_species_population(30, seed=3)
+    second = Species(1, species[0].rep_present, species[0].rep_weight, created=0, members=np.arange(10, 20))
+    third = Species(2, species[0].rep_present, species[0].rep_weight, created=0, members=np.arange(20, 30))
+    species[0].members = np.arange(10)
+    fitness = np.linspace(0.0, 1.0, 30)[[*range(10, 20), *range(20, 30), *range(10)]]  # species 1 best, then 0
+    config = _config(add_connection=0.0)  # a full minimal network has no pair left to connect: weights only
+    children, _, stats = reproduce(genomes, fitness, [species[0], second, third], config, tracker,
+                                   np.random.default_rng(0), generation=30, champion=int(np.argmax(fitness)),
+                                   restrict_to_top_two=True)
+    assert stats.offspring == {1: 15, 0: 15} and stats.elites == 2
+    best, runner_up = int(np.argmax(fitness)), int(np.argmax(fitness[:10]))
+    for block, parent in ((slice(0, 15), best), (slice(15, 30), runner_up)):
+        kids = children.weight[block, :3]
+        exact = (kids == genomes.weight[parent, :3]).all(axis=1)
+        assert exact.sum() == 1 and exact[-1]  # the last one is an exact copy, the others mutants
+        assert (children.present[block, :3] == genomes.present[parent, :3]).all()

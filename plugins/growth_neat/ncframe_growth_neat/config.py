@@ -34,25 +34,40 @@ class NeatConfig:
     survival_threshold: float = 0.2
     elitism_min_species_size: int = 6  # champion copied when a species has at least this many (> 5)
     stagnation: int = 15
+    # 0: a stagnant species gets no offspring (the paper); > 0: its members' fitness is multiplied by
+    # this before sharing, as NEAT's reference code does (0.01, Species::adjust_fitness)
+    stagnation_penalty: float = 0.01
     population_stagnation: int = 20  # 0 disables: then only the top two species reproduce
+    # what the top two species breed after population stagnation: "top_two" (ordinary reproduction)
+    # or "super_champions" (NEAT's reference code, Population::epoch: all offspring from each one's champion)
+    refocus: str = "super_champions"
     interspecies_mating: float = 0.001
     mutation_only: float = 0.25
     disabled_stays_disabled: float = 0.75
-    mate_average: float = 0.0  # crossovers averaging matching weights instead of picking one parent's
-    mate_only: float = 0.0  # crossovers that are not mutated afterwards
+    mate_average: float = 0.4  # crossovers averaging matching weights (NEAT's code: mate_multipoint_avg_prob)
+    mate_only: float = 0.2  # crossovers that are not mutated afterwards (NEAT's code: mate_only_prob)
+    # NEAT's reference code (Species::reproduce): a species with one parent breeds by mutation only,
+    # and a crossover of a genome with itself (or an identical one) is always mutated
+    reference_mating: bool = True
+    # NEAT 1.2.1's mate_multipoint: a gene disabled in the parent it is copied from stays disabled
+    # (the paper: disabled with p disabled_stays_disabled if disabled in either parent)
+    reference_disabling: bool = False
     # mutation
-    weight_mutation: float = 0.8
+    weight_mutation: float = 0.9  # NEAT's code (mutate_link_weights_prob), with structural_excludes_weights
     weight_perturb: float = 0.9
     weight_perturb_power: float = 2.5
     weight_replace_range: float = 2.5
     weight_init_range: float = 1.0
     new_connection_range: float = 1.0  # add-connection weight uniform in +- this (NEAT's code: 1.0)
     weight_bound: float = 8.0
+    # "paper": every gene perturbed (p weight_perturb) or replaced; "reference": NEAT 1.2.1's
+    # Genome::mutate_link_weights (severe half the time, the newest fifth of the genes mutated harder)
+    weight_mutation_scheme: str = "paper"
     add_node: float = 0.03
     add_connection: float = 0.05
     add_connection_attempts: int = 20
     add_node_splits_bias: bool = False  # NEAT's code never splits a connection from a bias input
-    structural_excludes_weights: bool = False
+    structural_excludes_weights: bool = True  # NEAT's code: a structural mutation gets no weight mutation
     # node biases: NEAT uses a bias input instead; "auto": evolve them only when the task has no
     # input labelled "bias" (racecar), keep them 0 when it has one (xor)
     evolve_bias: bool | str = "auto"
@@ -204,6 +219,9 @@ _CHECKS: dict[str, Callable[[str, Any], None]] = {
     "survival_threshold": lambda n, v: (_probability(n, v), _positive(n, v)),
     "elitism_min_species_size": _at_least(1),
     "stagnation": _at_least(1),
+    "stagnation_penalty": lambda n, v: (_probability(n, v)),
+    "refocus": _one_of("top_two", "super_champions"),
+    "weight_mutation_scheme": _one_of("paper", "reference"),
     "population_stagnation": _at_least(0),
     "interspecies_mating": _probability,
     "mutation_only": _probability,

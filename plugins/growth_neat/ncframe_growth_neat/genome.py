@@ -156,6 +156,7 @@ def crossover(
     disabled_stays_disabled: float,
     evolve_bias: bool,
     average: np.ndarray | None = None,
+    reference_disabling: bool = False,
 ) -> Genomes:
     """Children of pairs ``(fitter[k], other[k])`` aligned by innovation number, all at once.
 
@@ -164,6 +165,9 @@ def crossover(
     keeps it acyclic); a gene disabled in either parent is disabled with probability
     ``disabled_stays_disabled``. Children flagged in ``average`` get the mean of the two
     parents' weights on matching genes instead (NEAT's "multipoint average" mating).
+    With ``reference_disabling`` (NEAT 1.2.1's ``mate_multipoint``) a matching gene also takes its
+    enabled flag from the parent its weight comes from, so a gene disabled there stays disabled;
+    averaged genes follow the paper's rule.
     """
     n_genes = tracker.count
     child = genomes.take(fitter)
@@ -172,14 +176,20 @@ def crossover(
     mothers, fathers = fitter[r], other[r]
     from_other = rng.random(r.size) < 0.5
     child.weight[r[from_other], c[from_other]] = genomes.weight[fathers[from_other], c[from_other]]
+    if reference_disabling:
+        child.enabled[r[from_other], c[from_other]] = genomes.enabled[fathers[from_other], c[from_other]]
+    mean = np.zeros(r.size, dtype=bool)
     if average is not None and average.any():
         mean = average[r]
         child.weight[r[mean], c[mean]] = 0.5 * (
             genomes.weight[mothers[mean], c[mean]] + genomes.weight[fathers[mean], c[mean]]
         )
     either_disabled = ~(genomes.enabled[mothers, c] & genomes.enabled[fathers, c])
-    r, c = r[either_disabled], c[either_disabled]
-    child.enabled[r, c] = ~(rng.random(r.size) < disabled_stays_disabled)
+    r, c, mean = r[either_disabled], c[either_disabled], mean[either_disabled]
+    enabled = ~(rng.random(r.size) < disabled_stays_disabled)
+    if reference_disabling:  # a copied gene keeps its parent's flag unless disabled now
+        enabled &= child.enabled[r, c] | mean
+    child.enabled[r, c] = enabled
     if evolve_bias:
         pick = rng.random(child.bias.shape) < 0.5
         # a node the other parent lacks has bias 0 there; keep the fitter parent's value then
@@ -219,6 +229,45 @@ def mutate_weights(
     u = rng.uniform(-1.0, 1.0, r.size)
     new = np.where(perturbed, w + power * u, replace_range * u)
     genomes.weight[r, c] = np.clip(new, -bound, bound)
+
+
+def mutate_weights_reference(
+    genomes: Genomes,
+    rows: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    n_genes: int,
+    power: float,
+    replace_range: float,
+    bound: float,
+) -> None:
+    """In place: NEAT 1.2.1's ``Genome::mutate_link_weights(power, rate=1.0, GAUSSIAN)`` for genomes ``rows``.
+
+    Per genome, with probability 1/2 a "severe" mutation: every gene is perturbed with p 0.7, replaced
+    with p 0.2, left alone with p 0.1. Otherwise, in a genome of at least 10 genes the newest fifth
+    (position > 0.8 x genes, in innovation order, disabled genes counted) is perturbed with p 0.5 and
+    replaced with p 0.2 (the rest untouched), and every other gene is perturbed. Perturbation and
+    replacement are uniform in ``+-power`` / ``+-replace_range`` (the reference code uses the one
+    value ``weight_mut_power`` = 2.5 for both); weights are capped at ``+-bound`` (8 there too).
+    """
+    if len(rows) == 0:
+        return
+    r, c = np.nonzero(genomes.present[rows, :n_genes])  # row-major: each genome's genes in innovation order
+    totals = np.bincount(r, minlength=len(rows))
+    starts = np.concatenate([[0], np.cumsum(totals)[:-1]])
+    position = np.arange(r.size) - starts[r]
+    severe = (rng.random(len(rows)) < 0.5)[r]
+    tail = ((totals >= 10)[r]) & (position > 0.8 * totals[r])
+    gauss_point = np.where(severe, 0.3, np.where(tail, 0.5, 0.0))
+    cold_point = np.where(severe, 0.1, np.where(tail, 0.3, 0.0))
+    choice = rng.random(r.size)
+    u = rng.uniform(-1.0, 1.0, r.size)
+    perturbed = choice > gauss_point
+    replaced = ~perturbed & (choice > cold_point)
+    g = rows[r]
+    w = genomes.weight[g, c]
+    new = np.where(perturbed, w + power * u, np.where(replaced, replace_range * u, w))
+    genomes.weight[g, c] = np.clip(new, -bound, bound)
 
 
 def mutate_biases(

@@ -16,7 +16,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .config import NeatConfig
-from .genome import Genomes, add_connection, add_node, add_nodes, crossover, mutate_biases, mutate_weights
+from .genome import (
+    Genomes,
+    add_connection,
+    add_node,
+    add_nodes,
+    crossover,
+    mutate_biases,
+    mutate_weights,
+    mutate_weights_reference,
+)
 from .innovation import InnovationTracker
 from .speciation import Species
 
@@ -95,21 +104,31 @@ def reproduce(
     all_members = np.concatenate([s.members for s in species])
     all_starts = np.concatenate([[0], np.cumsum(all_sizes)[:-1]])
     champion_species = int(np.searchsorted(all_starts, int(np.flatnonzero(all_members == champion)[0]), "right")) - 1
-    fresh = generation - np.array([s.last_improved for s in species]) < config.stagnation
-    fresh[champion_species] = True  # the population champion's species never stagnates away
-    keep = np.flatnonzero(fresh)
-    stats.stagnant_species = len(species) - keep.size
+    stagnant = generation - np.array([s.last_improved for s in species]) >= config.stagnation
+    if config.stagnation_penalty > 0:  # NEAT's code: stagnant species stay, their fitness x penalty
+        keep = np.arange(len(species))
+        penalised = stagnant
+    else:  # the paper: stagnant species get no offspring; the population champion's never stagnates away
+        stagnant[champion_species] = False
+        keep = np.flatnonzero(~stagnant)
+        penalised = np.zeros(len(species), dtype=bool)
+    stats.stagnant_species = int(stagnant.sum())
     if restrict_to_top_two:
         best = np.maximum.reduceat(fitness[all_members], all_starts)
         keep = keep[np.argsort(-best[keep], kind="stable")[:2]]
         for k in keep.tolist():  # their stagnation clocks restart (NEAT's code), or the second one
             species[k].last_improved = generation  # would usually be dropped as stagnant right away
+        penalised = np.zeros(len(species), dtype=bool)
+        if config.refocus == "super_champions":
+            return _super_champions(genomes, fitness, species, keep, config, tracker, rng, stats, score)
     eligible = [species[k] for k in keep.tolist()]
     shifted = fitness - min(0.0, float(fitness.min()))
     sizes = all_sizes[keep]
     members = np.concatenate([s.members for s in eligible])
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     shares = np.add.reduceat(shifted[members], starts) / sizes
+    if penalised.any():
+        shares = shares * np.where(penalised[keep], config.stagnation_penalty, 1.0)
     counts = allocate(shares, len(genomes))
     stats.offspring = dict(zip([s.id for s in eligible], counts.tolist()))
 
@@ -129,6 +148,8 @@ def reproduce(
         return ranked[starts[from_species] + offset]
 
     mutation_only = rng.random(n) < config.mutation_only
+    if config.reference_mating:  # NEAT's code: a lone parent (pool of one) always breeds by mutation
+        mutation_only |= pool_sizes[parent_species] == 1
     first = pick(parent_species)
     second_species = parent_species.copy()
     if len(eligible) > 1:
@@ -154,6 +175,7 @@ def reproduce(
         crossover(
             genomes, fitter, other, rng, tracker,
             disabled_stays_disabled=config.disabled_stays_disabled, evolve_bias=config.evolve_bias, average=average,
+            reference_disabling=config.reference_disabling,
         )
     )
     children = Genomes(
@@ -166,7 +188,10 @@ def reproduce(
     # every child but the champions is mutated, except crossovers picked by ``mate_only``
     unmutated = np.zeros(len(children), dtype=bool)
     unmutated[: len(elites)] = True
-    unmutated[len(elites) + len(clones) :] = rng.random(fitter.size) < config.mate_only
+    mate_only = rng.random(fitter.size) < config.mate_only
+    if config.reference_mating and mate_only.any():  # NEAT's code: mating with itself is always mutated
+        mate_only &= ~_identical(genomes, fitter, other, tracker.count)
+    unmutated[len(elites) + len(clones) :] = mate_only
     mutate(children, np.flatnonzero(~unmutated), config, tracker, rng, stats, score)
     # Every species of this generation stays a candidate for the next speciation, also those that
     # got no offspring or stagnate: the paper places a genome into the first *existing* species it
@@ -194,11 +219,7 @@ def mutate(
     weighted = rng.random(rows.size) < config.weight_mutation
     if config.structural_excludes_weights:
         weighted &= ~(new_node | new_connection)
-    weights = rows[weighted]
-    mutate_weights(
-        genomes, weights, rng, n_genes=tracker.count, perturb=config.weight_perturb,
-        power=config.weight_perturb_power, replace_range=config.weight_replace_range, bound=config.weight_bound,
-    )
+    mutate_weight_rows(genomes, rows[weighted], config, tracker, rng)
     if config.evolve_bias:
         biased = rows[rng.random(rows.size) < config.bias_mutation]
         mutate_biases(
@@ -229,6 +250,82 @@ def mutate(
             config, stats, score,
         ):
             stats.added_connections += 1
+
+
+def mutate_weight_rows(
+    genomes: Genomes, rows: np.ndarray, config: NeatConfig, tracker: InnovationTracker, rng: np.random.Generator
+) -> None:
+    """Weight mutation of genomes ``rows`` with the configured scheme (``weight_mutation_scheme``)."""
+    if config.weight_mutation_scheme == "reference":
+        mutate_weights_reference(
+            genomes, rows, rng, n_genes=tracker.count, power=config.weight_perturb_power,
+            replace_range=config.weight_replace_range, bound=config.weight_bound,
+        )
+        return
+    mutate_weights(
+        genomes, rows, rng, n_genes=tracker.count, perturb=config.weight_perturb,
+        power=config.weight_perturb_power, replace_range=config.weight_replace_range, bound=config.weight_bound,
+    )
+
+
+def _identical(genomes: Genomes, a: np.ndarray, b: np.ndarray, n_genes: int) -> np.ndarray:
+    """Pairs ``(a[k], b[k])`` at compatibility distance 0: the same genes with the same weights."""
+    same = a == b
+    rest = np.flatnonzero(~same)
+    if rest.size:
+        pa, pb = genomes.present[a[rest], :n_genes], genomes.present[b[rest], :n_genes]
+        wa, wb = genomes.weight[a[rest], :n_genes], genomes.weight[b[rest], :n_genes]
+        same[rest] = (pa == pb).all(axis=1) & ((wa == wb) | ~pa).all(axis=1)
+    return same
+
+
+def _super_champions(
+    genomes: Genomes,
+    fitness: np.ndarray,
+    species: list[Species],
+    top: np.ndarray,
+    config: NeatConfig,
+    tracker: InnovationTracker,
+    rng: np.random.Generator,
+    stats: ReproductionStats,
+    score: StructuralScore | None,
+) -> tuple[Genomes, list[Species], ReproductionStats]:
+    """Refocusing as NEAT's reference code does it (``Population::epoch``, "delta coding").
+
+    The best species' champion gets half the population as offspring, the second species' champion
+    the other half (one species: all of it). Each champion's last offspring is an exact copy; the
+    others have their weights mutated (probability 0.8) or get a new connection (0.2), as
+    ``Species::reproduce`` breeds "super champion" offspring.
+    """
+    n = len(genomes)
+    counts = [n // 2, n - n // 2] if top.size == 2 else [n]
+    champions = [int(species[k].members[np.argmax(fitness[species[k].members])]) for k in top.tolist()]
+    children = genomes.take(np.repeat(champions, counts))
+    copies = np.cumsum(counts) - 1
+    bred = np.setdiff1d(np.arange(n), copies)
+    link = rng.random(bred.size) >= 0.8
+    if config.add_connection == 0:
+        link[:] = False  # the reference code adds no link when link adding is off
+    mutate_weight_rows(children, bred[~link], config, tracker, rng)
+    if config.evolve_bias:
+        biased = bred[~link][rng.random(int((~link).sum())) < config.bias_mutation]
+        mutate_biases(
+            children, biased, rng, first_node=tracker.n_inputs, perturb=config.weight_perturb,
+            power=config.weight_perturb_power, replace_range=config.weight_replace_range, bound=config.weight_bound,
+        )
+    for i in bred[link].tolist():
+        if _structural(
+            children, i,
+            lambda: add_connection(
+                children, i, tracker, rng,
+                attempts=config.add_connection_attempts, weight_range=config.new_connection_range,
+            ),
+            config, stats, score,
+        ):
+            stats.added_connections += 1
+    stats.offspring = {species[k].id: c for k, c in zip(top.tolist(), counts)}
+    stats.elites = len(copies)
+    return children, list(species), stats
 
 
 def _structural(
