@@ -370,35 +370,60 @@ def add_connection(
     weight_range: float,
 ) -> bool:
     """Connect two unconnected neurons (no cycle, never into an input); up to ``attempts`` random tries."""
-    cols = np.flatnonzero(genomes.present[i, : tracker.count])
-    sources = tracker.source[cols].tolist()
-    targets = tracker.target[cols].tolist()
-    hidden = sorted(set(sources + targets) - set(tracker.input_ids) - set(tracker.output_ids))
-    from_nodes = tracker.input_ids + hidden + tracker.output_ids
-    to_nodes = hidden + tracker.output_ids
-    existing = set(zip(sources, targets))
+    return add_connections(genomes, np.array([i]), tracker, rng, attempts=attempts, weight_range=weight_range) == 1
+
+
+def add_connections(
+    genomes: Genomes,
+    rows: np.ndarray,
+    tracker: InnovationTracker,
+    rng: np.random.Generator,
+    *,
+    attempts: int,
+    weight_range: float,
+) -> int:
+    """:func:`add_connection` for the genomes ``rows`` (distinct) one after another; returns how many got one.
+
+    The genes of all of them are gathered with one ``nonzero`` (each genome only changes its own
+    row, so the gathered lists stay valid); the random draws are those of the one-genome loop.
+    """
+    if rows.size == 0:
+        return 0
+    r, c = np.nonzero(genomes.present[rows, : tracker.count])
+    all_sources = tracker.source[c].tolist()
+    all_targets = tracker.target[c].tolist()
+    bounds = np.searchsorted(r, np.arange(rows.size + 1)).tolist()
     inputs = set(tracker.input_ids)
-    successors: dict[int, list[int]] | None = None  # built only if a pair needs the cycle test
-    draws = rng.random((attempts, 2))  # every attempt's pair at once: (source, target) positions
-    picks = zip((draws[:, 0] * len(from_nodes)).astype(int).tolist(), (draws[:, 1] * len(to_nodes)).astype(int).tolist())
-    for a, b in picks:
-        s, t = from_nodes[a], to_nodes[b]
-        if s == t or (s, t) in existing:
-            continue
-        if s not in inputs:  # nothing ever connects into an input, so from one no cycle can close
-            if successors is None:
-                successors = {}
-                for u, w in zip(sources, targets):
-                    successors.setdefault(u, []).append(w)
-            if _reaches(successors, t, s):
+    fixed = inputs | set(tracker.output_ids)
+    added = 0
+    for k, i in enumerate(rows.tolist()):
+        sources = all_sources[bounds[k] : bounds[k + 1]]
+        targets = all_targets[bounds[k] : bounds[k + 1]]
+        hidden = sorted(set(sources).union(targets) - fixed)
+        from_nodes = tracker.input_ids + hidden + tracker.output_ids
+        to_nodes = hidden + tracker.output_ids
+        existing = set(zip(sources, targets))
+        successors: dict[int, list[int]] | None = None  # built only if a pair needs the cycle test
+        n_from, n_to = len(from_nodes), len(to_nodes)
+        for a, b in rng.random((attempts, 2)).tolist():  # every attempt's pair at once: (source, target)
+            s, t = from_nodes[int(a * n_from)], to_nodes[int(b * n_to)]
+            if s == t or (s, t) in existing:
                 continue
-        innovation = tracker.connection(s, t)
-        genomes.ensure_capacity(tracker.count, tracker.next_node)
-        genomes.present[i, innovation] = True
-        genomes.enabled[i, innovation] = True
-        genomes.weight[i, innovation] = rng.uniform(-weight_range, weight_range)
-        return True
-    return False
+            if s not in inputs:  # nothing ever connects into an input, so from one no cycle can close
+                if successors is None:
+                    successors = {}
+                    for u, w in zip(sources, targets):
+                        successors.setdefault(u, []).append(w)
+                if _reaches(successors, t, s):
+                    continue
+            innovation = tracker.connection(s, t)
+            genomes.ensure_capacity(tracker.count, tracker.next_node)
+            genomes.present[i, innovation] = True
+            genomes.enabled[i, innovation] = True
+            genomes.weight[i, innovation] = rng.uniform(-weight_range, weight_range)
+            added += 1
+            break
+    return added
 
 
 def _reaches(successors: dict[int, list[int]], start: int, goal: int) -> bool:

@@ -19,6 +19,7 @@ from .config import NeatConfig
 from .genome import (
     Genomes,
     add_connection,
+    add_connections,
     add_node,
     add_nodes,
     crossover,
@@ -228,11 +229,10 @@ def mutate(
         )
     if score is None:  # plain NEAT: every add-node at once, then the add-connections one by one
         stats.added_nodes += add_nodes(genomes, rows[new_node], tracker, rng, split_bias=config.add_node_splits_bias)
-        for i in rows[new_connection].tolist():
-            stats.added_connections += add_connection(
-                genomes, i, tracker, rng,
-                attempts=config.add_connection_attempts, weight_range=config.new_connection_range,
-            )
+        stats.added_connections += add_connections(
+            genomes, rows[new_connection], tracker, rng,
+            attempts=config.add_connection_attempts, weight_range=config.new_connection_range,
+        )
         return
     for k in np.flatnonzero(new_node | new_connection):
         i = int(rows[k])
