@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from .config import NeatConfig
 from .genome import Genomes
@@ -57,68 +58,71 @@ def compatibility(
     rep_present, rep_weight = _fit(rep_present, n, bool), _fit(rep_weight, n, float)
     single = rep_present.ndim == 1
     reps, rep_weights = np.atleast_2d(rep_present), np.atleast_2d(rep_weight)
-    n_reps = reps.shape[0]
-    n_row = present.sum(axis=1)  # (P,)
-    counts = reps.sum(axis=1)  # (S,)
-    # the representatives' genes as padded column lists (S, K)
-    r, c = np.nonzero(reps)
-    k_max = max(int(counts.max()), 1)
-    position = np.arange(r.size) - np.repeat(np.cumsum(counts) - counts, counts)
-    cols = np.zeros((n_reps, k_max), dtype=np.intp)
-    cols[r, position] = c
-    valid = np.zeros((n_reps, k_max), dtype=bool)
-    valid[r, position] = True
-    present_t = present.T.copy()  # gathers of whole rows below
-    sub = present_t[cols]
-    sub &= valid[:, :, None]  # (S, K, P): the genome has the rep's k-th gene
-    n_matching = sub.sum(axis=1)  # (S, P)
-    # highest gene column of each (-1 when empty) and cumulative gene counts (int32: small temporaries)
-    rep_max = np.where(counts > 0, n - 1 - np.argmax(reps[:, ::-1], axis=1), -1)  # (S,)
-    row_max = max_innovation(present)  # (P,)
-    row_cumulative = np.cumsum(present_t.view(np.uint8), axis=0, dtype=np.int32)  # (n, P)
-    rep_cumulative = np.cumsum(reps.view(np.uint8), axis=1, dtype=np.int32)  # (S, n)
-    excess_row = n_row[None] - np.where(rep_max[:, None] >= 0, row_cumulative[np.maximum(rep_max, 0)], 0)
-    excess_rep = counts[:, None] - np.where(row_max[None] >= 0, rep_cumulative[:, np.maximum(row_max, 0)], 0)
-    excess = excess_row + excess_rep  # (S, P)
-    disjoint = (n_row[None] - n_matching) + (counts[:, None] - n_matching) - excess
-    size = np.maximum(n_row[None], counts[:, None])
-    size = np.where(size < config.small_genome_size, 1, size)
-    delta = (config.excess_coefficient * excess + config.disjoint_coefficient * disjoint) / size
-    # weight term: mean |weight difference| over matching genes, for the pairs that need it
-    pairs_s, pairs_p = np.nonzero(delta < threshold) if threshold is not None else np.indices(delta.shape).reshape(2, -1)
-    if pairs_s.size and config.weight_coefficient:
-        picked = cols[pairs_s]  # (C, K)
-        diff = weight[pairs_p[:, None], picked]
-        diff -= rep_weights[pairs_s[:, None], picked]
-        np.abs(diff, out=diff)
-        diff *= sub[pairs_s, :, pairs_p]
-        matching = np.maximum(n_matching[pairs_s, pairs_p], 1)
-        delta[pairs_s, pairs_p] += config.weight_coefficient * diff.sum(axis=1) / matching
+    delta = np.empty((reps.shape[0], present.shape[0]))
+    _compatibility(np.ascontiguousarray(present), np.ascontiguousarray(weight, dtype=float),
+                   np.ascontiguousarray(reps), np.ascontiguousarray(rep_weights, dtype=float),
+                   float(config.excess_coefficient), float(config.disjoint_coefficient),
+                   float(config.weight_coefficient), int(config.small_genome_size),
+                   np.inf if threshold is None else float(threshold), delta)
     return delta[0] if single else delta
 
 
+@njit(cache=True)
+def _compatibility(present, weight, reps, rep_weights, c1, c2, c3, small, threshold, delta):
+    """The loops of :func:`compatibility`, compiled: per genome one pass over its columns, then per
+    representative one pass over the representative's genes.
+
+    In numpy the same took some forty array operations per generation on (S, K, P) temporaries;
+    the species test sits in every generation of every NEAT run.
+    """
+    n_pop, n = present.shape
+    n_reps = reps.shape[0]
+    genes = np.zeros((n_reps, n), dtype=np.int64)  # each representative's gene columns, in order
+    counts = np.zeros(n_reps, dtype=np.int64)
+    rep_max = np.full(n_reps, -1, dtype=np.int64)  # highest gene column (-1: empty)
+    for s in range(n_reps):
+        for j in range(n):
+            if reps[s, j]:
+                genes[s, counts[s]] = j
+                counts[s] += 1
+                rep_max[s] = j
+    upto = np.zeros(n + 1, dtype=np.int64)  # upto[j + 1]: the genome's genes in columns 0..j
+    for p in range(n_pop):
+        row_max = -1
+        for j in range(n):
+            upto[j + 1] = upto[j] + (1 if present[p, j] else 0)
+            if present[p, j]:
+                row_max = j
+        n_row = upto[n]
+        for s in range(n_reps):
+            matching = 0
+            excess_rep = 0  # the representative's genes beyond the genome's last
+            for q in range(counts[s]):
+                j = genes[s, q]
+                if present[p, j]:
+                    matching += 1
+                elif j > row_max:
+                    excess_rep += 1
+            excess = (n_row - upto[rep_max[s] + 1]) + excess_rep
+            disjoint = (n_row - matching) + (counts[s] - matching) - excess
+            size = max(n_row, counts[s])
+            if size < small:
+                size = 1
+            d = (c1 * excess + c2 * disjoint) / size
+            if d < threshold and c3 != 0.0:  # the weight term cannot bring the others under delta_t
+                total = 0.0
+                for q in range(counts[s]):
+                    j = genes[s, q]
+                    if present[p, j]:
+                        total += abs(weight[p, j] - rep_weights[s, j])
+                d += c3 * total / max(matching, 1)
+            delta[s, p] = d
+
+
 def pairwise_close(present: np.ndarray, weight: np.ndarray, config: NeatConfig, threshold: float) -> np.ndarray:
-    """``delta(i, j) < threshold`` for every pair of a few genomes (F, n): the same definition as
-    :func:`compatibility`, written directly over the columns any of them carries (the leftovers
-    of a speciation are few, so an (F, F, columns) block is small)."""
-    cols = np.flatnonzero(present.any(axis=0))
-    p, w = present[:, cols], weight[:, cols]
-    f, n = p.shape
-    both = p[:, None, :] & p[None, :, :]  # (F, F, c) matching genes
-    n_matching = both.sum(axis=2)
-    genes = p.sum(axis=1)
-    last = np.where(genes > 0, n - 1 - np.argmax(p[:, ::-1], axis=1), -1)  # highest column of each
-    beyond = np.arange(n)[None, :] > last[:, None]  # (F, c): columns past genome j's last gene
-    excess = (p[:, None, :] & beyond[None, :, :]).sum(axis=2)  # i's genes past j's last: (i, j)
-    excess = excess + excess.T
-    disjoint = genes[:, None] + genes[None, :] - 2 * n_matching - excess
-    size = np.maximum(genes[:, None], genes[None, :])
-    size = np.where(size < config.small_genome_size, 1, size)
-    diff = np.abs(w[:, None, :] - w[None, :, :])
-    diff *= both
-    mean_diff = diff.sum(axis=2) / np.maximum(n_matching, 1)
-    delta = (config.excess_coefficient * excess + config.disjoint_coefficient * disjoint) / size
-    return delta + config.weight_coefficient * mean_diff < threshold
+    """``delta(i, j) < threshold`` for every pair of a few genomes (F, n): each one as a
+    representative of the others (delta is symmetric)."""
+    return compatibility(present, weight, present, weight, config, threshold) < threshold
 
 
 def _fit(rows: np.ndarray, n: int, dtype: type) -> np.ndarray:
