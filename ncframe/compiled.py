@@ -19,6 +19,7 @@ from .network import Network
 @dataclass(frozen=True)
 class _Layer:
     targets: np.ndarray  # column indices of the neurons this layer computes
+    target_index: slice | np.ndarray  # the same as a slice when they are consecutive (cheaper to index)
     groups: tuple[tuple[object, np.ndarray], ...]  # (activation fn, positions within targets)
     weight_params: np.ndarray  # parameter indices of the weights into this layer
     weight_sources: np.ndarray  # their source columns
@@ -43,6 +44,7 @@ class CompiledNetwork:
         self.n_outputs = network.n_outputs
         self.input_columns = np.array([index[i] for i in network.inputs], dtype=np.intp)
         self.output_columns = np.array([index[i] for i in network.outputs], dtype=np.intp)
+        self.input_index, self.output_index = _as_index(self.input_columns), _as_index(self.output_columns)
         enabled = network.enabled_connections
         self.n_weights = len(enabled)
         self._weight_rows = np.array([index[c.target] for c in enabled], dtype=np.intp)
@@ -77,6 +79,7 @@ class CompiledNetwork:
             layers.append(
                 _Layer(
                     targets=targets,
+                    target_index=_as_index(targets),
                     groups=groups,
                     weight_params=np.array(into, dtype=np.intp),
                     weight_sources=self._weight_cols[into],
@@ -141,15 +144,15 @@ class PopulationPolicy:
             weights, biases = self._rows(np.asarray(rows, dtype=np.intp))
         compiled = self.compiled
         values = np.zeros((k, batch, compiled.n_neurons))
-        values[:, :, compiled.input_columns] = obs
+        values[:, :, compiled.input_index] = obs
         for layer, w, b in zip(compiled.layers, weights, biases):
             z = np.matmul(values, w) + b
             if len(layer.groups) == 1:  # one activation for the whole layer: no per-group gather
-                values[:, :, layer.targets] = layer.groups[0][0](z)
+                values[:, :, layer.target_index] = layer.groups[0][0](z)
                 continue
             for fn, positions in layer.groups:
                 values[:, :, layer.targets[positions]] = fn(z[:, :, positions])
-        out = values[:, :, compiled.output_columns]
+        out = values[:, :, compiled.output_index]
         return out[:, 0, :] if squeeze else out
 
     def _rows(self, select: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -168,3 +171,10 @@ class PopulationPolicy:
         """Every individual on the same inputs ``(batch, n_inputs)``: returns ``(P, batch, n_outputs)``."""
         inputs = np.asarray(inputs, dtype=float)
         return self.act(np.broadcast_to(inputs, (self.size, *inputs.shape)))
+
+
+def _as_index(columns: np.ndarray) -> slice | np.ndarray:
+    """``columns`` as a slice when they are consecutive: the same elements, without a fancy-index gather."""
+    if columns.size and np.array_equal(columns, np.arange(columns[0], columns[0] + columns.size)):
+        return slice(int(columns[0]), int(columns[0]) + columns.size)
+    return columns

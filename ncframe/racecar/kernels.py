@@ -9,7 +9,7 @@ wait. One compiled loop over the cars does the same arithmetic in a few microsec
 Every formula is written in the order of the numpy code it replaced, so the results are
 bit-identical to it; the one exception is kept out on purpose: ``tanh`` (floor drag) stays in
 numpy, whose vectorised ``tanh`` rounds differently from the C library's (see
-:func:`drag_scale`). ``error_model="numpy"``: a division by zero gives an infinity (a car
+:func:`drag_tanh`). ``error_model="numpy"``: a division by zero gives an infinity (a car
 heading exactly along an axis), as in numpy, instead of raising.
 """
 
@@ -200,12 +200,12 @@ def sense(step, t, dt, final, qpos, qvel, warnings, warn0, ids, n_run, reason, e
 
 @njit(cache=True, error_model="numpy")
 def command(out, ids, n_run, reason, noise, k, amp, out_scale, ctrl, qvel, pose, cell, dragging,
-            margin_flat, reach, section_flat, grid, wheel_xy, drag_ids, drag_off, drag_speed):
+            margin_flat, reach, section_flat, grid, wheel_xy, drag_ids, drag_off, drag_speed, drag_tanh):
     """Apply the policy's outputs: invalid ones end their episode, the rest become noisy, clipped commands.
 
     Also finds the cars whose floor drag must be written (a wheel off the track now, or one was
-    last step): their ids, which wheels are off and their ground speed go to ``drag_*`` for
-    :func:`drag_scale` and :func:`apply_drag`. Survivors are compacted in ``ids`` as in
+    last step): their ids, which wheels are off, their ground speed and speed / 5 cm/s go to
+    ``drag_*`` for :func:`drag_tanh` and :func:`apply_drag`. Survivors are compacted in ``ids`` as in
     :func:`sense`. Returns (cars still running, cars whose drag must be written).
     """
     keep = 0
@@ -237,27 +237,29 @@ def command(out, ids, n_run, reason, noise, k, amp, out_scale, ctrl, qvel, pose,
                 vx, vy = qvel[i, 0], qvel[i, 1]
                 drag_ids[n_drag] = i
                 drag_speed[n_drag] = math.sqrt(vx * vx + vy * vy) + 1e-9
+                drag_tanh[n_drag] = drag_speed[n_drag] / 0.05
                 n_drag += 1
             dragging[i] = any_off
     return keep, n_drag
 
 
-def drag_scale(speed: np.ndarray, per_wheel: float) -> np.ndarray:
-    """Rolling resistance per unit velocity, Coulomb-like, smoothed below 5 cm/s (a car at rest feels none).
-
-    In numpy on purpose: numpy's vectorised ``tanh`` and the C library's differ in the last
-    bit, and the evaluator's results are kept identical to those published with it.
-    """
-    return per_wheel * np.tanh(speed / 0.05) / speed
+def drag_tanh(arg: np.ndarray) -> None:
+    """tanh in place, in numpy on purpose: numpy's vectorised ``tanh`` and the C library's differ in
+    the last bit, and the evaluator's results are kept identical to those published with it."""
+    np.tanh(arg, out=arg)
 
 
 @njit(cache=True, error_model="numpy")
-def apply_drag(xfrc, qvel, wheel_bodies, drag_ids, drag_off, scale, n_drag):
-    """Write the floor's force on each wheel of the listed cars (zero on the wheels on the track)."""
+def apply_drag(xfrc, qvel, wheel_bodies, drag_ids, drag_off, drag_speed, drag_tanh, per_wheel, n_drag):
+    """Write the floor's force on each wheel of the listed cars (zero on the wheels on the track).
+
+    Rolling resistance, Coulomb-like, smoothed below 5 cm/s so that a car at rest feels none.
+    """
     for d in range(n_drag):
         i = drag_ids[d]
         vx, vy = qvel[i, 0], qvel[i, 1]
+        scale = per_wheel * drag_tanh[d] / drag_speed[d]
         for w in range(3):
-            f = -(drag_off[d, w] * scale[d])
+            f = -(drag_off[d, w] * scale)
             xfrc[i, wheel_bodies[w], 0] = f * vx
             xfrc[i, wheel_bodies[w], 1] = f * vy

@@ -229,6 +229,7 @@ class _Episode:
         drag_ids = np.zeros(n, dtype=np.int64)
         drag_off = np.zeros((n, 3))
         drag_speed = np.zeros(n)
+        drag_tanh = np.zeros(n)
         rec = np.full((8, n, self.max_steps + 1) if self.record else (8, 1, 1), np.nan)
         rules = (s["laps"] * n_sec, n_sec, s["too_slow"], self.cos_tilt)
         grid = sim._grid
@@ -261,10 +262,11 @@ class _Episode:
             n_run, n_drag = kernels.command(
                 out, ids, n_run, reason, noise_buf, k, amp, out_scale, self.ctrl, self.qvel, pose, cell,
                 dragging, grid.margin_flat, sim._wheel_reach, grid.section_flat, grid_args, sim._wheel_xy,
-                drag_ids, drag_off, drag_speed)
+                drag_ids, drag_off, drag_speed, drag_tanh)
             if n_drag:
-                scale = kernels.drag_scale(drag_speed[:n_drag], sim._drag_per_wheel)
-                kernels.apply_drag(self.xfrc, self.qvel, sim._wheel_bodies, drag_ids, drag_off, scale, n_drag)
+                kernels.drag_tanh(drag_tanh[:n_drag])
+                kernels.apply_drag(self.xfrc, self.qvel, sim._wheel_bodies, drag_ids, drag_off, drag_speed, drag_tanh,
+                                   sim._drag_per_wheel, n_drag)
             if n_run == 0:
                 break
             try:
