@@ -7,7 +7,8 @@ the same controls for the same running cars at every control step and stepped wi
 ``Batch.step(ids=...)`` -- the same physics work with no sensors, rules, noise or network in
 between, i.e. the ceiling the evaluator can approach. (Noise is off for the throughput runs so
 the recorded controls are exactly what was applied.) Every figure is the median of
-``--repeats`` runs in this process.
+``--repeats`` runs in this process; the ratios (evaluator / bare, all cores / one thread) are
+medians of per-repeat ratios, each repeat measuring every thread count back to back.
 
     python benchmarks/bench_racecar.py [--repeats 5] [--population 25]
 """
@@ -139,43 +140,42 @@ def main() -> None:
                  "machine": platform.processor() or platform.machine(), "trained_network": TRAINED.name,
                  "threads": {}}
     controllers = {"trained_network": trained_network_policy(P), "reference": lambda: ReferenceController(size=P)}
-    for threads in sorted({1, cores}):
-        quiet = RacecarSimulator(threads=threads, noise=0.0)
-        sim = RacecarSimulator(threads=threads)
-        row: dict = {}
-        for name, make in controllers.items():
-            evaluate(sim, make, P, 0)  # warm-up
-            ev_rates, walls, bare_rates = [], [], []
-            for r in range(R):
-                rate, bare = replay_pair(quiet, make, P, r)
-                ev_rates.append(rate)
-                bare_rates.append(bare)
-                walls.append(evaluate(sim, make, P, r)[1])
-            python_us = [python_us_per_control_step(sim, make, P, r) for r in range(R)]
-            row[name] = {
-                "python_us_per_control_step": statistics.median(python_us),
-                "evaluator_steps_per_s": statistics.median(ev_rates),
-                "bare_steps_per_s": statistics.median(bare_rates),
-                # each repeat's evaluator run and its replay back to back: the median of the
-                # per-repeat ratios is less exposed to other load than a ratio of medians
-                "evaluator_over_bare": statistics.median(e / b for e, b in zip(ev_rates, bare_rates)),
-                "generation_s": statistics.median(walls),
+    counts = sorted({1, cores})
+    quiet = {t: RacecarSimulator(threads=t, noise=0.0) for t in counts}
+    noisy = {t: RacecarSimulator(threads=t) for t in counts}
+    rows: dict = {str(t): {} for t in counts}
+    for name, make in controllers.items():
+        ev_rates: dict = {t: [] for t in counts}
+        bare_rates: dict = {t: [] for t in counts}
+        for t in counts:
+            evaluate(noisy[t], make, P, 0)  # warm-up
+        # every repeat measures all thread counts back to back, so that the per-repeat ratios
+        # (evaluator / bare, many threads / one) compare runs made under the same load
+        for r in range(R):
+            for t in counts:
+                rate, bare = replay_pair(quiet[t], make, P, r)
+                ev_rates[t].append(rate)
+                bare_rates[t].append(bare)
+        for t in counts:
+            rows[str(t)][name] = {
+                "python_us_per_control_step": statistics.median(
+                    python_us_per_control_step(noisy[t], make, P, r) for r in range(R)),
+                "evaluator_steps_per_s": statistics.median(ev_rates[t]),
+                "bare_steps_per_s": statistics.median(bare_rates[t]),
+                "evaluator_over_bare": statistics.median(e / b for e, b in zip(ev_rates[t], bare_rates[t])),
+                "generation_s": statistics.median(evaluate(noisy[t], make, P, r)[1] for r in range(R)),
             }
-        for name, hidden in (("random_start_topology", []), ("random_benchmark1", [3])):
-            walls = []
-            for r in range(R):
-                _, wall = evaluate(sim, random_network_policy(hidden, P, 100 + r), P, r)
-                walls.append(wall)
-            row[f"{name}_generation_s"] = statistics.median(walls)
-        out["threads"][str(threads)] = row
-    out["load_average_1min"] = os.getloadavg()[0]
-    if cores > 1:
-        for name in controllers:
-            one, many = out["threads"]["1"][name], out["threads"][str(cores)][name]
+        if cores > 1:
             out[f"{name}_speedup_all_cores_over_1"] = {
-                "evaluator": many["evaluator_steps_per_s"] / one["evaluator_steps_per_s"],
-                "bare": many["bare_steps_per_s"] / one["bare_steps_per_s"],
+                kind: statistics.median(m / o for m, o in zip(rates[cores], rates[1]))
+                for kind, rates in (("evaluator", ev_rates), ("bare", bare_rates))
             }
+    for t in counts:
+        for name, hidden in (("random_start_topology", []), ("random_benchmark1", [3])):
+            rows[str(t)][f"{name}_generation_s"] = statistics.median(
+                evaluate(noisy[t], random_network_policy(hidden, P, 100 + r), P, r)[1] for r in range(R))
+    out["threads"] = rows
+    out["load_average_1min"] = os.getloadavg()[0]
     out["settings"] = RacecarSimulator().settings()
     print(json.dumps(out, indent=2))
 

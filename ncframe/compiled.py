@@ -146,7 +146,8 @@ class PopulationPolicy:
         values = np.zeros((k, batch, compiled.n_neurons))
         values[:, :, compiled.input_index] = obs
         for layer, w, b in zip(compiled.layers, weights, biases):
-            z = np.matmul(values, w) + b
+            z = np.matmul(values, w)
+            z += b
             if len(layer.groups) == 1:  # one activation for the whole layer: no per-group gather
                 values[:, :, layer.target_index] = layer.groups[0][0](z)
                 continue
