@@ -1,7 +1,11 @@
 """Activation functions by name, vectorised over numpy arrays.
 
 Networks store activations as names (so the JSON format stays plain); the compiled
-form looks them up here once, never per step.
+form looks them up here once, never per step. Each activation also has an in-place form
+(``get_activation(name, in_place=True)``) that overwrites its argument, a fresh float array
+the caller owns, and returns it: batched evaluators call them on the products they just
+made, saving an allocation per layer. Both forms compute the same operations in the same
+order, so they give identical results.
 """
 
 from __future__ import annotations
@@ -15,28 +19,45 @@ from .errors import NetworkError
 ActivationFn = Callable[[np.ndarray], np.ndarray]
 
 
-def _sigmoid(x: np.ndarray) -> np.ndarray:
-    return 0.5 * (1.0 + np.tanh(0.5 * x))
+def _sigmoid_in_place(z: np.ndarray) -> np.ndarray:
+    """1 / (1 + exp(-x)) written through tanh (no overflow): 0.5 (1 + tanh(x / 2))."""
+    z *= 0.5
+    np.tanh(z, out=z)
+    z += 1.0
+    z *= 0.5
+    return z
 
 
-def _neat_sigmoid(x: np.ndarray) -> np.ndarray:
-    """NEAT's steepened sigmoid 1 / (1 + exp(-4.9 x)), written through tanh to avoid overflow."""
-    return 0.5 * (1.0 + np.tanh(2.45 * x))
+def _neat_sigmoid_in_place(z: np.ndarray) -> np.ndarray:
+    """NEAT's steepened sigmoid 1 / (1 + exp(-4.9 x)) through tanh: 0.5 (1 + tanh(2.45 x))."""
+    z *= 2.45
+    np.tanh(z, out=z)
+    z += 1.0
+    z *= 0.5
+    return z
 
 
-ACTIVATIONS: dict[str, ActivationFn] = {
-    "tanh": np.tanh,
-    "sigmoid": _sigmoid,
-    "neat_sigmoid": _neat_sigmoid,
-    "relu": lambda x: np.maximum(x, 0.0),
-    "identity": lambda x: x,
+IN_PLACE_ACTIVATIONS: dict[str, ActivationFn] = {
+    "tanh": lambda z: np.tanh(z, out=z),
+    "sigmoid": _sigmoid_in_place,
+    "neat_sigmoid": _neat_sigmoid_in_place,
+    "relu": lambda z: np.maximum(z, 0.0, out=z),
+    "identity": lambda z: z,
 }
 
 
-def get_activation(name: str) -> ActivationFn:
-    """Return the activation called ``name``; the error lists the known names."""
+def _copying(fn: ActivationFn) -> ActivationFn:
+    return lambda x: fn(np.array(x, dtype=float))
+
+
+ACTIVATIONS: dict[str, ActivationFn] = {name: _copying(fn) for name, fn in IN_PLACE_ACTIVATIONS.items()}
+
+
+def get_activation(name: str, *, in_place: bool = False) -> ActivationFn:
+    """Return the activation called ``name`` (its in-place form if asked); the error lists the known names."""
+    table = IN_PLACE_ACTIVATIONS if in_place else ACTIVATIONS
     try:
-        return ACTIVATIONS[name]
+        return table[name]
     except KeyError:
         known = ", ".join(sorted(ACTIVATIONS))
         raise NetworkError(f"unknown activation {name!r}; known activations: {known}") from None

@@ -20,7 +20,7 @@ from .network import Network
 class _Layer:
     targets: np.ndarray  # column indices of the neurons this layer computes
     target_index: slice | np.ndarray  # the same as a slice when they are consecutive (cheaper to index)
-    groups: tuple[tuple[object, np.ndarray], ...]  # (activation fn, positions within targets)
+    groups: tuple[tuple[object, np.ndarray], ...]  # (in-place activation fn, positions within targets)
     weight_params: np.ndarray  # parameter indices of the weights into this layer
     weight_sources: np.ndarray  # their source columns
     weight_targets: np.ndarray  # their target positions within the layer
@@ -73,7 +73,7 @@ class CompiledNetwork:
             into = [k for k, row in enumerate(self._weight_rows.tolist()) if row in position]
             names = [neurons[i].activation for i in ids]
             groups = tuple(
-                (get_activation(name), np.array([k for k, n in enumerate(names) if n == name], dtype=np.intp))
+                (get_activation(name, in_place=True), np.array([k for k, n in enumerate(names) if n == name], dtype=np.intp))
                 for name in dict.fromkeys(names)
             )
             layers.append(

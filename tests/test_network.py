@@ -166,3 +166,20 @@ def test_compiled_refuses_wrong_shapes():
         compiled.bind(np.zeros((3, 4)))
     with pytest.raises(NetworkError, match="expected \\(k, 2\\)"):
         compiled.bind(np.zeros((3, 5))).act(np.zeros((3, 3)))
+
+
+def test_in_place_activations_match_the_copying_forms_exactly():
+    from ncframe.activations import ACTIVATIONS, get_activation
+
+    x = np.random.default_rng(8).normal(0.0, 3.0, (7, 5))
+    for name in ACTIVATIONS:
+        kept = x.copy()
+        copied = get_activation(name)(x)
+        np.testing.assert_array_equal(x, kept)  # the copying form leaves its argument alone
+        z = x.copy()
+        assert get_activation(name, in_place=True)(z) is z
+        np.testing.assert_array_equal(z, copied)
+    assert np.allclose(get_activation("sigmoid")(x), 1.0 / (1.0 + np.exp(-x)))
+    assert np.allclose(get_activation("neat_sigmoid")(x), 1.0 / (1.0 + np.exp(-4.9 * x)))
+    with pytest.raises(NetworkError, match="unknown activation 'swish'"):
+        get_activation("swish", in_place=True)

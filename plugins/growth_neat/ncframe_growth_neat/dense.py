@@ -9,51 +9,24 @@ number of passes equals the longest path, so each genome's outputs are its own n
 (up to floating-point summation order). Every genome has its own neuron columns, so the
 union of the population's graphs may well contain cycles: only each genome must be acyclic.
 
-Activations are computed here with the same formulas as ``ncframe``'s (the tests check that
-both give the same outputs); a config naming any other activation falls back to ``union``.
+Activations are ncframe's own in-place forms (``ncframe.activations``), applied to the
+products just computed; a config naming an activation without one falls back to ``union``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
+from ncframe.activations import IN_PLACE_ACTIVATIONS
 from ncframe.errors import SimulationError
 
 from .genome import Genomes
 from .innovation import InnovationTracker
 
 
-# In-place forms (they overwrite their argument, a fresh array): the formulas of ncframe.activations.
-def _neat_sigmoid(z: np.ndarray) -> np.ndarray:  # 1 / (1 + exp(-4.9 z)) through tanh: no overflow
-    z *= 2.45
-    np.tanh(z, out=z)
-    z += 1.0
-    z *= 0.5
-    return z
-
-
-def _sigmoid(z: np.ndarray) -> np.ndarray:
-    z *= 0.5
-    np.tanh(z, out=z)
-    z += 1.0
-    z *= 0.5
-    return z
-
-
-ACTIVATIONS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
-    "tanh": lambda z: np.tanh(z, out=z),
-    "sigmoid": _sigmoid,
-    "neat_sigmoid": _neat_sigmoid,
-    "relu": lambda z: np.maximum(z, 0.0, out=z),
-    "identity": lambda z: z,
-}
-
-
 def supports(activation: str, output_activation: str) -> bool:
     """Whether the dense mode knows both activations (else the evolver uses ``union``)."""
-    return activation in ACTIVATIONS and output_activation in ACTIVATIONS
+    return activation in IN_PLACE_ACTIVATIONS and output_activation in IN_PLACE_ACTIVATIONS
 
 
 class DensePolicy:
@@ -104,8 +77,8 @@ class DensePolicy:
             self._bias[r, local[r, u] - n_in] = genomes.bias[r, nodes[u]]
         adjacency = np.bincount(flat, minlength=p * n * m).astype(float).reshape(p, n, m)
         self.passes = _passes(adjacency, n_in)
-        self._hidden_fn = ACTIVATIONS[activation]
-        self._output_fn = ACTIVATIONS[output_activation]
+        self._hidden_fn = IN_PLACE_ACTIVATIONS[activation]
+        self._output_fn = IN_PLACE_ACTIVATIONS[output_activation]
         self._same_fn = activation == output_activation
 
     def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
