@@ -38,7 +38,9 @@ class Policy(Protocol):
     Observations are ``(k, n_inputs)`` (one per individual) or ``(k, batch, n_inputs)`` when a
     task shows each individual several independent inputs at once (XOR's four patterns);
     outputs have the same leading shape with ``n_outputs`` last. ``rows=None`` means all
-    individuals in order.
+    individuals in order. Simulators may pass views of buffers they reuse for the next call
+    (the racecar evaluator does): copy ``observations`` or ``rows`` to keep them, and return an
+    array of your own.
     """
 
     size: int

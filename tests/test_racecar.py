@@ -133,6 +133,8 @@ def test_range_sensors_read_the_distance_to_the_first_edge_crossing():
         first = np.where(flips.any(axis=1), step[flips.argmax(axis=1)], np.inf)
         expected = np.minimum(first, sensors.max_range[ray])
         np.testing.assert_allclose(got[:, ray], expected, atol=0.0015)
+    with pytest.raises(SimulationError, match="shape \\(k, 2\\)"):
+        sensors.ranges(xy, heading[:1])
 
 
 # ------------------------------------------------------------------------- determinism
@@ -229,6 +231,36 @@ def test_instability_is_reported_per_individual(sim):
     ev = sim.run(ReferenceController(size=2), seeds=seeds(8, 9), start=start)
     assert ev.row(1)["reason"] == "unstable"
     assert ev.row(0)["reason"] == "finished"
+
+
+@dataclass
+class Corrupting:
+    """The reference controller; at its ``at``-th call it writes NaN into car ``victim``'s velocity."""
+
+    batch: object
+    size: int = 3
+    at: int = 40
+    victim: int = 1
+    n_inputs: int = 5
+    n_outputs: int = 2
+    calls: int = 0
+
+    def act(self, observations, rows=None):
+        self.calls += 1
+        if self.calls == self.at:
+            self.batch.bind("qvel")[self.victim, :] = np.nan
+        return ReferenceController(size=self.size).act(observations, rows)
+
+
+def test_a_simulation_that_blows_up_mid_episode_ends_alone(sim):
+    clean = sim.evaluate(ReferenceController(size=3), seeds=seeds(1, 2, 3))
+    hit = sim.evaluate(Corrupting(sim._batch(3)), seeds=seeds(1, 2, 3))
+    assert hit.row(1)["reason"] == "unstable" and hit.row(1)["time"] == 120.0
+    covered = hit.row(1)["sections"] + 32 * hit.row(1)["laps"]
+    assert clean.row(1)["reason"] == "finished" and 0 < covered < 96  # it keeps what it covered
+    assert hit.row(1)["fitness"] == pytest.approx(covered / 120.0)
+    for i in (0, 2):
+        assert hit.row(i) == clean.row(i)
 
 
 def test_wrong_network_shape_is_refused(sim):

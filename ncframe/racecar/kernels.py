@@ -3,7 +3,7 @@
 Why compiled: on a population of 25, every numpy operation costs 1-5 microseconds of call
 overhead whatever it computes, and a control step needs some sixty of them (poses, sections,
 end rules, three range sensors, noise, commands, floor drag): about 200 microseconds against
-the 350-700 microseconds of physics they steer, all of it serial while the physics threads
+the 400-750 microseconds of physics they steer (two threads, one), all of it serial while the physics threads
 wait. One compiled loop over the cars does the same arithmetic in a few microseconds.
 
 Every formula is written in the order of the numpy code it replaced, so the results are
@@ -20,15 +20,27 @@ import math
 import numpy as np
 from numba import njit
 
-from .rules import FINISHED, INVALID_OUTPUT, ROLLED_OVER, RUNNING, TIMEOUT, TOO_SLOW, UNSTABLE
-from .track import SCALE
+from . import rules as _rules
 
-_INV_SCALE = 1.0 / SCALE
 #: Columns of the per-car pose table written by :func:`sense` and read by :func:`command`.
 X, Y, COS, SIN = range(4)
+#: The termination codes, passed to the kernels as an argument: numba's on-disk cache notices
+#: changes to this file only, so every constant that lives in another module (these codes,
+#: the track's scale) comes in through the arguments. The positions below are this file's.
+CODES = (_rules.RUNNING, _rules.FINISHED, _rules.TIMEOUT, _rules.TOO_SLOW, _rules.ROLLED_OVER,
+         _rules.INVALID_OUTPUT, _rules.UNSTABLE)
+_RUNNING, _FINISHED, _TIMEOUT, _TOO_SLOW, _ROLLED_OVER, _INVALID_OUTPUT, _UNSTABLE = range(7)
 
 
-@njit(cache=True, error_model="numpy")
+def _compiled(fn):
+    """``njit`` with its on-disk cache, or without one where no cache folder is writable."""
+    try:
+        return njit(cache=True, error_model="numpy")(fn)
+    except RuntimeError:  # numba found no writable cache location: compile in every process instead
+        return njit(error_model="numpy")(fn)
+
+
+@_compiled
 def _fmin(a, b):
     """``np.fmin``: the smaller, ignoring a NaN."""
     if a != a:
@@ -38,7 +50,7 @@ def _fmin(a, b):
     return a if a <= b else b
 
 
-@njit(cache=True, error_model="numpy")
+@_compiled
 def _fmax(a, b):
     """``np.fmax``: the larger, ignoring a NaN."""
     if a != a:
@@ -48,7 +60,7 @@ def _fmax(a, b):
     return a if a >= b else b
 
 
-@njit(cache=True, error_model="numpy")
+@_compiled
 def _cell(x, y, grid):
     """Flat index of the grid cell of a point (clamped to the grid, as ``TrackGrid.flat_index``)."""
     ox, oy, inv, mx, my, stride = grid
@@ -63,7 +75,7 @@ def _cell(x, y, grid):
     return int(cx) * stride + int(cy)
 
 
-@njit(cache=True, error_model="numpy")
+@_compiled
 def _ray(px, py, ix, iy, box_lo, box_hi, cap):
     """Range along a ray of inverse direction (ix, iy) to the nearest crossing of either edge rectangle.
 
@@ -86,7 +98,7 @@ def _ray(px, py, ix, iy, box_lo, box_hi, cap):
     return min(best, cap)
 
 
-@njit(cache=True, error_model="numpy")
+@_compiled
 def _rays(x, y, c, s, box_lo, box_hi, max_range):
     """(front, left, right) ranges of a car at (x, y) with unit heading (c, s), each capped at its range."""
     ic, is_ = 1.0 / c, 1.0 / s  # inverse directions: front (c, s), left (-s, c), right (s, -c)
@@ -95,7 +107,7 @@ def _rays(x, y, c, s, box_lo, box_hi, max_range):
             _ray(x, y, is_, -ic, box_lo, box_hi, max_range[2]))
 
 
-@njit(cache=True, error_model="numpy")
+@_compiled
 def ray_ranges(xy, heading, box_lo, box_hi, max_range, out):
     """Ranges (k, 3) of cars at ``xy`` with unit headings (cos, sin), for ``RaySensors.ranges``."""
     for i in range(xy.shape[0]):
@@ -103,10 +115,10 @@ def ray_ranges(xy, heading, box_lo, box_hi, max_range, out):
                                                 box_lo, box_hi, max_range)
 
 
-@njit(cache=True, error_model="numpy")
+@_compiled
 def sense(step, t, dt, final, qpos, qvel, warnings, warn0, ids, n_run, reason, entries, last_entry,
           finish_time, current, nxt, prev_sec, prev_x, pose, cell, rules, grid, section_flat,
-          box_lo, box_hi, max_range, obs_scale, steer_q, noise, k, amp, obs, rec, recording):
+          box_lo, box_hi, max_range, obs_scale, steer_q, noise, k, amp, obs, rec, recording, codes):
     """Count sections, end the episodes that are over, and write the survivors' observations.
 
     For every running car ``ids[:n_run]``, in this order (as the numpy evaluator did for the
@@ -116,12 +128,14 @@ def sense(step, t, dt, final, qpos, qvel, warnings, warn0, ids, n_run, reason, e
     Survivors are compacted to the front of ``ids`` in order and get their five noisy inputs in
     the same row of ``obs``. Returns the number still running.
     """
-    goal, n_sec, too_slow, cos_tilt = rules
+    goal, n_sec, too_slow, cos_tilt, scale = rules
+    running, finished = codes[_RUNNING], codes[_FINISHED]
+    inv_scale = 1.0 / scale
     keep = 0
     for j in range(n_run):
         i = ids[j]
-        x = qpos[i, 0] * _INV_SCALE
-        y = qpos[i, 1] * _INV_SCALE
+        x = qpos[i, 0] * inv_scale
+        y = qpos[i, 1] * inv_scale
         qw, qx, qy, qz = qpos[i, 3], qpos[i, 4], qpos[i, 5], qpos[i, 6]
         h0 = 1.0 - 2.0 * (qy * qy + qz * qz)
         h1 = 2.0 * (qx * qy + qw * qz)
@@ -154,13 +168,13 @@ def sense(step, t, dt, final, qpos, qvel, warnings, warn0, ids, n_run, reason, e
             nxt[i] = (current[i] + 1) % n_sec
             if entries[i] >= goal:
                 # interpolate the finish-line crossing (x = 0 on the bottom straight)
-                x_now, x_before = qpos[i, 0] / SCALE, prev_x[i]
+                x_now, x_before = qpos[i, 0] / scale, prev_x[i]
                 frac = (0.0 - x_before) / (x_now - x_before + 1e-12) if x_now > x_before else 1.0
                 frac = min(max(frac, 0.0), 1.0)
                 finish_time[i] = t - dt + frac * dt if step > 0 else t
-                reason[i] = FINISHED
+                reason[i] = finished
         # --- the other ends of the episode
-        if reason[i] == RUNNING:
+        if reason[i] == running:
             bad = False
             for m in range(qpos.shape[1]):
                 bad |= not math.isfinite(qpos[i, m])
@@ -170,14 +184,14 @@ def sense(step, t, dt, final, qpos, qvel, warnings, warn0, ids, n_run, reason, e
             for m in range(warnings.shape[1]):
                 warned += warnings[i, m]
             if bad or warned > warn0[i]:
-                reason[i] = UNSTABLE  # MuJoCo reset this simulation, or its state blew up
+                reason[i] = codes[_UNSTABLE]  # MuJoCo reset this simulation, or its state blew up
             elif up < cos_tilt:
-                reason[i] = ROLLED_OVER
+                reason[i] = codes[_ROLLED_OVER]
             elif t - last_entry[i] > too_slow:
-                reason[i] = TOO_SLOW
+                reason[i] = codes[_TOO_SLOW]
             elif final:
-                reason[i] = TIMEOUT
-        if reason[i] != RUNNING:
+                reason[i] = codes[_TIMEOUT]
+        if reason[i] != running:
             continue
         # --- a survivor: pose for the command pass, and its five inputs
         row = keep
@@ -198,9 +212,9 @@ def sense(step, t, dt, final, qpos, qvel, warnings, warn0, ids, n_run, reason, e
     return keep
 
 
-@njit(cache=True, error_model="numpy")
+@_compiled
 def command(out, ids, n_run, reason, noise, k, amp, out_scale, ctrl, qvel, pose, cell, dragging,
-            margin_flat, reach, section_flat, grid, wheel_xy, drag_ids, drag_off, drag_speed, drag_tanh):
+            margin_flat, reach, section_flat, grid, wheel_xy, drag_ids, drag_off, drag_speed, drag_tanh, codes):
     """Apply the policy's outputs: invalid ones end their episode, the rest become noisy, clipped commands.
 
     Also finds the cars whose floor drag must be written (a wheel off the track now, or one was
@@ -214,7 +228,7 @@ def command(out, ids, n_run, reason, noise, k, amp, out_scale, ctrl, qvel, pose,
         i = ids[j]
         o0, o1 = out[j, 0], out[j, 1]
         if not (math.isfinite(o0) and math.isfinite(o1)):
-            reason[i] = INVALID_OUTPUT
+            reason[i] = codes[_INVALID_OUTPUT]
             continue
         ids[keep] = i
         keep += 1
@@ -249,7 +263,7 @@ def drag_tanh(arg: np.ndarray) -> None:
     np.tanh(arg, out=arg)
 
 
-@njit(cache=True, error_model="numpy")
+@_compiled
 def apply_drag(xfrc, qvel, wheel_bodies, drag_ids, drag_off, drag_speed, drag_tanh, per_wheel, n_drag):
     """Write the floor's force on each wheel of the listed cars (zero on the wheels on the track).
 

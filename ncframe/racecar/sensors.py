@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import SimulationError
 from . import kernels
 from .track import TRACK, Track
 
@@ -49,6 +50,10 @@ class RaySensors:
         """
         xy = np.ascontiguousarray(xy, dtype=float)
         heading = np.ascontiguousarray(heading, dtype=float)
+        if xy.ndim != 2 or xy.shape[1] != 2 or heading.shape != xy.shape:
+            raise SimulationError(
+                f"range sensors need positions and headings of shape (k, 2) each; got {xy.shape} and {heading.shape}"
+            )
         out = np.empty((len(xy), 3))
         kernels.ray_ranges(xy, heading, self._lo, self._hi, self.max_range, out)
         return out

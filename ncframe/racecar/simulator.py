@@ -231,7 +231,7 @@ class _Episode:
         drag_speed = np.zeros(n)
         drag_tanh = np.zeros(n)
         rec = np.full((8, n, self.max_steps + 1) if self.record else (8, 1, 1), np.nan)
-        rules = (s["laps"] * n_sec, n_sec, s["too_slow"], self.cos_tilt)
+        rules = (s["laps"] * n_sec, n_sec, s["too_slow"], self.cos_tilt, SCALE)
         grid = sim._grid
         grid_args = (float(grid.origin[0]), float(grid.origin[1]), float(grid.inv),
                      float(grid._max[0]), float(grid._max[1]), int(grid.shape[1]))
@@ -250,7 +250,7 @@ class _Episode:
                 step, t, dt, final, self.qpos, self.qvel, warnings, self.warn0, ids, n_run, reason, entries,
                 last_entry, finish_time, current, nxt, prev_sec, prev_x, pose, cell, rules, grid_args,
                 grid.section_flat, sensors._lo, sensors._hi, sensors.max_range, obs_scale, sim._steer_q,
-                noise_buf, k, amp, obs_buf, rec, self.record)
+                noise_buf, k, amp, obs_buf, rec, self.record, kernels.CODES)
             if n_run == 0:
                 break
             everyone = n_run == n  # then ids is 0..n-1: the policy and the batch take "all rows"
@@ -262,7 +262,7 @@ class _Episode:
             n_run, n_drag = kernels.command(
                 out, ids, n_run, reason, noise_buf, k, amp, out_scale, self.ctrl, self.qvel, pose, cell,
                 dragging, grid.margin_flat, sim._wheel_reach, grid.section_flat, grid_args, sim._wheel_xy,
-                drag_ids, drag_off, drag_speed, drag_tanh)
+                drag_ids, drag_off, drag_speed, drag_tanh, kernels.CODES)
             if n_drag:
                 kernels.drag_tanh(drag_tanh[:n_drag])
                 kernels.apply_drag(self.xfrc, self.qvel, sim._wheel_bodies, drag_ids, drag_off, drag_speed, drag_tanh,

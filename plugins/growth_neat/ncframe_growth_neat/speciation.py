@@ -67,7 +67,15 @@ def compatibility(
     return delta[0] if single else delta
 
 
-@njit(cache=True)
+def _compiled(fn):
+    """``njit`` with its on-disk cache, or without one where no cache folder is writable."""
+    try:
+        return njit(cache=True)(fn)
+    except RuntimeError:  # numba found no writable cache location: compile in every process instead
+        return njit(fn)
+
+
+@_compiled
 def _compatibility(present, weight, reps, rep_weights, c1, c2, c3, small, threshold, delta):
     """The loops of :func:`compatibility`, compiled: per genome one pass over its columns, then per
     representative one pass over the representative's genes.
@@ -106,7 +114,7 @@ def _compatibility(present, weight, reps, rep_weights, c1, c2, c3, small, thresh
             excess = (n_row - upto[rep_max[s] + 1]) + excess_rep
             disjoint = (n_row - matching) + (counts[s] - matching) - excess
             size = max(n_row, counts[s])
-            if size < small:
+            if size < small or size == 0:  # N = 1 for small genomes (and for two empty ones)
                 size = 1
             d = (c1 * excess + c2 * disjoint) / size
             if d < threshold and c3 != 0.0:  # the weight term cannot bring the others under delta_t
