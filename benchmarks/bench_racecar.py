@@ -5,8 +5,9 @@ one MuJoCo step is one step). The bare baseline *replays* the evaluator's own ep
 ``mujoco.batch.Batch`` of the same size and thread count, from the same start state, is given
 the same controls for the same running cars at every control step and stepped with
 ``Batch.step(ids=...)`` -- the same physics work with no sensors, rules, noise or network in
-between, i.e. the ceiling the evaluator can approach. (Noise is off for the throughput runs so
-the recorded controls are exactly what was applied.) Every figure is the median of
+between, i.e. the ceiling the evaluator can approach. The log holds the controls and floor-drag
+forces the evaluator applied (noise included, so every car drives its own episode), and the
+replay is checked to end in exactly the evaluator's final state. Every figure is the median of
 ``--repeats`` runs in this process; the ratios (evaluator / bare, all cores / one thread) are
 medians of per-repeat ratios, each repeat measuring every thread count back to back.
 
@@ -36,20 +37,16 @@ TRAINED = Path(__file__).parent / "data" / "trained_complexity_step3.json"
 
 
 class CountingPolicy:
-    """Wraps a policy; counts the running cars it is asked about and keeps (rows, outputs)."""
+    """Wraps a policy; counts the running cars it is asked about."""
 
-    def __init__(self, policy, keep: bool = False):
+    def __init__(self, policy):
         self.policy = policy
         self.size, self.n_inputs, self.n_outputs = policy.size, policy.n_inputs, policy.n_outputs
         self.car_steps = 0
-        self.log: list[tuple[np.ndarray, np.ndarray]] | None = [] if keep else None
 
     def act(self, observations, rows=None):
         self.car_steps += len(observations)
-        out = self.policy.act(observations, rows)
-        if self.log is not None:
-            self.log.append((np.arange(self.size) if rows is None else np.array(rows), np.array(out)))
-        return out
+        return self.policy.act(observations, rows)
 
 
 def evaluator_rate(sim: RacecarSimulator, make_policy, population: int, seed: int) -> tuple[float, float]:
@@ -63,28 +60,57 @@ def evaluator_rate(sim: RacecarSimulator, make_policy, population: int, seed: in
 
 
 def replay_pair(sim: RacecarSimulator, make_policy, population: int, seed: int) -> tuple[float, float]:
-    """(evaluator steps/s, bare replay steps/s) for one episode of the population."""
-    policy = CountingPolicy(make_policy(), keep=True)
-    seeds = [np.random.SeedSequence([seed, i]) for i in range(population)]
-    t0 = time.perf_counter()
-    sim.evaluate(policy, seeds=seeds)
-    wall = time.perf_counter() - t0
-    steps = policy.car_steps * sim.substeps
-    bare = mujoco.batch.Batch(sim.model, population, nthread=sim.settings()["threads"])
-    # the evaluator's start state: reset, place the cars as the evaluator does
-    from ncframe.racecar.simulator import _Episode
+    """(evaluator steps/s, bare replay steps/s) for one episode of the population, noise as configured.
 
-    _Episode(sim, policy, seeds, False, None)
-    start_state = sim._batch(population).state.copy()
-    bare.state[:] = start_state
-    ctrl = bare.bind("ctrl")
-    log = [(rows.astype(np.int64), np.clip(out, -1, 1) * [sim._omega_max, sim.spec.max_steer])
-           for rows, out in policy.log]
+    A first, logged run records what the evaluator hands MuJoCo before every ``Batch.step``: which
+    simulations, their controls, and the floor-drag forces whenever they change. A second,
+    identical run is timed. The replay applies the log to a fresh batch from the same start state
+    and must end in the very same state: the same physics work with nothing in between.
+    """
+    seeds = [np.random.SeedSequence([seed, i]) for i in range(population)]
+    batch = sim._batch(population)
+    ctrl, xfrc = batch.bind("ctrl"), batch.bind("xfrc_applied")
+    log: list = []
+    step, last_forces = batch.step, [None]
+
+    def logged(ids=None, nstep=1, **kwargs):
+        rows = None if ids is None else np.array(ids)
+        forces = xfrc.copy()
+        changed = last_forces[0] is None or not np.array_equal(forces, last_forces[0])
+        last_forces[0] = forces
+        log.append((rows, ctrl.copy() if rows is None else ctrl[rows], forces if changed else None))
+        return step(ids=ids, nstep=nstep, **kwargs)
+
+    batch.step = logged  # this instance only
+    try:
+        sim.evaluate(make_policy(), seeds=seeds)
+    finally:
+        del batch.step
+    end_state = batch.state.copy()
+    steps = sum(population if rows is None else len(rows) for rows, _, _ in log) * sim.substeps
     t0 = time.perf_counter()
-    for rows, c in log:
-        ctrl[rows] = c
-        bare.step(ids=None if len(rows) == population else rows, nstep=sim.substeps)
+    sim.evaluate(make_policy(), seeds=seeds)
+    wall = time.perf_counter() - t0
+    if not np.array_equal(batch.state, end_state, equal_nan=True):
+        raise RuntimeError("the evaluator is not deterministic: the timed run ended elsewhere")
+    from ncframe.racecar.simulator import _Episode  # the evaluator's start state: reset and place the cars
+
+    _Episode(sim, make_policy(), seeds, False, None)
+    bare = mujoco.batch.Batch(sim.model, population, nthread=sim.settings()["threads"])
+    bare.state[:] = batch.state
+    bare_ctrl, bare_xfrc = bare.bind("ctrl"), bare.bind("xfrc_applied")
+    t0 = time.perf_counter()
+    for rows, controls, forces in log:
+        if forces is not None:
+            bare_xfrc[:] = forces
+        if rows is None:
+            bare_ctrl[:] = controls
+        else:
+            bare_ctrl[rows] = controls
+        bare.step(ids=rows, nstep=sim.substeps)
     bare_wall = time.perf_counter() - t0
+    if not np.array_equal(bare.state, end_state, equal_nan=True):
+        raise RuntimeError("the bare replay did not reproduce the evaluator's episode")
     return steps / wall, steps / bare_wall
 
 
@@ -141,7 +167,6 @@ def main() -> None:
                  "threads": {}}
     controllers = {"trained_network": trained_network_policy(P), "reference": lambda: ReferenceController(size=P)}
     counts = sorted({1, cores})
-    quiet = {t: RacecarSimulator(threads=t, noise=0.0) for t in counts}
     noisy = {t: RacecarSimulator(threads=t) for t in counts}
     rows: dict = {str(t): {} for t in counts}
     for name, make in controllers.items():
@@ -153,7 +178,7 @@ def main() -> None:
         # (evaluator / bare, many threads / one) compare runs made under the same load
         for r in range(R):
             for t in counts:
-                rate, bare = replay_pair(quiet[t], make, P, r)
+                rate, bare = replay_pair(noisy[t], make, P, r)
                 ev_rates[t].append(rate)
                 bare_rates[t].append(bare)
         for t in counts:
