@@ -37,7 +37,7 @@ class NeatConfig:
     # 0: a stagnant species gets no offspring (the paper); > 0: its members' fitness is multiplied by
     # this before sharing, as NEAT's reference code does (0.01, Species::adjust_fitness)
     stagnation_penalty: float = 0.01
-    population_stagnation: int = 20  # 0 disables: then only the top two species reproduce
+    population_stagnation: int = 20  # generations without a population record before the refocus below (0: never)
     # what the top two species breed after population stagnation: "top_two" (ordinary reproduction)
     # or "super_champions" (NEAT's reference code, Population::epoch: all offspring from each one's champion)
     refocus: str = "super_champions"

@@ -269,7 +269,7 @@ def mutate_weight_rows(
 
 
 def _identical(genomes: Genomes, a: np.ndarray, b: np.ndarray, n_genes: int) -> np.ndarray:
-    """Pairs ``(a[k], b[k])`` at compatibility distance 0: the same genes with the same weights."""
+    """Pairs ``(a[k], b[k])`` of identical genomes: the same genes with the same weights (distance 0 under any coefficients)."""
     same = a == b
     rest = np.flatnonzero(~same)
     if rest.size:
