@@ -19,28 +19,23 @@ from .errors import NetworkError
 ActivationFn = Callable[[np.ndarray], np.ndarray]
 
 
-def _sigmoid_in_place(z: np.ndarray) -> np.ndarray:
-    """1 / (1 + exp(-x)) written through tanh (no overflow): 0.5 (1 + tanh(x / 2))."""
-    z *= 0.5
-    np.tanh(z, out=z)
-    z += 1.0
-    z *= 0.5
-    return z
+def _logistic_in_place(gain: float) -> ActivationFn:
+    """1 / (1 + exp(-2 gain x)) written through tanh (no overflow): 0.5 (1 + tanh(gain x))."""
 
+    def fn(z: np.ndarray) -> np.ndarray:
+        z *= gain
+        np.tanh(z, out=z)
+        z += 1.0
+        z *= 0.5
+        return z
 
-def _neat_sigmoid_in_place(z: np.ndarray) -> np.ndarray:
-    """NEAT's steepened sigmoid 1 / (1 + exp(-4.9 x)) through tanh: 0.5 (1 + tanh(2.45 x))."""
-    z *= 2.45
-    np.tanh(z, out=z)
-    z += 1.0
-    z *= 0.5
-    return z
+    return fn
 
 
 IN_PLACE_ACTIVATIONS: dict[str, ActivationFn] = {
     "tanh": lambda z: np.tanh(z, out=z),
-    "sigmoid": _sigmoid_in_place,
-    "neat_sigmoid": _neat_sigmoid_in_place,
+    "sigmoid": _logistic_in_place(0.5),  # 1 / (1 + exp(-x))
+    "neat_sigmoid": _logistic_in_place(2.45),  # NEAT's steepened 1 / (1 + exp(-4.9 x))
     "relu": lambda z: np.maximum(z, 0.0, out=z),
     "identity": lambda z: z,
 }

@@ -223,10 +223,7 @@ def mutate(
     mutate_weight_rows(genomes, rows[weighted], config, tracker, rng)
     if config.evolve_bias:
         biased = rows[rng.random(rows.size) < config.bias_mutation]
-        mutate_biases(
-            genomes, biased, rng, first_node=tracker.n_inputs, perturb=config.weight_perturb,
-            power=config.weight_perturb_power, replace_range=config.weight_replace_range, bound=config.weight_bound,
-        )
+        _mutate_biases(genomes, biased, config, tracker, rng)
     if score is None:  # plain NEAT: every add-node at once, then the add-connections one by one
         stats.added_nodes += add_nodes(genomes, rows[new_node], tracker, rng, split_bias=config.add_node_splits_bias)
         stats.added_connections += add_connections(
@@ -241,15 +238,8 @@ def mutate(
             config, stats, score,
         ):
             stats.added_nodes += 1
-        if new_connection[k] and _structural(
-            genomes, i,
-            lambda: add_connection(
-                genomes, i, tracker, rng,
-                attempts=config.add_connection_attempts, weight_range=config.new_connection_range,
-            ),
-            config, stats, score,
-        ):
-            stats.added_connections += 1
+        if new_connection[k]:
+            _add_connection(genomes, i, config, tracker, rng, stats, score)
 
 
 def mutate_weight_rows(
@@ -309,23 +299,33 @@ def _super_champions(
     mutate_weight_rows(children, bred[~link], config, tracker, rng)
     if config.evolve_bias:
         biased = bred[~link][rng.random(int((~link).sum())) < config.bias_mutation]
-        mutate_biases(
-            children, biased, rng, first_node=tracker.n_inputs, perturb=config.weight_perturb,
-            power=config.weight_perturb_power, replace_range=config.weight_replace_range, bound=config.weight_bound,
-        )
+        _mutate_biases(children, biased, config, tracker, rng)
     for i in bred[link].tolist():
-        if _structural(
-            children, i,
-            lambda: add_connection(
-                children, i, tracker, rng,
-                attempts=config.add_connection_attempts, weight_range=config.new_connection_range,
-            ),
-            config, stats, score,
-        ):
-            stats.added_connections += 1
+        _add_connection(children, i, config, tracker, rng, stats, score)
     stats.offspring = {species[k].id: c for k, c in zip(top.tolist(), counts)}
     stats.elites = len(copies)
     return children, list(species), stats
+
+
+def _mutate_biases(genomes: Genomes, rows: np.ndarray, config: NeatConfig, tracker: InnovationTracker,
+                   rng: np.random.Generator) -> None:
+    """Bias mutation of genomes ``rows`` with the weight mutation's settings."""
+    mutate_biases(
+        genomes, rows, rng, first_node=tracker.n_inputs, perturb=config.weight_perturb,
+        power=config.weight_perturb_power, replace_range=config.weight_replace_range, bound=config.weight_bound,
+    )
+
+
+def _add_connection(genomes: Genomes, i: int, config: NeatConfig, tracker: InnovationTracker,
+                    rng: np.random.Generator, stats: ReproductionStats, score: StructuralScore | None) -> None:
+    """One add-connection mutation of genome ``i`` (kept only if it raises the score, when guided), counted."""
+    if _structural(
+        genomes, i,
+        lambda: add_connection(genomes, i, tracker, rng, attempts=config.add_connection_attempts,
+                               weight_range=config.new_connection_range),
+        config, stats, score,
+    ):
+        stats.added_connections += 1
 
 
 def _structural(
