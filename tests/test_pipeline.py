@@ -74,7 +74,10 @@ def test_runs_write_every_stage_and_a_manifest(tmp_path):
     assert len(gens) == 4 * 4  # generation 0 plus 3 bred generations per stage
     manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
     assert manifest["config_hash"] == config.config_hash and manifest["finished"]
-    assert manifest["versions"]["ncframe"] and manifest["root_seed"] == 7
+    assert manifest["versions"]["ncframe"] and manifest["versions"]["numba"] and manifest["root_seed"] == 7
+    machine = manifest["platform"]
+    assert machine["processor"] and machine["cpus"] >= 1 and machine["blas"]  # what decides results' last bits
+    assert machine["numpy_simd"] is None or all(isinstance(name, str) for name in machine["numpy_simd"])
     for table in ("stages", "generations"):
         for part in (tmp_path / "out" / table).glob("*.parquet"):
             assert pq.read_schema(part).equals(TABLES[table], check_metadata=False)

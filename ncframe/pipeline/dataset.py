@@ -35,7 +35,9 @@ from .config import PipelineConfig
 from .schema import TABLES
 
 MANIFEST = "manifest.json"
-MAIN_DEPENDENCIES = ("numpy", "scipy", "mujoco", "pluggy", "click", "pyarrow", "rerun-sdk", "statsmodels", "dask")
+MAIN_DEPENDENCIES = (
+    "numpy", "scipy", "numba", "mujoco", "pluggy", "click", "pyarrow", "rerun-sdk", "statsmodels", "dask",
+)
 
 
 def part_name(arm: str, repeat: int, step: int) -> str:
@@ -126,12 +128,7 @@ class RunFolder:
             "root_seed": config.seed,
             "config": config.to_dict(),
             "versions": versions(),
-            "platform": {
-                "python": sys.version.split()[0],
-                "system": platform.platform(),
-                "machine": platform.machine(),
-                "cpus": os.cpu_count(),
-            },
+            "platform": platform_info(),
             "started": started,
             "finished": finished,
             **extra,
@@ -151,6 +148,53 @@ def versions() -> dict[str, str | None]:
             out[dist] = None
     out.update(plugin_versions())
     return out
+
+
+def platform_info() -> dict[str, Any]:
+    """The machine, including what decides numpy's last bits here.
+
+    Results are bit-identical for one config and seed on one machine; on another CPU, numpy
+    may pick other SIMD loops (``exp``, ``tanh``) and OpenBLAS another kernel, which change
+    last bits and so every evolved lineage (docs/output-schema.md, "Reproducibility").
+    """
+    return {
+        "python": sys.version.split()[0],
+        "system": platform.platform(),
+        "machine": platform.machine(),
+        "processor": _processor(),
+        "cpus": os.cpu_count(),
+        "numpy_simd": _numpy_simd(),
+        "blas": _numpy_blas(),
+    }
+
+
+def _processor() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
+def _numpy_simd() -> list[str] | None:
+    """The SIMD extensions numpy dispatches to on this CPU (``numpy.show_runtime``'s "found")."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    except ImportError:  # numpy's private module moved: record nothing rather than fail a run
+        return None
+    return sorted(name for name in __cpu_dispatch__ if __cpu_features__.get(name))
+
+
+def _numpy_blas() -> str | None:
+    try:
+        import numpy
+
+        blas = numpy.show_config(mode="dicts")["Build Dependencies"]["blas"]
+        return f"{blas['name']} {blas['version']}"
+    except Exception:  # build information is a nicety; its layout is numpy's, not ours
+        return None
 
 
 def now() -> str:
