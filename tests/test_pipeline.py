@@ -118,6 +118,32 @@ def test_resume_skips_finished_stages_and_refuses_other_configs(tmp_path):
     assert (fresh.ran, fresh.total_stages) == (6, 6)
 
 
+def test_the_manifest_records_every_session_and_warns_when_code_or_machine_changed(tmp_path):
+    import io
+
+    path = write_pipeline(tmp_path)
+    out = tmp_path / "out"
+    run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=io.StringIO())
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["code"].keys() == {"commit", "dirty"} and len(manifest["sessions"]) == 1
+    here = manifest["sessions"][0]
+    assert here["processor"] == manifest["platform"]["processor"] and here["blas"] == manifest["platform"]["blas"]
+    quiet = io.StringIO()
+    run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=quiet)
+    assert "warning" not in quiet.getvalue()  # same code, same machine
+    # As if the first session had run from other code on another CPU:
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["sessions"][-1].update(code={"commit": "0" * 40, "dirty": False}, processor="Some Other CPU")
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    loud = io.StringIO()
+    run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=loud)
+    assert "processor Some Other CPU ->" in loud.getvalue()
+    if here["code"]["commit"]:  # a git checkout (CI's clone is one)
+        assert "ncframe commit 000000000000 ->" in loud.getvalue()
+    sessions = json.loads((out / "manifest.json").read_text())["sessions"]
+    assert len(sessions) == 3 and sessions[1]["processor"] == "Some Other CPU"
+
+
 def test_interrupted_part_files_are_never_read(tmp_path):
     path = write_pipeline(tmp_path)
     out = tmp_path / "out"

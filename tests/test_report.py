@@ -261,6 +261,7 @@ steps = 2
     md = (out / "report.md").read_text()
     assert "](figures/fig7_learning_curves.png)" in md
     assert "routes need the racecar simulator" in md  # xor has no track: said, not crashed
+    assert "made by ncframe commit" in md and "in 1 session" in md  # which code and machine made it
 
 
 # ---------------------------------------------------------- racecar routes

@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import subprocess
 import sys
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -118,7 +119,10 @@ class RunFolder:
                 data = pa.Table.from_pylist(rows[table], schema=TABLES[table])
                 write_table(data, self.table_dir(table) / name)
 
-    def write_manifest(self, config: PipelineConfig, *, started: str, finished: str | None, extra: dict[str, Any]) -> None:
+    def write_manifest(
+        self, config: PipelineConfig, *, started: str, finished: str | None, extra: dict[str, Any],
+        sessions: list[dict[str, Any]],
+    ) -> None:
         doc = {
             "ncframe_run": 1,
             "pipeline": config.name,
@@ -128,7 +132,9 @@ class RunFolder:
             "root_seed": config.seed,
             "config": config.to_dict(),
             "versions": versions(),
+            "code": code_info(),
             "platform": platform_info(),
+            "sessions": sessions,
             "started": started,
             "finished": finished,
             **extra,
@@ -148,6 +154,40 @@ def versions() -> dict[str, str | None]:
             out[dist] = None
     out.update(plugin_versions())
     return out
+
+
+def code_info() -> dict[str, Any]:
+    """The git commit ncframe runs from, and whether tracked files differ from it (null outside git).
+
+    The package version alone does not say which code produced a dataset.
+    """
+    here = Path(__file__).resolve().parent
+
+    def git(*args: str) -> str | None:
+        try:
+            done = subprocess.run(["git", "-C", str(here), *args], capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return done.stdout.strip() if done.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    if commit is None:
+        return {"commit": None, "dirty": None}
+    status = git("status", "--porcelain", "--untracked-files=no")
+    return {"commit": commit, "dirty": None if status is None else bool(status)}
+
+
+def session_entry(started: str) -> dict[str, Any]:
+    """One invocation of a run: when, from which code, on which machine (a resumed run has several)."""
+    machine = platform_info()
+    return {
+        "started": started,
+        "code": code_info(),
+        "ncframe": versions().get("ncframe"),
+        "processor": machine["processor"],
+        "numpy_simd": machine["numpy_simd"],
+        "blas": machine["blas"],
+    }
 
 
 def platform_info() -> dict[str, Any]:

@@ -17,7 +17,7 @@ from typing import TextIO
 
 from ..api import Executor
 from .config import PipelineConfig
-from .dataset import RunFolder, now
+from .dataset import RunFolder, now, session_entry
 from .stage import StageOutput, StageTask, run_stage
 
 
@@ -95,7 +95,10 @@ def run_pipeline(
     previous = folder.read_manifest() or {}
     started = previous.get("started", now()) if resumed else now()
     extra = {"executor": executor.name, "executor_settings": executor.settings()}
-    folder.write_manifest(config, started=started, finished=None, extra=extra)
+    sessions = (list(previous.get("sessions", [])) if resumed else []) + [session_entry(now())]
+    if resumed:
+        _warn_if_code_or_machine_changed(previous, sessions[-1], stream)
+    folder.write_manifest(config, started=started, finished=None, extra=extra, sessions=sessions)
 
     finished = folder.finished()
     total = sum(arm.stages * config.repeats for arm in config.arms)
@@ -123,8 +126,30 @@ def run_pipeline(
                 on_stage(output)
             progress.update(done=len(finished), running=min(in_flight, _workers(executor)))
     progress.close()
-    folder.write_manifest(config, started=started, finished=now(), extra=extra)
+    folder.write_manifest(config, started=started, finished=now(), extra=extra, sessions=sessions)
     return RunSummary(Path(out), resumed, total, skipped, ran, time.monotonic() - begin, stage_seconds)
+
+
+def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: TextIO | None) -> None:
+    """Say so when a run is resumed from other code or on another machine.
+
+    Its stages then may not equal an uninterrupted run's (docs/output-schema.md, "Determinism");
+    the manifest's ``sessions`` keep every invocation, so the dataset still says what made it.
+    """
+    earlier = (previous.get("sessions") or [{}])[-1]
+    changes = []
+    old_commit, new_commit = (earlier.get("code") or {}).get("commit"), current["code"]["commit"]
+    if old_commit and new_commit and old_commit != new_commit:
+        changes.append(f"ncframe commit {old_commit[:12]} -> {new_commit[:12]}")
+    for key in ("processor", "numpy_simd", "blas"):
+        if earlier.get(key) is not None and current[key] is not None and earlier[key] != current[key]:
+            changes.append(f"{key} {earlier[key]} -> {current[key]}")
+    if changes:
+        (stream or sys.stderr).write(
+            "warning: resuming a run started " + "; ".join(changes) + ". Stages run from here on may differ "
+            "in the last bits from an uninterrupted run; the manifest's `sessions` record both. "
+            "Use --fresh for a run made by one code version on one machine.\n"
+        )
 
 
 def _next_wave(config: PipelineConfig, finished: dict[tuple[str, int, int], str]) -> list[StageTask]:

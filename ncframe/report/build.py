@@ -80,6 +80,21 @@ def build_report(run: RunData, *, figures: dict[str, Any] | None = None,
 
 
 # ------------------------------------------------------------------ sections
+def _made_by(manifest: dict) -> str | None:
+    """Which code and machine made the run, from the manifest's sessions (older runs have none)."""
+    sessions = manifest.get("sessions") or []
+    if not sessions:
+        return None
+    commits = list(dict.fromkeys(
+        (s.get("code") or {}).get("commit") or "unknown" for s in sessions
+    ))
+    dirty = any((s.get("code") or {}).get("dirty") for s in sessions)
+    machines = list(dict.fromkeys(str(s.get("processor")) for s in sessions))
+    return (f"made by ncframe commit{'s' if len(commits) > 1 else ''} "
+            + ", ".join(f"`{c[:12]}`" for c in commits) + (" (with uncommitted changes)" if dirty else "")
+            + f" on {', '.join(machines)}, in {len(sessions)} session{'s' if len(sessions) > 1 else ''}")
+
+
 def _intro(doc: Document, run: RunData) -> None:
     m = run.manifest or {}
     config = m.get("config") or {}
@@ -93,6 +108,9 @@ def _intro(doc: Document, run: RunData) -> None:
         f"finished {m.get('finished') or 'not finished'}",
         f"{len(run.stages)} finished stages read from `{run.root}`",
     ]
+    made_by = _made_by(m)
+    if made_by:
+        facts.append(made_by)
     doc.add(Para("Our numbers come from our own simulator and are set beside the paper's (Jorgensen, Haynes & "
                  "Norlund, Table 1) whichever way they fall: the protocol must match, the decimals will not."),
             Bullets(facts))
