@@ -2,29 +2,17 @@
 
 The GA trains many parameter vectors of one topology at once, and the simulator steps
 all of them together, so evaluation is one vectorised call per layer per control step:
-each layer of the topological order is a batched matrix product over the population.
+the whole population's forward pass is one compiled call (:mod:`ncframe.forward`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from .activations import get_activation
+from .forward import ACTIVATION_CODES, LOGISTIC_GAINS, forward
 from .errors import NetworkError
 from .network import Network
-
-
-@dataclass(frozen=True)
-class _Layer:
-    targets: np.ndarray  # column indices of the neurons this layer computes
-    target_index: slice | np.ndarray  # the same as a slice when they are consecutive (cheaper to index)
-    groups: tuple[tuple[object, np.ndarray], ...]  # (in-place activation fn, positions within targets)
-    weight_params: np.ndarray  # parameter indices of the weights into this layer
-    weight_sources: np.ndarray  # their source columns
-    weight_targets: np.ndarray  # their target positions within the layer
-    bias_params: np.ndarray  # parameter index of each target's bias
 
 
 class CompiledNetwork:
@@ -32,6 +20,9 @@ class CompiledNetwork:
 
     Parameter vectors follow :meth:`ncframe.network.Network.parameters`: enabled connection
     weights in connection order, then the biases of the non-input neurons in neuron order.
+    Neurons are evaluated layer by layer (a neuron's layer is one more than its deepest
+    source's), each summing its incoming connections in connection order and then adding its
+    bias, in :func:`ncframe.forward.forward`.
     """
 
     def __init__(self, network: Network):
@@ -44,50 +35,36 @@ class CompiledNetwork:
         self.n_outputs = network.n_outputs
         self.input_columns = np.array([index[i] for i in network.inputs], dtype=np.intp)
         self.output_columns = np.array([index[i] for i in network.outputs], dtype=np.intp)
-        self.input_index, self.output_index = _as_index(self.input_columns), _as_index(self.output_columns)
         enabled = network.enabled_connections
         self.n_weights = len(enabled)
-        self._weight_rows = np.array([index[c.target] for c in enabled], dtype=np.intp)
-        self._weight_cols = np.array([index[c.source] for c in enabled], dtype=np.intp)
-        self._bias_columns = np.array(
-            [index[n.id] for n in network.neurons if n.kind != "input"], dtype=np.intp
+        non_inputs = [n for n in network.neurons if n.kind != "input"]
+        self.n_params = self.n_weights + len(non_inputs)
+        bias_param = {n.id: self.n_weights + k for k, n in enumerate(non_inputs)}
+        incoming: dict[int, list[int]] = {i: [] for i in network.neuron_ids}  # parameter indices, connection order
+        for k, c in enumerate(enabled):
+            incoming[c.target].append(k)
+        order = _evaluation_order(network, index)
+        first = np.cumsum([0] + [len(incoming[i]) for i in order])
+        codes, gains = [], []
+        for i in order:
+            name = network.neuron(i).activation
+            if name not in ACTIVATION_CODES:
+                get_activation(name)  # raises, naming the known activations
+                raise NetworkError(f"activation {name!r} has no compiled form; known: {', '.join(ACTIVATION_CODES)}")
+            codes.append(ACTIVATION_CODES[name])
+            gains.append(LOGISTIC_GAINS.get(name, 1.0))
+        weights = [k for i in order for k in incoming[i]]
+        self._kernel_args = (
+            self.input_columns,
+            self.output_columns,
+            np.array([index[i] for i in order], dtype=np.intp),
+            first.astype(np.intp),
+            np.array([index[enabled[k].source] for k in weights], dtype=np.intp),
+            np.array(weights, dtype=np.intp),
+            np.array([bias_param[i] for i in order], dtype=np.intp),
+            np.array(codes, dtype=np.intp),
+            np.array(gains, dtype=float),
         )
-        self.n_params = self.n_weights + len(self._bias_columns)
-        self.layers = self._layers(network, index)
-
-    def _layers(self, network: Network, index: dict[int, int]) -> tuple[_Layer, ...]:
-        neurons = {n.id: n for n in network.neurons}
-        incoming: dict[int, list[int]] = {i: [] for i in network.neuron_ids}
-        for c in network.enabled_connections:
-            incoming[c.target].append(c.source)
-        depth = {i: 0 for i in network.inputs}
-        for node in network.topological_order():
-            if neurons[node].kind != "input":
-                depth[node] = 1 + max((depth[s] for s in incoming[node]), default=0)
-        bias_param = {col: self.n_weights + k for k, col in enumerate(self._bias_columns.tolist())}
-        layers = []
-        for d in sorted({v for v in depth.values() if v > 0}):
-            ids = sorted((i for i, v in depth.items() if v == d), key=lambda i: index[i])
-            targets = np.array([index[i] for i in ids], dtype=np.intp)
-            position = {col: k for k, col in enumerate(targets.tolist())}
-            into = [k for k, row in enumerate(self._weight_rows.tolist()) if row in position]
-            names = [neurons[i].activation for i in ids]
-            groups = tuple(
-                (get_activation(name, in_place=True), np.array([k for k, n in enumerate(names) if n == name], dtype=np.intp))
-                for name in dict.fromkeys(names)
-            )
-            layers.append(
-                _Layer(
-                    targets=targets,
-                    target_index=_as_index(targets),
-                    groups=groups,
-                    weight_params=np.array(into, dtype=np.intp),
-                    weight_sources=self._weight_cols[into],
-                    weight_targets=np.array([position[self._weight_rows[k]] for k in into], dtype=np.intp),
-                    bias_params=np.array([bias_param[col] for col in targets.tolist()], dtype=np.intp),
-                )
-            )
-        return tuple(layers)
 
     def bind(self, params: np.ndarray) -> "PopulationPolicy":
         """Prepare ``params`` (shape ``(population, n_params)`` or ``(n_params,)``) for evaluation."""
@@ -103,7 +80,7 @@ class PopulationPolicy:
     """A compiled network bound to a population of parameter vectors: the simulator's policy.
 
     ``act(observations, rows)`` evaluates individuals ``rows`` (all when ``None``) on their
-    own observations in one vectorised call.
+    own observations in one compiled call.
     """
 
     def __init__(self, compiled: CompiledNetwork, params: np.ndarray):
@@ -112,16 +89,8 @@ class PopulationPolicy:
         self.size = params.shape[0]
         self.n_inputs = compiled.n_inputs
         self.n_outputs = compiled.n_outputs
-        # Per layer: (P, n_neurons, n_targets), so that activations @ W gives the layer's inputs.
-        self._layer_weights = []
-        self._layer_biases = []
-        for layer in compiled.layers:
-            w = np.zeros((self.size, compiled.n_neurons, len(layer.targets)))
-            w[:, layer.weight_sources, layer.weight_targets] = params[:, layer.weight_params]
-            self._layer_weights.append(w)
-            self._layer_biases.append(params[:, None, layer.bias_params])  # (P, 1, n_targets): broadcasts over batch
-        self._rows_key: bytes | None = None
-        self._rows_cached: tuple[list[np.ndarray], list[np.ndarray]] = ([], [])
+        self._everyone = np.arange(self.size, dtype=np.intp)
+        self._values = np.zeros(compiled.n_neurons)  # the kernel's scratch
 
     def act(self, observations: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """Outputs for ``observations`` of shape ``(k, n_inputs)`` or ``(k, batch, n_inputs)``.
@@ -139,34 +108,15 @@ class PopulationPolicy:
         if rows is None:
             if k != self.size:
                 raise NetworkError(f"got {k} observation rows for a population of {self.size}; pass rows=")
-            weights, biases = self._layer_weights, self._layer_biases
+            select = self._everyone
         else:
-            weights, biases = self._rows(np.asarray(rows, dtype=np.intp))
-        compiled = self.compiled
-        values = np.zeros((k, batch, compiled.n_neurons))
-        values[:, :, compiled.input_index] = obs
-        for layer, w, b in zip(compiled.layers, weights, biases):
-            z = np.matmul(values, w)
-            z += b
-            if len(layer.groups) == 1:  # one activation for the whole layer: no per-group gather
-                values[:, :, layer.target_index] = layer.groups[0][0](z)
-                continue
-            for fn, positions in layer.groups:
-                values[:, :, layer.targets[positions]] = fn(z[:, :, positions])
-        out = values[:, :, compiled.output_index]
+            select = np.asarray(rows, dtype=np.intp)
+            if select.shape != (k,):
+                raise NetworkError(f"rows has shape {select.shape}; expected ({k},), one per observation row")
+        out = np.empty((k, batch, self.n_outputs))
+        if forward(obs, select, self.params, *self.compiled._kernel_args, self._values, out) >= 0:
+            raise NetworkError(f"rows must lie in 0..{self.size - 1} (the population); got {select.tolist()}")
         return out[:, 0, :] if squeeze else out
-
-    def _rows(self, select: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
-        """The layers' weights and biases of individuals ``select``, gathered once per distinct set.
-
-        A simulator asks for the same running rows step after step until an episode ends, and
-        the gather costs more than the layer's product.
-        """
-        key = select.tobytes()
-        if key != self._rows_key:
-            self._rows_key = key
-            self._rows_cached = ([w[select] for w in self._layer_weights], [b[select] for b in self._layer_biases])
-        return self._rows_cached
 
     def evaluate_all(self, inputs: np.ndarray) -> np.ndarray:
         """Every individual on the same inputs ``(batch, n_inputs)``: returns ``(P, batch, n_outputs)``."""
@@ -174,8 +124,13 @@ class PopulationPolicy:
         return self.act(np.broadcast_to(inputs, (self.size, *inputs.shape)))
 
 
-def _as_index(columns: np.ndarray) -> slice | np.ndarray:
-    """``columns`` as a slice when they are consecutive: the same elements, without a fancy-index gather."""
-    if columns.size and np.array_equal(columns, np.arange(columns[0], columns[0] + columns.size)):
-        return slice(int(columns[0]), int(columns[0]) + columns.size)
-    return columns
+def _evaluation_order(network: Network, index: dict[int, int]) -> list[int]:
+    """The non-input neurons layer by layer (a layer is one more than its deepest source's), by column within one."""
+    sources: dict[int, list[int]] = {i: [] for i in network.neuron_ids}
+    for c in network.enabled_connections:
+        sources[c.target].append(c.source)
+    depth = {i: 0 for i in network.inputs}
+    for node in network.topological_order():
+        if network.neuron(node).kind != "input":
+            depth[node] = 1 + max((depth[s] for s in sources[node]), default=0)
+    return sorted((i for i, d in depth.items() if d > 0), key=lambda i: (depth[i], index[i]))

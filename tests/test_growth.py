@@ -293,7 +293,7 @@ def test_settings_are_resolved_and_json():
 
 def test_plugins_import_only_the_public_api():
     public = {"ncframe", "ncframe.api", "ncframe.network", "ncframe.growth", "ncframe.complexity",
-              "ncframe.activations", "ncframe.errors", "ncframe.testing"}
+              "ncframe.activations", "ncframe.jit", "ncframe.errors", "ncframe.testing"}
     for path in (ROOT / "plugins").glob("growth_*/ncframe_growth_*/*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             names = []

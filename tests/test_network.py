@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -117,28 +119,55 @@ def test_parameters_round_trip_and_length_check():
         net.with_parameters([1.0])
 
 
+def _logistic(gain):
+    return lambda x: (math.tanh(gain * x) + 1.0) * 0.5  # 1 / (1 + exp(-2 gain x)), as documented
+
+
+REFERENCE_ACTIVATIONS = {"tanh": math.tanh, "identity": lambda x: x, "relu": lambda x: 0.0 if x < 0.0 else x,
+                         "sigmoid": _logistic(0.5), "neat_sigmoid": _logistic(2.45)}
+
+
 def reference_forward(net: Network, inputs: np.ndarray) -> np.ndarray:
-    """A plain per-neuron evaluation, written independently of the compiled form."""
+    """A plain per-neuron evaluation, written independently of the compiled form: each neuron sums its
+    incoming connections in connection order, then adds its bias (the documented order)."""
     values = {i: float(x) for i, x in zip(net.inputs, inputs)}
     for node in net.topological_order():
         neuron = net.neuron(node)
         if neuron.kind == "input":
             continue
-        total = neuron.bias + sum(values[c.source] * c.weight for c in net.enabled_connections if c.target == node)
-        values[node] = {"tanh": np.tanh, "identity": lambda x: x}[neuron.activation](total)
+        total = sum(values[c.source] * c.weight for c in net.enabled_connections if c.target == node)
+        values[node] = REFERENCE_ACTIVATIONS[neuron.activation](total + neuron.bias)
     return np.array([values[o] for o in net.outputs])
 
 
-def test_compiled_matches_per_neuron_evaluation_for_every_individual():
-    net = layered_network(5, [3, 2], 2)
-    compiled = CompiledNetwork(net)
-    rng = np.random.default_rng(7)
-    params = rng.normal(size=(6, compiled.n_params))
-    obs = rng.uniform(-1, 1, size=(6, 5))
-    out = compiled.bind(params).act(obs)
-    for i in range(6):
-        expected = reference_forward(net.with_parameters(params[i]), obs[i])
-        np.testing.assert_allclose(out[i], expected, rtol=1e-12, atol=1e-12)
+def mixed_activations(net: Network) -> Network:
+    names = list(REFERENCE_ACTIVATIONS)
+    neurons = [n if n.kind == "input" else replace(n, activation=names[k % len(names)])
+               for k, n in enumerate(net.neurons)]
+    return replace(net, neurons=tuple(neurons))
+
+
+def test_compiled_equals_per_neuron_evaluation_exactly_for_every_individual():
+    for net in (layered_network(5, [3, 2], 2), mixed_activations(layered_network(5, [4, 3], 2))):
+        compiled = CompiledNetwork(net)
+        rng = np.random.default_rng(7)
+        params = rng.normal(size=(6, compiled.n_params))
+        obs = rng.uniform(-1, 1, size=(6, 5))
+        out = compiled.bind(params).act(obs)
+        for i in range(6):  # bit for bit: the order of the sums and the C library's tanh are the format's
+            np.testing.assert_array_equal(out[i], reference_forward(net.with_parameters(params[i]), obs[i]))
+
+
+def test_compiled_outputs_propagate_nan_and_refuse_rows_outside_the_population():
+    net = mixed_activations(layered_network(2, [5], 5))
+    policy = CompiledNetwork(net).bind(np.ones((3, CompiledNetwork(net).n_params)))
+    out = policy.act(np.array([[np.nan, 0.0]] * 3))
+    assert np.isnan(out).all()  # relu too: a NaN is an invalid output, never clipped to 0
+    for rows in (np.array([0, 3]), np.array([-1, 0])):
+        with pytest.raises(NetworkError, match="rows must lie in 0..2"):
+            policy.act(np.zeros((2, 2)), rows=rows)
+    with pytest.raises(NetworkError, match="rows has shape \\(3,\\); expected \\(2,\\)"):
+        policy.act(np.zeros((2, 2)), rows=np.array([0, 1, 2]))
 
 
 def test_compiled_rows_select_individuals_and_batches_broadcast():

@@ -6,10 +6,9 @@ end rules, three range sensors, noise, commands, floor drag): about 200 microsec
 the 400-750 microseconds of physics they steer (two threads, one), all of it serial while the physics threads
 wait. One compiled loop over the cars does the same arithmetic in a few microseconds.
 
-Every formula is written in the order of the numpy code it replaced, so the results are
-bit-identical to it; the one exception is kept out on purpose: ``tanh`` (floor drag) stays in
-numpy, whose vectorised ``tanh`` rounds differently from the C library's (see
-:func:`drag_tanh`). ``error_model="numpy"``: a division by zero gives an infinity (a car
+Every formula is written in the order of the numpy code it replaced. The floor drag's ``tanh``
+is the C library's (numpy's vectorised ``tanh`` picks its loop by CPU and can round another way
+on another machine). ``error_model="numpy"``: a division by zero gives an infinity (a car
 heading exactly along an axis), as in numpy, instead of raising.
 """
 
@@ -18,8 +17,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from ..jit import kernel
 from . import rules as _rules
 
 #: Columns of the per-car pose table written by :func:`sense` and read by :func:`command`.
@@ -32,12 +31,7 @@ CODES = (_rules.RUNNING, _rules.FINISHED, _rules.TIMEOUT, _rules.TOO_SLOW, _rule
 _RUNNING, _FINISHED, _TIMEOUT, _TOO_SLOW, _ROLLED_OVER, _INVALID_OUTPUT, _UNSTABLE = range(7)
 
 
-def _compiled(fn):
-    """``njit`` with its on-disk cache, or without one where no cache folder is writable."""
-    try:
-        return njit(cache=True, error_model="numpy")(fn)
-    except RuntimeError:  # numba found no writable cache location: compile in every process instead
-        return njit(error_model="numpy")(fn)
+_compiled = kernel(error_model="numpy")
 
 
 @_compiled
@@ -214,12 +208,12 @@ def sense(step, t, dt, final, qpos, qvel, warnings, warn0, ids, n_run, reason, e
 
 @_compiled
 def command(out, ids, n_run, reason, noise, k, amp, out_scale, ctrl, qvel, pose, cell, dragging,
-            margin_flat, reach, section_flat, grid, wheel_xy, drag_ids, drag_off, drag_speed, drag_tanh, codes):
+            margin_flat, reach, section_flat, grid, wheel_xy, drag_ids, drag_off, drag_speed, codes):
     """Apply the policy's outputs: invalid ones end their episode, the rest become noisy, clipped commands.
 
     Also finds the cars whose floor drag must be written (a wheel off the track now, or one was
-    last step): their ids, which wheels are off, their ground speed and speed / 5 cm/s go to
-    ``drag_*`` for :func:`drag_tanh` and :func:`apply_drag`. Survivors are compacted in ``ids`` as in
+    last step): their ids, which wheels are off and their ground speed go to ``drag_*`` for
+    :func:`apply_drag`. Survivors are compacted in ``ids`` as in
     :func:`sense`. Returns (cars still running, cars whose drag must be written).
     """
     keep = 0
@@ -251,20 +245,13 @@ def command(out, ids, n_run, reason, noise, k, amp, out_scale, ctrl, qvel, pose,
                 vx, vy = qvel[i, 0], qvel[i, 1]
                 drag_ids[n_drag] = i
                 drag_speed[n_drag] = math.sqrt(vx * vx + vy * vy) + 1e-9
-                drag_tanh[n_drag] = drag_speed[n_drag] / 0.05
                 n_drag += 1
             dragging[i] = any_off
     return keep, n_drag
 
 
-def drag_tanh(arg: np.ndarray) -> None:
-    """tanh in place, in numpy on purpose: numpy's vectorised ``tanh`` and the C library's differ in
-    the last bit, and the evaluator's results are kept identical to those published with it."""
-    np.tanh(arg, out=arg)
-
-
 @_compiled
-def apply_drag(xfrc, qvel, wheel_bodies, drag_ids, drag_off, drag_speed, drag_tanh, per_wheel, n_drag):
+def apply_drag(xfrc, qvel, wheel_bodies, drag_ids, drag_off, drag_speed, per_wheel, n_drag):
     """Write the floor's force on each wheel of the listed cars (zero on the wheels on the track).
 
     Rolling resistance, Coulomb-like, smoothed below 5 cm/s so that a car at rest feels none.
@@ -272,8 +259,17 @@ def apply_drag(xfrc, qvel, wheel_bodies, drag_ids, drag_off, drag_speed, drag_ta
     for d in range(n_drag):
         i = drag_ids[d]
         vx, vy = qvel[i, 0], qvel[i, 1]
-        scale = per_wheel * drag_tanh[d] / drag_speed[d]
+        scale = per_wheel * math.tanh(drag_speed[d] / 0.05) / drag_speed[d]
         for w in range(3):
             f = -(drag_off[d, w] * scale)
             xfrc[i, wheel_bodies[w], 0] = f * vx
             xfrc[i, wheel_bodies[w], 1] = f * vy
+
+
+@_compiled
+def headings(sin, cos):
+    """atan2(sin, cos) per recorded step, with the C library's ``atan2`` (as for the drag's ``tanh``)."""
+    out = np.empty(sin.shape[0])
+    for j in range(sin.shape[0]):
+        out[j] = math.atan2(sin[j], cos[j])
+    return out

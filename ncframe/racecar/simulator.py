@@ -229,7 +229,6 @@ class _Episode:
         drag_ids = np.zeros(n, dtype=np.int64)
         drag_off = np.zeros((n, 3))
         drag_speed = np.zeros(n)
-        drag_tanh = np.zeros(n)
         rec = np.full((8, n, self.max_steps + 1) if self.record else (8, 1, 1), np.nan)
         rules = (s["laps"] * n_sec, n_sec, s["too_slow"], self.cos_tilt, SCALE)
         grid = sim._grid
@@ -262,10 +261,9 @@ class _Episode:
             n_run, n_drag = kernels.command(
                 out, ids, n_run, reason, noise_buf, k, amp, out_scale, self.ctrl, self.qvel, pose, cell,
                 dragging, grid.margin_flat, sim._wheel_reach, grid.section_flat, grid_args, sim._wheel_xy,
-                drag_ids, drag_off, drag_speed, drag_tanh, kernels.CODES)
+                drag_ids, drag_off, drag_speed, kernels.CODES)
             if n_drag:
-                kernels.drag_tanh(drag_tanh[:n_drag])
-                kernels.apply_drag(self.xfrc, self.qvel, sim._wheel_bodies, drag_ids, drag_off, drag_speed, drag_tanh,
+                kernels.apply_drag(self.xfrc, self.qvel, sim._wheel_bodies, drag_ids, drag_off, drag_speed,
                                    sim._drag_per_wheel, n_drag)
             if n_run == 0:
                 break
@@ -305,6 +303,6 @@ def _trajectories(rec: np.ndarray) -> list[dict[str, np.ndarray]]:
     for i in range(rec.shape[1]):
         c = int(np.count_nonzero(~np.isnan(rec[0, i])))  # recorded steps are 0..c-1
         r = rec[:, i, :c]
-        out.append({"time": r[0].copy(), "x": r[1].copy(), "y": r[2].copy(), "heading": np.arctan2(r[4], r[3]),
+        out.append({"time": r[0].copy(), "x": r[1].copy(), "y": r[2].copy(), "heading": kernels.headings(r[4], r[3]),
                     "speed": r[5].copy(), "steering": r[6].copy(), "section": r[7].astype(np.int64)})
     return out

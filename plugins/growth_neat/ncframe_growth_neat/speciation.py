@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from ncframe.jit import kernel
 
 from .config import NeatConfig
 from .genome import Genomes
@@ -67,15 +67,7 @@ def compatibility(
     return delta[0] if single else delta
 
 
-def _compiled(fn):
-    """``njit`` with its on-disk cache, or without one where no cache folder is writable."""
-    try:
-        return njit(cache=True)(fn)
-    except RuntimeError:  # numba found no writable cache location: compile in every process instead
-        return njit(fn)
-
-
-@_compiled
+@kernel
 def _compatibility(present, weight, reps, rep_weights, c1, c2, c3, small, threshold, delta):
     """The loops of :func:`compatibility`, compiled: per genome one pass over its columns, then per
     representative one pass over the representative's genes.
