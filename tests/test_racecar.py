@@ -331,3 +331,54 @@ def test_simulate_command(tmp_path):
     net.save(tmp_path / "bad.json")
     out = CliRunner().invoke(main, ["simulate", str(tmp_path / "bad.json")])
     assert out.exit_code != 0 and "5 inputs and 2 outputs" in out.output
+
+
+PORTABLE_EPISODES = """
+import hashlib, sys
+import numpy as np
+from ncframe import CompiledNetwork, Network
+from ncframe.racecar import RacecarSimulator
+net = Network.load(sys.argv[1])
+compiled = CompiledNetwork(net)
+rng = np.random.default_rng(5)
+params = np.tile(net.parameters(), (6, 1)) + rng.normal(0.0, 0.3, (6, compiled.n_params)) * (np.arange(6) > 0)[:, None]
+ev = RacecarSimulator(threads=1, noise=0.05).run(
+    compiled.bind(params), seeds=[np.random.SeedSequence([9, i]) for i in range(6)], record=True)
+digest = hashlib.sha256(ev.fitness.tobytes())
+for trajectory in ev.trajectories:
+    for key in sorted(trajectory):
+        digest.update(np.ascontiguousarray(trajectory[key]).tobytes())
+print(digest.hexdigest())
+"""
+
+
+def test_episodes_do_not_depend_on_what_numpy_picks_for_this_cpu(tmp_path):
+    """The evaluation avoids OpenBLAS's per-CPU kernels and numpy's per-CPU SIMD loops: forcing other
+    ones (as another machine would pick) leaves every fitness and every recorded route bit-identical."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    network = Path(__file__).resolve().parents[1] / "benchmarks" / "data" / "trained_complexity_step3.json"
+    script = tmp_path / "episodes.py"
+    script.write_text(PORTABLE_EPISODES)
+
+    def digest(**env: str) -> str | None:
+        done = subprocess.run([sys.executable, str(script), str(network)], capture_output=True, text=True,
+                              env={**os.environ, **env}, timeout=300)
+        if done.returncode != 0:
+            if env:  # this machine cannot imitate another CPU that way (no such kernel or feature name)
+                return None
+            raise AssertionError(done.stderr)
+        return done.stdout.strip()
+
+    here = digest()
+    others = {
+        "OpenBLAS Haswell kernels": digest(OPENBLAS_CORETYPE="Haswell"),
+        "numpy without AVX-512, AVX2, FMA": digest(NPY_DISABLE_CPU_FEATURES="AVX512_SPR AVX512_ICL X86_V4 X86_V3"),
+    }
+    tried = {name: value for name, value in others.items() if value is not None}
+    if not tried:
+        pytest.skip("neither OPENBLAS_CORETYPE nor NPY_DISABLE_CPU_FEATURES can be applied on this machine")
+    assert tried == {name: here for name in tried}
