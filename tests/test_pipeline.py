@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import signal
@@ -119,8 +120,6 @@ def test_resume_skips_finished_stages_and_refuses_other_configs(tmp_path):
 
 
 def test_the_manifest_records_every_session_and_warns_when_code_or_machine_changed(tmp_path):
-    import io
-
     path = write_pipeline(tmp_path)
     out = tmp_path / "out"
     run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=io.StringIO())
@@ -142,6 +141,21 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
         assert "ncframe commit 000000000000 ->" in loud.getvalue()
     sessions = json.loads((out / "manifest.json").read_text())["sessions"]
     assert len(sessions) == 3 and sessions[1]["processor"] == "Some Other CPU"
+
+
+def test_eta_prices_each_unfinished_stage_by_its_arms_measured_cost(tmp_path):
+    from ncframe.pipeline.runner import _remaining_seconds
+
+    config = load_pipeline(str(write_pipeline(tmp_path, repeats=4)))  # arms fixed, wide: one stage each
+    assert _remaining_seconds(config, {}, {}, workers=2) is None  # nothing measured yet
+    finished = {("fixed", 0, 0): "{}", ("wide", 0, 0): "{}"}
+    costs = {("fixed", 0): [10.0], ("wide", 0): [100.0]}
+    assert _remaining_seconds(config, finished, costs, workers=2) == (3 * 10.0 + 3 * 100.0) / 2
+    # an arm not measured yet is priced at the median of everything measured
+    assert _remaining_seconds(config, {("fixed", 0, 0): "{}"}, {("fixed", 0): [10.0]}, workers=1) == 3 * 10 + 4 * 10
+    lines = io.StringIO()
+    run_pipeline(config, tmp_path / "out", LocalExecutor(workers=1), stream=lines)
+    assert "ETA 0:00:00" in lines.getvalue().splitlines()[-1]
 
 
 def test_interrupted_part_files_are_never_read(tmp_path):

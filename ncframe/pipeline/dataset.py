@@ -111,6 +111,15 @@ class RunFolder:
                 done[(row["arm"], row["repeat"], row["step"])] = row["network_json"]
         return done
 
+    def stage_seconds(self) -> dict[tuple[str, int], list[float]]:
+        """(arm, step) -> wall seconds of its finished stages (for the progress display's ETA)."""
+        costs: dict[tuple[str, int], list[float]] = {}
+        for path in sorted(self.table_dir("stages").glob("*.parquet")):
+            for row in pq.read_table(path, columns=["arm", "step", "wall_seconds"]).to_pylist():
+                if row["wall_seconds"] is not None:
+                    costs.setdefault((row["arm"], row["step"]), []).append(float(row["wall_seconds"]))
+        return costs
+
     def write_stage(self, arm: str, repeat: int, step: int, rows: dict[str, list[dict[str, Any]]]) -> None:
         """Write one stage's tables; ``stages`` last, as the commit mark."""
         name = part_name(arm, repeat, step)

@@ -8,6 +8,7 @@ after its last finished stage — with the same seeds, hence the same results.
 
 from __future__ import annotations
 
+import statistics
 import sys
 import time
 from collections.abc import Callable
@@ -43,12 +44,18 @@ class Progress:
         self.interval = interval
         self.started = time.monotonic()
         self.last = -1e9
+        self.remaining_seconds: float | None = None
+        self.remaining_at = 0.0
 
-    def update(self, *, done: int | None = None, running: int | None = None, force: bool = False) -> None:
+    def update(self, *, done: int | None = None, running: int | None = None, force: bool = False,
+               remaining_seconds: float | None = None) -> None:
+        """``remaining_seconds``: the wall time the unfinished stages are expected to need, when known."""
         if done is not None:
             self.done = done
         if running is not None:
             self.running = running
+        if remaining_seconds is not None:
+            self.remaining_seconds, self.remaining_at = remaining_seconds, time.monotonic()
         now_t = time.monotonic()
         if not (self.live or force or now_t - self.last >= self.interval):
             return
@@ -56,7 +63,10 @@ class Progress:
         elapsed = now_t - self.started
         finished_here = self.done - self.start_done
         remaining = self.total - self.done
-        eta = elapsed / finished_here * remaining if finished_here else float("nan")
+        if self.remaining_seconds is not None:  # from measured stage costs, counted down between stages
+            eta = max(self.remaining_seconds - (now_t - self.remaining_at), 0.0)
+        else:
+            eta = elapsed / finished_here * remaining if finished_here else float("nan")
         eta_text = "--:--" if eta != eta else _clock(eta)
         line = (
             f"stages {self.done}/{self.total} done, {self.running} running, "
@@ -104,6 +114,8 @@ def run_pipeline(
     total = sum(arm.stages * config.repeats for arm in config.arms)
     skipped = len(finished)
     progress = Progress(total, skipped, stream)
+    costs = folder.stage_seconds()  # (arm, step) -> wall seconds of its finished stages, this session's included
+    workers = _workers(executor)
     begin = time.monotonic()
     ran = 0
     stage_seconds: dict[str, list[float]] = {}
@@ -112,7 +124,8 @@ def run_pipeline(
         if not wave:
             break
         in_flight = len(wave)
-        progress.update(running=min(in_flight, _workers(executor)), force=True)
+        progress.update(running=min(in_flight, workers), force=True,
+                        remaining_seconds=_remaining_seconds(config, finished, costs, workers))
         for output in executor.run(run_stage, wave):
             arm, repeat, step = output.task_key
             folder.write_stage(arm, repeat, step, {
@@ -120,11 +133,13 @@ def run_pipeline(
             })
             finished[output.task_key] = output.stages[0]["network_json"]
             stage_seconds.setdefault(arm, []).append(output.stages[0]["wall_seconds"])
+            costs.setdefault((arm, step), []).append(output.stages[0]["wall_seconds"])
             ran += 1
             in_flight -= 1
             if on_stage is not None:
                 on_stage(output)
-            progress.update(done=len(finished), running=min(in_flight, _workers(executor)))
+            progress.update(done=len(finished), running=min(in_flight, workers),
+                            remaining_seconds=_remaining_seconds(config, finished, costs, workers))
     progress.close()
     folder.write_manifest(config, started=started, finished=now(), extra=extra, sessions=sessions)
     return RunSummary(Path(out), resumed, total, skipped, ran, time.monotonic() - begin, stage_seconds)
@@ -167,6 +182,28 @@ def _next_wave(config: PipelineConfig, finished: dict[tuple[str, int, int], str]
     # Evolvers spend a whole lineage's budget in one stage: start them first.
     tasks.sort(key=lambda t: config.arm(t.arm).kind != "evolver")
     return tasks
+
+
+def _remaining_seconds(config: PipelineConfig, finished: dict, costs: dict[tuple[str, int], list[float]],
+                       workers: int) -> float | None:
+    """Wall time the unfinished stages should need, spread over the workers; None until a cost is known.
+
+    Each stage is priced at the median measured cost of its arm and step, else of its arm, else of
+    all stages: costs differ tenfold between arms (a NEAT run is a whole lineage), so counting
+    stages alone misleads.
+    """
+    if not costs:
+        return None
+    overall = statistics.median(c for values in costs.values() for c in values)
+    work = 0.0
+    for arm in config.arms:
+        of_arm = [c for (name, _), values in costs.items() if name == arm.name for c in values]
+        for step in range(arm.stages):
+            todo = sum((arm.name, r, step) not in finished for r in range(config.repeats))
+            if todo:
+                known = costs.get((arm.name, step)) or of_arm
+                work += todo * (statistics.median(known) if known else overall)
+    return work / max(workers, 1)
 
 
 def _workers(executor: Executor) -> int:
