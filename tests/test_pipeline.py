@@ -141,6 +141,13 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
         assert "ncframe commit 000000000000 ->" in loud.getvalue()
     sessions = json.loads((out / "manifest.json").read_text())["sessions"]
     assert len(sessions) == 3 and sessions[1]["processor"] == "Some Other CPU"
+    # A manifest from before sessions were recorded cannot tell: said so.
+    manifest = json.loads((out / "manifest.json").read_text())
+    del manifest["sessions"]
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    unknown = io.StringIO()
+    run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=unknown)
+    assert "does not say which code made it" in unknown.getvalue()
 
 
 def test_eta_prices_each_unfinished_stage_by_its_arms_measured_cost(tmp_path):

@@ -151,7 +151,14 @@ def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: Text
     Its stages then may not equal an uninterrupted run's (docs/output-schema.md, "Determinism");
     the manifest's ``sessions`` keep every invocation, so the dataset still says what made it.
     """
-    earlier = (previous.get("sessions") or [{}])[-1]
+    if not previous.get("sessions"):
+        (stream or sys.stderr).write(
+            "warning: resuming a run whose manifest does not say which code made it (written before manifests recorded "
+            "their code); if the code changed since, its stages and the new ones may differ in the last "
+            "bits. Use --fresh for a run made by one code version.\n"
+        )
+        return
+    earlier = previous["sessions"][-1]
     changes = []
     old_commit, new_commit = (earlier.get("code") or {}).get("commit"), current["code"]["commit"]
     if old_commit and new_commit and old_commit != new_commit:
