@@ -12,6 +12,10 @@ replay is checked to end in exactly the evaluator's final state. Every figure is
 medians of per-repeat ratios, each repeat measuring every thread count back to back.
 
     python benchmarks/bench_racecar.py [--repeats 5] [--population 25]
+
+Controllers: the trained network (compiled forward pass), the same network through the numpy
+forward pass ncframe used before (``numpy_forward.py``, the baseline for the kernel's gain), and
+the hand-written reference controller.
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ import numpy as np
 from ncframe.compiled import CompiledNetwork
 from ncframe.network import Network, layered_network
 from ncframe.racecar import RacecarSimulator, ReferenceController
+
+from numpy_forward import NumpyCompiledNetwork
 
 
 TRAINED = Path(__file__).parent / "data" / "trained_complexity_step3.json"
@@ -147,10 +153,10 @@ def random_network_policy(hidden: list[int], population: int, seed: int):
     return lambda: compiled.bind(rng.normal(0.0, 1.0, (population, compiled.n_params)))
 
 
-def trained_network_policy(population: int):
+def trained_network_policy(population: int, compile_network=CompiledNetwork):
     """The network in the loop: a GA-trained controller (data/), one copy per individual, own noise each."""
     network = Network.from_json(TRAINED.read_text())
-    compiled = CompiledNetwork(network)
+    compiled = compile_network(network)
     params = np.tile(network.parameters(), (population, 1))
     return lambda: compiled.bind(params)
 
@@ -165,7 +171,12 @@ def main() -> None:
     out: dict = {"population": P, "repeats": R, "cores": cores, "mujoco": mujoco.__version__,
                  "machine": platform.processor() or platform.machine(), "trained_network": TRAINED.name,
                  "threads": {}}
-    controllers = {"trained_network": trained_network_policy(P), "reference": lambda: ReferenceController(size=P)}
+    controllers = {
+        "trained_network": trained_network_policy(P),
+        # the same network through the numpy forward pass ncframe used before ncframe.forward (baseline)
+        "trained_network_numpy_forward": trained_network_policy(P, NumpyCompiledNetwork),
+        "reference": lambda: ReferenceController(size=P),
+    }
     counts = sorted({1, cores})
     noisy = {t: RacecarSimulator(threads=t) for t in counts}
     rows: dict = {str(t): {} for t in counts}

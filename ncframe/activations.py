@@ -1,7 +1,9 @@
 """Activation functions by name, vectorised over numpy arrays.
 
-Networks store activations as names (so the JSON format stays plain); the compiled
-form looks them up here once, never per step. Each activation also has an in-place form
+Networks store activations as names (so the JSON format stays plain). These numpy forms serve
+evaluators that work on whole arrays (the NEAT plugin's dense mode); the compiled form computes
+the same functions in its own kernel (``ncframe.forward``), and validates names here. Each
+activation also has an in-place form
 (``get_activation(name, in_place=True)``) that overwrites its argument, a fresh float array
 the caller owns, and returns it: batched evaluators call them on the products they just
 made, saving an allocation per layer. Both forms compute the same operations in the same

@@ -68,12 +68,7 @@ class CompiledNetwork:
 
     def bind(self, params: np.ndarray) -> "PopulationPolicy":
         """Prepare ``params`` (shape ``(population, n_params)`` or ``(n_params,)``) for evaluation."""
-        params = np.atleast_2d(np.asarray(params, dtype=float))
-        if params.ndim != 2 or params.shape[1] != self.n_params:
-            raise NetworkError(
-                f"parameters have shape {params.shape}; this topology needs (population, {self.n_params})"
-            )
-        return PopulationPolicy(self, params)
+        return PopulationPolicy(self, np.atleast_2d(np.asarray(params, dtype=float)))
 
 
 class PopulationPolicy:
@@ -84,6 +79,12 @@ class PopulationPolicy:
     """
 
     def __init__(self, compiled: CompiledNetwork, params: np.ndarray):
+        params = np.array(params, dtype=float, order="C")  # our own copy: the caller may reuse its array
+        if params.ndim != 2 or params.shape[1] != compiled.n_params:
+            raise NetworkError(
+                f"parameters have shape {params.shape}; this topology needs (population, {compiled.n_params})"
+            )
+        params.flags.writeable = False  # the kernel indexes it unchecked: its shape must stay as checked
         self.compiled = compiled
         self.params = params
         self.size = params.shape[0]
@@ -114,8 +115,9 @@ class PopulationPolicy:
             if select.shape != (k,):
                 raise NetworkError(f"rows has shape {select.shape}; expected ({k},), one per observation row")
         out = np.empty((k, batch, self.n_outputs))
-        if forward(obs, select, self.params, *self.compiled._kernel_args, self._values, out) >= 0:
-            raise NetworkError(f"rows must lie in 0..{self.size - 1} (the population); got {select.tolist()}")
+        bad = forward(obs, select, self.params, *self.compiled._kernel_args, self._values, out)
+        if bad >= 0:
+            raise NetworkError(f"rows[{bad}] = {select[bad]} is not an individual of this population (0..{self.size - 1})")
         return out[:, 0, :] if squeeze else out
 
     def evaluate_all(self, inputs: np.ndarray) -> np.ndarray:

@@ -32,12 +32,15 @@ def forward(obs, rows, params, input_columns, output_columns, targets, first, so
     its activation ``codes[t]`` (gain ``gains[t]``). ``values`` is scratch, one slot per neuron.
     The numbers must be ``IDENTITY, TANH, LOGISTIC, RELU`` = 0, 1, 2, 3 (this file's constants).
     Returns -1, or the first position of ``rows`` outside the population (nothing is computed then:
-    numba does not check indices).
+    numba does not check indices); raises if the arrays' shapes disagree.
     """
+    if obs.shape[0] != rows.shape[0] or out.shape[:2] != obs.shape[:2] or obs.shape[2] != input_columns.shape[0] \
+            or out.shape[2] != output_columns.shape[0] or values.shape[0] <= targets.max():
+        raise ValueError("forward: the shapes of obs, rows, out and values disagree")
     for r in range(rows.shape[0]):
         if rows[r] < 0 or rows[r] >= params.shape[0]:
             return r
-    for r in range(obs.shape[0]):
+    for r in range(rows.shape[0]):
         p = params[rows[r]]
         for b in range(obs.shape[1]):
             for i in range(input_columns.shape[0]):

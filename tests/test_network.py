@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ncframe import CompiledNetwork, Connection, Network, Neuron, layered_network
+from ncframe import CompiledNetwork, Connection, Network, Neuron, PopulationPolicy, layered_network
 from ncframe.errors import NetworkError, NetworkFormatError
 
 
@@ -158,13 +158,50 @@ def test_compiled_equals_per_neuron_evaluation_exactly_for_every_individual():
             np.testing.assert_array_equal(out[i], reference_forward(net.with_parameters(params[i]), obs[i]))
 
 
+def test_compiled_evaluates_networks_in_any_document_order_exactly():
+    """As NEAT builds them: outputs listed before hidden neurons, a source after its target in document
+    order, an output feeding a hidden neuron, a hidden neuron without inputs, a disabled connection."""
+    net = Network(
+        neurons=(
+            Neuron(0, "input"), Neuron(1, "input"),
+            Neuron(2, "output", bias=0.3, activation="tanh"), Neuron(3, "output", bias=-0.2, activation="sigmoid"),
+            Neuron(9, "hidden", bias=0.5, activation="relu"), Neuron(5, "hidden", bias=-0.7, activation="tanh"),
+            Neuron(7, "hidden", bias=1.1, activation="neat_sigmoid"),
+        ),
+        connections=tuple(
+            Connection(a, b, w, enabled=on, innovation=k) for k, (a, b, w, on) in enumerate((
+                (5, 2, 0.9, True), (0, 5, 1.3, True), (2, 9, -0.6, True), (1, 9, 0.4, True),
+                (9, 3, 1.7, True), (7, 3, -0.8, True), (1, 3, 0.25, True), (0, 3, 2.0, False),
+            ))
+        ),
+    )
+    compiled = CompiledNetwork(net)
+    rng = np.random.default_rng(11)
+    params = rng.normal(size=(4, compiled.n_params))
+    obs = rng.uniform(-2, 2, size=(4, 2))
+    out = compiled.bind(params).act(obs)
+    for i in range(4):
+        np.testing.assert_array_equal(out[i], reference_forward(net.with_parameters(params[i]), obs[i]))
+
+
+def test_a_bound_policy_keeps_its_own_copy_of_the_parameters():
+    compiled = CompiledNetwork(layered_network(3, [2], 1))
+    params = np.random.default_rng(2).normal(size=(3, compiled.n_params))
+    policy = compiled.bind(params)
+    before = policy.act(np.ones((3, 3)))
+    params[:] = 0.0  # the caller reuses its array
+    np.testing.assert_array_equal(policy.act(np.ones((3, 3))), before)
+    with pytest.raises(NetworkError, match="this topology needs \\(population, 11\\)"):
+        PopulationPolicy(compiled, np.zeros((3, 4)))
+
+
 def test_compiled_outputs_propagate_nan_and_refuse_rows_outside_the_population():
     net = mixed_activations(layered_network(2, [5], 5))
     policy = CompiledNetwork(net).bind(np.ones((3, CompiledNetwork(net).n_params)))
     out = policy.act(np.array([[np.nan, 0.0]] * 3))
     assert np.isnan(out).all()  # relu too: a NaN is an invalid output, never clipped to 0
-    for rows in (np.array([0, 3]), np.array([-1, 0])):
-        with pytest.raises(NetworkError, match="rows must lie in 0..2"):
+    for rows, message in ((np.array([0, 3]), "rows\\[1\\] = 3 is not"), (np.array([-1, 0]), "rows\\[0\\] = -1 is not")):
+        with pytest.raises(NetworkError, match=message + " an individual of this population \\(0..2\\)"):
             policy.act(np.zeros((2, 2)), rows=rows)
     with pytest.raises(NetworkError, match="rows has shape \\(3,\\); expected \\(2,\\)"):
         policy.act(np.zeros((2, 2)), rows=np.array([0, 1, 2]))
@@ -178,7 +215,7 @@ def test_compiled_rows_select_individuals_and_batches_broadcast():
     obs = rng.normal(size=(5, 2))
     full = policy.act(obs)
     np.testing.assert_allclose(policy.act(obs[[4, 1]], rows=np.array([4, 1])), full[[4, 1]])
-    # a row set gathered once is reused only while the rows stay the same (here: as a view that changes)
+    # rows given as a view of an array that changes between calls: each call reads them afresh
     ids = np.array([0, 2, 3])
     for select in (ids[:3], ids[:2], np.array([3, 2]), ids[:2]):
         np.testing.assert_array_equal(policy.act(obs[select], rows=select), full[select])

@@ -129,7 +129,8 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
     assert here["processor"] == manifest["platform"]["processor"] and here["blas"] == manifest["platform"]["blas"]
     quiet = io.StringIO()
     run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=quiet)
-    assert "warning" not in quiet.getvalue()  # same code, same machine
+    if not here["code"]["dirty"]:  # same clean code, same machine (a checkout with edits is warned about)
+        assert "warning" not in quiet.getvalue()
     # As if the first session had run from other code on another CPU:
     manifest = json.loads((out / "manifest.json").read_text())
     manifest["sessions"][-1].update(code={"commit": "0" * 40, "dirty": False}, processor="Some Other CPU")
@@ -160,6 +161,9 @@ def test_eta_prices_each_unfinished_stage_by_its_arms_measured_cost(tmp_path):
     assert _remaining_seconds(config, finished, costs, workers=2) == (3 * 10.0 + 3 * 100.0) / 2
     # an arm not measured yet is priced at the median of everything measured
     assert _remaining_seconds(config, {("fixed", 0, 0): "{}"}, {("fixed", 0): [10.0]}, workers=1) == 3 * 10 + 4 * 10
+    # one lineage left: the other worker cannot help, so the ETA is that stage's cost, not half of it
+    all_but_one = {(arm, r, 0): "{}" for arm in ("fixed", "wide") for r in range(4) if (arm, r) != ("wide", 3)}
+    assert _remaining_seconds(config, all_but_one, costs, workers=2) == 100.0
     lines = io.StringIO()
     run_pipeline(config, tmp_path / "out", LocalExecutor(workers=1), stream=lines)
     assert "ETA 0:00:00" in lines.getvalue().splitlines()[-1]

@@ -368,7 +368,10 @@ def test_episodes_do_not_depend_on_what_numpy_picks_for_this_cpu(tmp_path):
         done = subprocess.run([sys.executable, str(script), str(network)], capture_output=True, text=True,
                               env={**os.environ, **env}, timeout=300)
         if done.returncode != 0:
-            if env:  # this machine cannot imitate another CPU that way (no such kernel or feature name)
+            # this machine cannot imitate another CPU that way: numpy refuses the feature names, or the
+            # forced OpenBLAS kernel needs instructions this CPU lacks (killed by a signal)
+            cannot = "NPY_DISABLE_CPU_FEATURES" in done.stderr or "OPENBLAS" in done.stderr.upper() or done.returncode < 0
+            if env and cannot:
                 return None
             raise AssertionError(done.stderr)
         return done.stdout.strip()

@@ -21,6 +21,7 @@ import platform
 import subprocess
 import sys
 from dataclasses import dataclass
+from functools import cache
 from datetime import datetime, timezone
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -165,25 +166,28 @@ def versions() -> dict[str, str | None]:
     return out
 
 
+@cache
 def code_info() -> dict[str, Any]:
-    """The git commit ncframe runs from, and whether tracked files differ from it (null outside git).
+    """The git commit ncframe runs from, and whether tracked files differ from it (null outside its checkout).
 
-    The package version alone does not say which code produced a dataset.
+    The package version alone does not say which code produced a dataset. Asked once per process,
+    at the run's start: that is the code the process imported, whatever HEAD does later.
     """
-    here = Path(__file__).resolve().parent
+    root = Path(__file__).resolve().parents[2]  # the checkout holding ncframe/, when it is one
 
     def git(*args: str) -> str | None:
         try:
-            done = subprocess.run(["git", "-C", str(here), *args], capture_output=True, text=True, timeout=10)
+            done = subprocess.run(["git", "--no-optional-locks", "-C", str(root), *args],
+                                  capture_output=True, text=True, timeout=10)
         except (OSError, subprocess.SubprocessError):
             return None
         return done.stdout.strip() if done.returncode == 0 else None
 
-    commit = git("rev-parse", "HEAD")
-    if commit is None:
+    top = git("rev-parse", "--show-toplevel")
+    if top is None or Path(top).resolve() != root:  # not ncframe's own checkout (e.g. a venv inside a project)
         return {"commit": None, "dirty": None}
     status = git("status", "--porcelain", "--untracked-files=no")
-    return {"commit": commit, "dirty": None if status is None else bool(status)}
+    return {"commit": git("rev-parse", "HEAD"), "dirty": None if status is None else bool(status)}
 
 
 def session_entry(started: str) -> dict[str, Any]:
@@ -196,15 +200,16 @@ def session_entry(started: str) -> dict[str, Any]:
         "processor": machine["processor"],
         "numpy_simd": machine["numpy_simd"],
         "blas": machine["blas"],
+        "libc": machine["libc"],
     }
 
 
 def platform_info() -> dict[str, Any]:
-    """The machine, including what decides numpy's last bits here.
+    """The machine, including what may decide the last bits of a result on it.
 
-    Results are bit-identical for one config and seed on one machine; on another CPU, numpy
-    may pick other SIMD loops (``exp``, ``tanh``) and OpenBLAS another kernel, which change
-    last bits and so every evolved lineage (docs/output-schema.md, "Reproducibility").
+    numpy's SIMD loops, OpenBLAS's kernels and the C library's maths variants are all chosen by
+    CPU at run time; the racecar evaluation avoids the first two, not the third
+    (docs/output-schema.md, "Determinism").
     """
     return {
         "python": sys.version.split()[0],
@@ -214,6 +219,7 @@ def platform_info() -> dict[str, Any]:
         "cpus": os.cpu_count(),
         "numpy_simd": _numpy_simd(),
         "blas": _numpy_blas(),
+        "libc": " ".join(platform.libc_ver()).strip() or None,
     }
 
 

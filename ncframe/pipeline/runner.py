@@ -105,7 +105,7 @@ def run_pipeline(
     previous = folder.read_manifest() or {}
     started = previous.get("started", now()) if resumed else now()
     extra = {"executor": executor.name, "executor_settings": executor.settings()}
-    sessions = (list(previous.get("sessions", [])) if resumed else []) + [session_entry(now())]
+    sessions = (list(previous.get("sessions") or []) if resumed else []) + [session_entry(now())]
     if resumed:
         _warn_if_code_or_machine_changed(previous, sessions[-1], stream)
     folder.write_manifest(config, started=started, finished=None, extra=extra, sessions=sessions)
@@ -160,10 +160,13 @@ def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: Text
         return
     earlier = previous["sessions"][-1]
     changes = []
-    old_commit, new_commit = (earlier.get("code") or {}).get("commit"), current["code"]["commit"]
+    old_code, new_code = earlier.get("code") or {}, current["code"]
+    old_commit, new_commit = old_code.get("commit"), new_code["commit"]
     if old_commit and new_commit and old_commit != new_commit:
         changes.append(f"ncframe commit {old_commit[:12]} -> {new_commit[:12]}")
-    for key in ("processor", "numpy_simd", "blas"):
+    elif old_code.get("dirty") or new_code["dirty"]:  # same commit, but uncommitted edits on one side
+        changes.append(f"ncframe commit {str(new_commit)[:12]} with uncommitted changes")
+    for key in ("processor", "numpy_simd", "blas", "libc"):
         if earlier.get(key) is not None and current[key] is not None and earlier[key] != current[key]:
             changes.append(f"{key} {earlier[key]} -> {current[key]}")
     if changes:
@@ -193,24 +196,25 @@ def _next_wave(config: PipelineConfig, finished: dict[tuple[str, int, int], str]
 
 def _remaining_seconds(config: PipelineConfig, finished: dict, costs: dict[tuple[str, int], list[float]],
                        workers: int) -> float | None:
-    """Wall time the unfinished stages should need, spread over the workers; None until a cost is known.
+    """Wall time the unfinished stages should need; None until a cost is known.
 
     Each stage is priced at the median measured cost of its arm and step, else of its arm, else of
-    all stages: costs differ tenfold between arms (a NEAT run is a whole lineage), so counting
-    stages alone misleads.
+    all stages (costs differ tenfold between arms: a NEAT run is a whole lineage, so counting stages
+    misleads). The total is spread over the workers, but never below the longest lineage still
+    to run, whose stages follow one another.
     """
     if not costs:
         return None
     overall = statistics.median(c for values in costs.values() for c in values)
-    work = 0.0
+    work = longest = 0.0
     for arm in config.arms:
         of_arm = [c for (name, _), values in costs.items() if name == arm.name for c in values]
-        for step in range(arm.stages):
-            todo = sum((arm.name, r, step) not in finished for r in range(config.repeats))
-            if todo:
-                known = costs.get((arm.name, step)) or of_arm
-                work += todo * (statistics.median(known) if known else overall)
-    return work / max(workers, 1)
+        price = [statistics.median(costs.get((arm.name, step)) or of_arm or [overall]) for step in range(arm.stages)]
+        for repeat in range(config.repeats):
+            chain = sum(price[step] for step in range(arm.stages) if (arm.name, repeat, step) not in finished)
+            work += chain
+            longest = max(longest, chain)
+    return max(work / max(workers, 1), longest)
 
 
 def _workers(executor: Executor) -> int:

@@ -89,7 +89,7 @@ def _made_by(manifest: dict) -> str | None:
         (s.get("code") or {}).get("commit") or "unknown" for s in sessions
     ))
     dirty = any((s.get("code") or {}).get("dirty") for s in sessions)
-    machines = list(dict.fromkeys(str(s.get("processor")) for s in sessions))
+    machines = list(dict.fromkeys(s.get("processor") or "an unrecorded CPU" for s in sessions))
     return (f"made by ncframe commit{'s' if len(commits) > 1 else ''} "
             + ", ".join(f"`{c[:12]}`" for c in commits) + (" (with uncommitted changes)" if dirty else "")
             + f" on {', '.join(machines)}, in {len(sessions)} session{'s' if len(sessions) > 1 else ''}")
