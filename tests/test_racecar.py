@@ -370,7 +370,8 @@ def test_episodes_do_not_depend_on_what_numpy_picks_for_this_cpu(tmp_path):
         if done.returncode != 0:
             # this machine cannot imitate another CPU that way: numpy refuses the feature names, or the
             # forced OpenBLAS kernel needs instructions this CPU lacks (killed by a signal)
-            cannot = "NPY_DISABLE_CPU_FEATURES" in done.stderr or "OPENBLAS" in done.stderr.upper() or done.returncode < 0
+            cannot = ("NPY_DISABLE_CPU_FEATURES" in done.stderr or "cannot disable CPU feature" in done.stderr
+                      or "OPENBLAS" in done.stderr.upper() or done.returncode < 0)
             if env and cannot:
                 return None
             raise AssertionError(done.stderr)
