@@ -246,6 +246,23 @@ class Executor(ABC):
     def run(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Any]:
         """Apply picklable ``fn`` to every item and yield the results as they finish (any order)."""
 
+    def run_chained(
+        self, fn: Callable[[Any], Any], items: Iterable[Any], follow: Callable[[Any], Iterable[Any]]
+    ) -> Iterator[Any]:
+        """As :meth:`run`, but every result may bring new items, ``follow(result)``, called once the
+        caller has taken the result (the pipeline: a lineage's next stage once this one is written).
+
+        This default runs in waves through :meth:`run` (a wave's new items wait for the whole wave);
+        an executor that can submit work while other work runs overrides it, so no worker waits.
+        """
+        pending = list(items)
+        while pending:
+            later: list[Any] = []
+            for result in self.run(fn, pending):
+                yield result
+                later.extend(follow(result))
+            pending = later
+
     def close(self) -> None:
         """Release workers; called once when the pipeline is done."""
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, ClassVar
@@ -49,6 +50,30 @@ class LocalExecutor(Executor):
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
                 yield future.result()
+
+    def run_chained(
+        self, fn: Callable[[Any], Any], items: Iterable[Any], follow: Callable[[Any], Iterable[Any]]
+    ) -> Iterator[Any]:
+        """Follow-up items are submitted as soon as their result is taken, ahead of items still waiting
+        (a lineage goes on while other lineages wait), with at most ``workers`` items in flight."""
+        ready = deque(items)
+        if self.workers == 1:
+            while ready:
+                result = fn(ready.popleft())
+                yield result
+                ready.extendleft(reversed(list(follow(result))))
+            return
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+        running: set = set()
+        while ready or running:
+            while ready and len(running) < self.workers:
+                running.add(self._pool.submit(fn, ready.popleft()))
+            done, running = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                result = future.result()
+                yield result
+                ready.extendleft(reversed(list(follow(result))))
 
     def close(self) -> None:
         if self._pool is not None:
@@ -110,6 +135,20 @@ class DaskExecutor(Executor):
         futures = client.map(fn, list(items), pure=False)
         for future in as_completed(futures):
             yield future.result()
+
+    def run_chained(
+        self, fn: Callable[[Any], Any], items: Iterable[Any], follow: Callable[[Any], Iterable[Any]]
+    ) -> Iterator[Any]:
+        """Follow-up items go to the cluster as soon as their result is taken; the scheduler places them."""
+        from distributed import as_completed
+
+        client = self._connect()
+        futures = as_completed(client.map(fn, list(items), pure=False))
+        for future in futures:
+            result = future.result()
+            yield result
+            for item in follow(result):
+                futures.add(client.submit(fn, item, pure=False))
 
     def close(self) -> None:
         if self._client is not None:

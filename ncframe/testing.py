@@ -380,10 +380,19 @@ def check_executor(cls: type, **settings: Any) -> None:
     items = [3, -1, 4, -1, 5]
     try:
         results = list(executor.run(abs, items))
+        if sorted(results) != sorted(abs(i) for i in items):
+            raise _fail(cls, f"run(abs, {items}) yielded {results}; expected each item's result exactly once")
+        chained = list(executor.run_chained(abs, [3, -2], _count_down))
     finally:
         executor.close()
-    if sorted(results) != sorted(abs(i) for i in items):
-        raise _fail(cls, f"run(abs, {items}) yielded {results}; expected each item's result exactly once")
+    if sorted(chained) != [1, 1, 2, 2, 3]:
+        raise _fail(cls, f"run_chained(abs, [3, -2], follow) yielded {sorted(chained)}; expected [1, 1, 2, 2, 3]: "
+                         "each item and each follow-up item once")
+
+
+def _count_down(result: int) -> list[int]:
+    """check_executor's follow-up rule: after result r > 1 comes the item -(r - 1)."""
+    return [-(result - 1)] if result > 1 else []
 
 
 __all__: Sequence[str] = [

@@ -446,9 +446,15 @@ def test_executor_checker():
         def run(self, fn, items):
             return (fn(item) for item in list(items)[1:])
 
-    check_executor(Serial)
+    class LosesFollowUps(Serial):
+        def run_chained(self, fn, items, follow):
+            return self.run(fn, items)
+
+    check_executor(Serial)  # run_chained: the default, in waves
     with pytest.raises(AssertionError, match="exactly once"):
         check_executor(DropsOne)
+    with pytest.raises(AssertionError, match="each item and each follow-up item once"):
+        check_executor(LosesFollowUps)
 
 
 def test_topology_evolver_checker():

@@ -169,6 +169,27 @@ def test_eta_prices_each_unfinished_stage_by_its_arms_measured_cost(tmp_path):
     assert "ETA 0:00:00" in lines.getvalue().splitlines()[-1]
 
 
+def test_chained_runs_go_on_with_a_lineage_at_once_and_the_default_runs_in_waves():
+    from ncframe.api import Executor
+
+    def follow(result):  # "a1" brings "a2", which brings "a3"
+        return [result[0] + str(int(result[1]) + 1)] if result[0] == "a" and result[1] != "3" else []
+
+    class Waves(Executor):
+        name = "waves"
+
+        def run(self, fn, items):
+            return (fn(item) for item in items)
+
+    assert list(LocalExecutor(workers=1).run_chained(str, ["a1", "b1", "c1"], follow)) == ["a1", "a2", "a3", "b1", "c1"]
+    assert list(Waves().run_chained(str, ["a1", "b1", "c1"], follow)) == ["a1", "b1", "c1", "a2", "a3"]
+    two = LocalExecutor(workers=2)
+    try:
+        assert sorted(two.run_chained(str, ["a1", "b1", "c1"], follow)) == ["a1", "a2", "a3", "b1", "c1"]
+    finally:
+        two.close()
+
+
 def test_interrupted_part_files_are_never_read(tmp_path):
     path = write_pipeline(tmp_path)
     out = tmp_path / "out"

@@ -1,7 +1,8 @@
 """The pipeline driver: schedules stages on an executor and writes each as it finishes.
 
-Stages run in waves: wave k holds the k-th stage of every unfinished lineage (fixed arms
-and evolvers have one stage). Each stage's rows are written the moment it returns, so an
+Every lineage's first unfinished stage starts; each finished stage brings its lineage's next
+one (``Executor.run_chained``), so no worker waits for other lineages (fixed arms and evolvers
+have one stage). Each stage's rows are written the moment it returns, so an
 interrupted run loses only the stages in flight, and a resumed run picks up each lineage
 after its last finished stage — with the same seeds, hence the same results.
 """
@@ -119,27 +120,33 @@ def run_pipeline(
     begin = time.monotonic()
     ran = 0
     stage_seconds: dict[str, list[float]] = {}
-    while True:
-        wave = _next_wave(config, finished)
-        if not wave:
-            break
-        in_flight = len(wave)
-        progress.update(running=min(in_flight, workers), force=True,
-                        remaining_seconds=_remaining_seconds(config, finished, costs, workers))
-        for output in executor.run(run_stage, wave):
-            arm, repeat, step = output.task_key
-            folder.write_stage(arm, repeat, step, {
-                "stages": output.stages, "generations": output.generations, "growth": output.growth,
-            })
-            finished[output.task_key] = output.stages[0]["network_json"]
-            stage_seconds.setdefault(arm, []).append(output.stages[0]["wall_seconds"])
-            costs.setdefault((arm, step), []).append(output.stages[0]["wall_seconds"])
-            ran += 1
+    first = _first_unfinished(config, finished)
+    in_flight = len(first)
+
+    def follow(output: StageOutput) -> list[StageTask]:
+        """The lineage's next stage, now that this one is written."""
+        arm, repeat, step = output.task_key
+        if step + 1 >= config.arm(arm).stages:
+            return []
+        return [StageTask(config, arm, repeat, step + 1, finished[output.task_key])]
+
+    progress.update(running=min(in_flight, workers), force=True,
+                    remaining_seconds=_remaining_seconds(config, finished, costs, workers))
+    for output in executor.run_chained(run_stage, first, follow):
+        arm, repeat, step = output.task_key
+        folder.write_stage(arm, repeat, step, {
+            "stages": output.stages, "generations": output.generations, "growth": output.growth,
+        })
+        finished[output.task_key] = output.stages[0]["network_json"]
+        stage_seconds.setdefault(arm, []).append(output.stages[0]["wall_seconds"])
+        costs.setdefault((arm, step), []).append(output.stages[0]["wall_seconds"])
+        ran += 1
+        if step + 1 >= config.arm(arm).stages:  # else its next stage takes its place
             in_flight -= 1
-            if on_stage is not None:
-                on_stage(output)
-            progress.update(done=len(finished), running=min(in_flight, workers),
-                            remaining_seconds=_remaining_seconds(config, finished, costs, workers))
+        if on_stage is not None:
+            on_stage(output)
+        progress.update(done=len(finished), running=min(in_flight, workers),
+                        remaining_seconds=_remaining_seconds(config, finished, costs, workers))
     progress.close()
     folder.write_manifest(config, started=started, finished=now(), extra=extra, sessions=sessions)
     return RunSummary(Path(out), resumed, total, skipped, ran, time.monotonic() - begin, stage_seconds)
@@ -177,8 +184,12 @@ def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: Text
         )
 
 
-def _next_wave(config: PipelineConfig, finished: dict[tuple[str, int, int], str]) -> list[StageTask]:
-    """The next unfinished stage of every lineage whose previous stage is done; long arms first."""
+def _first_unfinished(config: PipelineConfig, finished: dict[tuple[str, int, int], str]) -> list[StageTask]:
+    """The first unfinished stage of every lineage (its previous stage is done); long arms first.
+
+    Each finished stage then brings its lineage's next one (``run_chained``), so no worker waits
+    for other lineages to catch up.
+    """
     tasks = []
     for arm in config.arms:
         for repeat in range(config.repeats):
@@ -189,8 +200,9 @@ def _next_wave(config: PipelineConfig, finished: dict[tuple[str, int, int], str]
                 if step == 0 or previous is not None:
                     tasks.append(StageTask(config, arm.name, repeat, step, previous))
                 break
-    # Evolvers spend a whole lineage's budget in one stage: start them first.
-    tasks.sort(key=lambda t: config.arm(t.arm).kind != "evolver")
+    # Evolvers spend a whole lineage's budget in one stage, and growth lineages have several stages
+    # in a row: start both before the single-stage fixed arms, which fill the gaps at the end.
+    tasks.sort(key=lambda t: (config.arm(t.arm).kind != "evolver") and config.arm(t.arm).stages == 1)
     return tasks
 
 
