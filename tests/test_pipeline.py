@@ -190,6 +190,14 @@ def test_chained_runs_go_on_with_a_lineage_at_once_and_the_default_runs_in_waves
         two.close()
 
 
+def test_the_built_in_executors_pass_the_conformance_checker():
+    from ncframe.testing import check_executor
+
+    check_executor(LocalExecutor, workers=1)
+    check_executor(LocalExecutor, workers=2)
+    check_executor(DaskExecutor, workers=2)  # a real LocalCluster on 127.0.0.1
+
+
 def test_interrupted_part_files_are_never_read(tmp_path):
     path = write_pipeline(tmp_path)
     out = tmp_path / "out"
