@@ -328,6 +328,7 @@ def test_racecar_routes_are_recorded_and_read_back(tmp_path):
     assert sum("- /curves/complexity_plus_sd" in q for q in queries) == 1  # the top plot: one line per arm
     md = (tmp_path / "report.md").read_text()
     assert "Fig. 8" in md and "overshoot" in md.lower() and "routes/complexity-best.rrd" in md
+    assert "these drives ran on" in md  # the fake run's manifest records no code: the drives may differ
 
 
 def test_view_without_a_display_says_how_to_open_elsewhere(tmp_path, monkeypatch):
@@ -346,3 +347,18 @@ def test_view_without_a_display_says_how_to_open_elsewhere(tmp_path, monkeypatch
     assert "no display" in result.output and "rerun x.rrd" in result.output and "rerun-sdk==0.41" in result.output
     missing = CliRunner().invoke(main, ["view", str(tmp_path / "nope.rrd")])
     assert missing.exit_code != 0 and "does not exist" in missing.output
+
+
+def test_route_drives_say_when_other_code_made_the_run():
+    from types import SimpleNamespace
+
+    from ncframe.pipeline.dataset import code_info
+    from ncframe.report.figures import _drive_caveat
+
+    here = code_info()["commit"]
+    same = SimpleNamespace(manifest={"sessions": [{"code": {"commit": here, "dirty": False}}]})
+    other = SimpleNamespace(manifest={"sessions": [{"code": {"commit": "f" * 40, "dirty": False}}]})
+    assert "the run on `ffffffffffff`" in _drive_caveat(other)
+    assert "unrecorded code" in _drive_caveat(SimpleNamespace(manifest={}))
+    if here:  # in ncframe's own git checkout (CI's clone is one)
+        assert _drive_caveat(same) == ""

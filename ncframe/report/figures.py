@@ -131,10 +131,24 @@ def route_section(run: RunData, drives: dict[str, Any], folder: Path) -> tuple[l
                      _ov({"overshoot": o["max"]})])
     if rows:
         blocks.append(Para("Every arm's best and worst final controller, driven once on the same seed "
-                           "(also recorded for Rerun below):"))
+                           "(also recorded for Rerun below)" + _drive_caveat(run) + ":"))
         blocks.append(Table(["controller", "role", "repeat", "final fitness", "this drive", "laps", "end",
                              "turns", "mean overshoot", "max overshoot"], rows))
     return blocks, data
+
+
+def _drive_caveat(run: RunData) -> str:
+    """Said when the drives run on other code than the run did: their episodes may then differ."""
+    from ..pipeline.dataset import code_info
+
+    here = code_info()["commit"]
+    made = {(s.get("code") or {}).get("commit") for s in (run.manifest or {}).get("sessions") or []}
+    if here and made == {here}:
+        return ""
+    by = ", ".join(f"`{c[:12]}`" for c in sorted(c for c in made if c)) or "unrecorded code"
+    drives = f"ncframe commit `{here[:12]}`" if here else "an ncframe of unknown commit"
+    return (f"; these drives ran on {drives}, the run on {by}: where the code's arithmetic changed in "
+            "between, a drive can differ from the run's episodes")
 
 
 def _ov(t: dict[str, Any] | None) -> str:
