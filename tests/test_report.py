@@ -118,6 +118,7 @@ def test_ttests_match_scipy(equal_var):
     assert c.pct_of_b == pytest.approx(100 * (a.mean() - b.mean()) / b.mean())
     pooled = math.sqrt(((14) * a.var(ddof=1) + 11 * b.var(ddof=1)) / 25)
     assert c.cohen_d == pytest.approx((a.mean() - b.mean()) / pooled)
+    assert c.mann_whitney_p == pytest.approx(sps.mannwhitneyu(a, b, alternative="two-sided").pvalue, rel=1e-12)
 
 
 def test_holm_is_the_step_down_adjustment():

@@ -200,11 +200,13 @@ def _comparison_table(comparisons: list[Comparison]) -> Table:
             f"{w.t:.2f} ({w.df:.1f})" if w else "-", _p(w.p) if w else "-",
             _p(w.p_holm) if w and w.p_holm is not None else "-",
             _p(s.p) if s else "-", _p(s.p_holm) if s and s.p_holm is not None else "-",
+            _p(c.mann_whitney_p) if c.mann_whitney_p is not None else "-",
             _f(c.cohen_d), _sig(c),
             _p(c.paper["student_p"]) if c.paper else "-",
         ])
     return Table(["comparison (a vs b)", "n", "mean a / b", "a - b", "% of b", "% of a", "95 % CI (Welch)",
-                  "Welch t (df)", "Welch p", "Holm", "Student p", "Holm", "Cohen's d", "significant at 5 %",
+                  "Welch t (df)", "Welch p", "Holm", "Student p", "Holm", "Mann-Whitney p", "Cohen's d",
+                  "significant at 5 %",
                   "paper Student p"], rows)
 
 

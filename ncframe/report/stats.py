@@ -4,6 +4,8 @@ Welch's test (unequal variances) is the default because the arms' spreads differ
 (the paper's sd ranges from 1.11 to 2.49 among the good arms); Student's pooled test is
 reported beside it because that is most likely what the paper used. Holm's step-down
 adjustment runs across each family of comparisons (steps 1-3; the others vs the best step).
+A Mann-Whitney U test (ranks) goes beside them: final fitness is bimodal here (a run learns the
+turns or stays at the first corner), far from the normal distributions a t-test assumes.
 """
 
 from __future__ import annotations
@@ -61,6 +63,7 @@ class Comparison:
     welch: TTest | None = None
     student: TTest | None = None
     cohen_d: float | None = None
+    mann_whitney_p: float | None = None  # two-sided Mann-Whitney U test (scipy): ranks, no normality assumed
     n_for_power: int | None = None  # repeats per group to detect |d| at 80 % power, alpha 5 %
     achieved_power: float | None = None  # power of this design (n_a, n_b) for the observed |d|
     skipped: str | None = None  # why no test ran (fewer than two repeats, no variance)
@@ -103,6 +106,7 @@ def compare(a: np.ndarray, b: np.ndarray, *, family: str, a_key: tuple[str, int]
         return result
     result.welch = _ttest(a, b, "unequal")
     result.student = _ttest(a, b, "pooled")
+    result.mann_whitney_p = float(sps.mannwhitneyu(a, b, alternative="two-sided").pvalue)
     pooled = math.sqrt(((a.size - 1) * sd_a**2 + (b.size - 1) * sd_b**2) / (a.size + b.size - 2))
     result.cohen_d = diff / pooled if pooled > 0 else None
     if result.cohen_d is not None:
@@ -243,6 +247,8 @@ def significance_sentence(c: Comparison) -> str:
         which, other = ("Welch's", "Student's") if sig_w else ("Student's", "Welch's")
         text += (f"The tests disagree: significant at 5 % by {which} test, not by {other} "
                  f"(Welch p = {_p(w.p)}, Student p = {_p(s.p)})")
+    if c.mann_whitney_p is not None:
+        text += f"; by ranks (Mann-Whitney), p = {_p(c.mann_whitney_p)}"
     if w.p_holm is not None and c.family == "steps":
         text += f"; Holm-adjusted across the steps, Welch p = {_p(w.p_holm)} ({'significant' if w.p_holm < ALPHA else 'not significant'})"
     elif w.p_holm is not None:
@@ -273,7 +279,8 @@ def frame(comparisons: list[Comparison]) -> pd.DataFrame:
     for c in comparisons:
         row = {"family": c.family, "a": f"{c.a[0]}:{c.a[1]}", "b": f"{c.b[0]}:{c.b[1]}", "n_a": c.n_a, "n_b": c.n_b,
                "mean_a": c.mean_a, "mean_b": c.mean_b, "diff": c.diff, "pct_of_b": c.pct_of_b,
-               "cohen_d": c.cohen_d, "n_for_power": c.n_for_power, "achieved_power": c.achieved_power,
+               "cohen_d": c.cohen_d, "mann_whitney_p": c.mann_whitney_p, "n_for_power": c.n_for_power,
+               "achieved_power": c.achieved_power,
                "skipped": c.skipped}
         for name in ("welch", "student"):
             test = getattr(c, name)
