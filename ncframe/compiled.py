@@ -43,11 +43,11 @@ class CompiledNetwork:
         incoming: dict[int, list[int]] = {i: [] for i in network.neuron_ids}  # parameter indices, connection order
         for k, c in enumerate(enabled):
             incoming[c.target].append(k)
-        order = _evaluation_order(network, index)
+        order = _evaluation_order(network, index, {i: [enabled[k].source for k in ks] for i, ks in incoming.items()})
         first = np.cumsum([0] + [len(incoming[i]) for i in order])
         codes, gains = [], []
         for i in order:
-            name = network.neuron(i).activation
+            name = network.neurons[index[i]].activation
             if name not in ACTIVATION_CODES:
                 get_activation(name)  # raises, naming the known activations
                 raise NetworkError(f"activation {name!r} has no compiled form; known: {', '.join(ACTIVATION_CODES)}")
@@ -126,13 +126,10 @@ class PopulationPolicy:
         return self.act(np.broadcast_to(inputs, (self.size, *inputs.shape)))
 
 
-def _evaluation_order(network: Network, index: dict[int, int]) -> list[int]:
+def _evaluation_order(network: Network, index: dict[int, int], sources: dict[int, list[int]]) -> list[int]:
     """The non-input neurons layer by layer (a layer is one more than its deepest source's), by column within one."""
-    sources: dict[int, list[int]] = {i: [] for i in network.neuron_ids}
-    for c in network.enabled_connections:
-        sources[c.target].append(c.source)
     depth = {i: 0 for i in network.inputs}
     for node in network.topological_order():
-        if network.neuron(node).kind != "input":
+        if network.neurons[index[node]].kind != "input":
             depth[node] = 1 + max((depth[s] for s in sources[node]), default=0)
     return sorted((i for i, d in depth.items() if d > 0), key=lambda i: (depth[i], index[i]))
