@@ -416,6 +416,13 @@ def _neuron_from(entry: Any, i: int, source: str) -> Neuron:
         raise NetworkFormatError(f"{where}: unknown key(s) {extra}")
     kind = _field(entry, "kind", (str,), where)
     is_input = kind == "input"
+    if is_input and (entry.get("bias", 0.0) != 0.0 or entry.get("activation", "identity") != "identity"):
+        # inputs pass their value through; a bias or activation here would be dropped, so say so
+        raise NetworkFormatError(
+            f"{where}: an input neuron passes its value through and takes no 'bias' or 'activation' "
+            f"(got bias={entry.get('bias', 0.0)!r}, activation={entry.get('activation', 'identity')!r}); "
+            "remove them, or make the neuron hidden"
+        )
     return Neuron(
         id=_field(entry, "id", (int,), where),
         kind=kind,

@@ -101,6 +101,17 @@ def test_bad_neuron_field_names_its_position():
         Network.from_dict(doc)
 
 
+@pytest.mark.parametrize("field", [{"bias": 0.3}, {"activation": "tanh"}])
+def test_an_input_with_a_bias_or_activation_is_refused_not_dropped(field):
+    doc = small().to_dict()
+    assert doc["neurons"][0]["kind"] == "input"
+    doc["neurons"][0].update(field)
+    with pytest.raises(NetworkFormatError, match=r"neurons\[0\]: an input neuron .* no 'bias' or 'activation'"):
+        Network.from_dict(doc)
+    doc["neurons"][0].update({"bias": 0.0, "activation": "identity"})  # the values an input has: accepted
+    assert Network.from_dict(doc) == small()
+
+
 def test_load_reports_unreadable_and_invalid_files(tmp_path):
     with pytest.raises(NetworkFormatError, match="cannot read network file"):
         Network.load(tmp_path / "missing.json")

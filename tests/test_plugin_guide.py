@@ -113,12 +113,12 @@ def test_example_runs_with_ncframe_run_and_grows(sprout_env):
 
 def test_example_runs_in_the_guides_pipeline_file(sprout_env):
     root, python, env = sprout_env
-    pipeline_dir = root / "ncframe-growth-sprout"
+    # as the guide says: from the folder holding ncframe-growth-sprout/, with step 4's xor-start.json there
     subprocess.run([str(python), "-c", "import ncframe; ncframe.layered_network(3, [], 1).save('xor-start.json')"],
-                   cwd=pipeline_dir, check=True, env=env)
+                   cwd=root, check=True, env=env)
     out = root / "runs" / "pipeline"
-    done = ncframe(sprout_env, "pipeline", str(pipeline_dir / "sprout-xor.toml"), "--out", str(out),
-                   "--workers", "1", "--no-report", "--json")
+    done = ncframe(sprout_env, "pipeline", "ncframe-growth-sprout/sprout-xor.toml", "--out", "runs/pipeline",
+                   "--workers", "1", "--no-report", "--json", cwd=root)
     summary = _first_json(done.stdout)
     assert summary["stages_run"] == 2 * (1 + 3 + 3)  # repeats x (start + sprout 0..2 + random 0..2)
     manifest = json.loads((out / "manifest.json").read_text())

@@ -121,6 +121,15 @@ def test_ttests_match_scipy(equal_var):
     assert c.mann_whitney_p == pytest.approx(sps.mannwhitneyu(a, b, alternative="two-sided").pvalue, rel=1e-12)
 
 
+def test_equal_means_are_worded_as_equal():
+    from ncframe.report.stats import significance_sentence
+    c = compare(np.array([1.0, 2.0, 3.0]), np.array([3.0, 1.0, 2.0]), family="steps", a_key=("a", 1),
+                b_key=("b", 1), a_label="A", b_label="B")
+    text = significance_sentence(c)
+    assert text.startswith("A has the same mean final fitness as B (95 % CI of the difference")
+    assert "equal than" not in text and "not significant" in text
+
+
 def test_holm_is_the_step_down_adjustment():
     rng = np.random.default_rng(2)
     comps = [compare(rng.normal(m, 1, 8), rng.normal(0, 1, 8), family="steps", a_key=("a", i), b_key=("b", i),

@@ -4,7 +4,7 @@ The paper compares a good and a poor controller by eye ("the overshoot of the po
 is more than twice that of the good controller") without a definition, so we fix one: after
 turn k of a lap, over the first half of the following straight (from the corner square's exit
 to the straight's midpoint), the overshoot is the largest distance of the car from that
-straight's centreline, in paper units (the track is 3 units wide). Where the car is on the lap
+straight's centreline, in paper units (the track is 4 units wide). Where the car is on the lap
 is read from the simulator's in-order section count (the ``section`` column of a recorded
 trajectory), so a car that never made the turn is not measured on the straight after it; the
 window itself is cut by the centreline arc length of the nearest track point.

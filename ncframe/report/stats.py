@@ -233,12 +233,16 @@ def significance_sentence(c: Comparison) -> str:
     if not c.tested:
         return f"{c.a_label} vs {c.b_label}: {c.skipped}."
     w, s = c.welch, c.student
-    direction = "higher" if c.diff > 0 else "lower" if c.diff < 0 else "equal"
     sig_w = w.p < ALPHA
     sig_s = s.p < ALPHA
-    text = (f"{c.a_label} has a mean final fitness {abs(c.diff):.3g} {direction} than {c.b_label} "
-            f"({_pct_text(c.pct_of_b)} of {c.b_label}'s mean; 95 % CI of the difference {w.ci_low:.3g} to "
-            f"{w.ci_high:.3g}, Cohen's d {_num(c.cohen_d)}). ")
+    if c.diff == 0:
+        lead = f"{c.a_label} has the same mean final fitness as {c.b_label} ("
+    else:
+        direction = "higher" if c.diff > 0 else "lower"
+        lead = (f"{c.a_label} has a mean final fitness {abs(c.diff):.3g} {direction} than {c.b_label} "
+                f"({_pct_text(c.pct_of_b)} of {c.b_label}'s mean; ")
+    text = (f"{lead}95 % CI of the difference {w.ci_low:.3g} to {w.ci_high:.3g}, "
+            f"Cohen's d {_num(c.cohen_d)}). ")
     if sig_w and sig_s:
         text += f"The difference is significant at 5 % by Welch's test (p = {_p(w.p)}) and by Student's (p = {_p(s.p)})"
     elif not sig_w and not sig_s:

@@ -8,7 +8,7 @@ Four modes (``batch_mode``), all giving the same outputs:
 - ``dense`` (default): no compiled networks at all; the population is one
   :class:`~.dense.DensePolicy` over padded weight matrices (see dense.py).
 
-- ``union`` (default): genomes are packed into as few *carrier* topologies as possible,
+- ``union``: genomes are packed into as few *carrier* topologies as possible,
   each the union of its genomes' enabled genes, kept acyclic. A genome runs through its
   carrier with weight 0 on every carrier connection it lacks, which changes nothing: a
   missing hidden neuron only feeds others through zero weights. Usually the whole
