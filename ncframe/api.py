@@ -263,6 +263,14 @@ class Executor(ABC):
                 later.extend(follow(result))
             pending = later
 
+    def start(self) -> None:
+        """Connect to or start the workers; the pipeline calls it before it changes anything on disk.
+
+        An executor that cannot start (a scheduler out of reach, a bad address) raises an
+        :class:`ncframe.errors.NcframeError` naming what failed, so a refused run loses nothing.
+        The default does nothing: :meth:`run` may also start the workers on first use.
+        """
+
     def close(self) -> None:
         """Release workers; called once when the pipeline is done."""
 

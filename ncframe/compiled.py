@@ -27,7 +27,11 @@ class CompiledNetwork:
 
     def __init__(self, network: Network):
         if not network.feed_forward:
-            raise NetworkError("the compiled form evaluates feed-forward networks only; this one is recurrent")
+            raise NetworkError(
+                "this network is recurrent (\"feed_forward\": false), and ncframe compiles feed-forward networks "
+                "only (the GA and the simulators use the compiled form); remove its cycles and set "
+                "\"feed_forward\": true"
+            )
         self.network = network
         index = network.index_of()
         self.n_neurons = len(network.neurons)

@@ -31,6 +31,10 @@ class SimulationError(NcframeError):
     """A simulator was asked to do something it cannot (wrong network shape, bad settings)."""
 
 
+class ExecutorError(NcframeError):
+    """An executor cannot start or reach its workers (e.g. a Dask scheduler out of reach)."""
+
+
 class ReportError(NcframeError):
     """A folder cannot be reported on at all (no results, not a run folder)."""
 

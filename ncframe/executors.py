@@ -13,7 +13,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, ClassVar
 
 from .api import Executor
-from .errors import ConfigError
+from .errors import ConfigError, ExecutorError
 
 
 def _refuse_unknown(name: str, unknown: dict[str, Any], known: list[str]) -> None:
@@ -111,12 +111,22 @@ class DaskExecutor(Executor):
         self._client = None
         self._cluster = None
 
+    def start(self) -> None:
+        self._connect()
+
     def _connect(self):
         from distributed import Client, LocalCluster
 
         if self._client is None:
             if self.scheduler:
-                self._client = Client(self.scheduler)
+                try:
+                    self._client = Client(self.scheduler)
+                except (OSError, ValueError, TypeError) as exc:  # unreachable, or not an address
+                    raise ExecutorError(
+                        f"executor 'dask': cannot connect to the scheduler at {self.scheduler!r} ({exc}); start one "
+                        "there (`dask scheduler` and `dask worker ADDRESS`), check --scheduler (e.g. "
+                        "tcp://HOST:8786), or leave it out for a local cluster"
+                    ) from None
             else:
                 self._cluster = LocalCluster(
                     n_workers=self.workers,

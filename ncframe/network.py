@@ -283,9 +283,11 @@ class Network:
     @classmethod
     def from_json(cls, text: str, *, source: str = "network JSON") -> Network:
         try:
-            doc = json.loads(text)
+            doc = json.loads(text, object_pairs_hook=_refuse_duplicate_keys)
         except json.JSONDecodeError as exc:
             raise NetworkFormatError(f"{source}: not valid JSON ({exc})") from None
+        except _DuplicateKey as exc:
+            raise NetworkFormatError(f"{source}: key {exc.args[0]!r} appears twice in one object; keep one") from None
         return cls.from_dict(doc, source=source)
 
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -299,6 +301,8 @@ class Network:
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise NetworkFormatError(f"cannot read network file {path}: {exc.strerror or exc}") from None
+        except UnicodeDecodeError as exc:
+            raise NetworkFormatError(f"{path}: not a network JSON file (not UTF-8 text: {exc})") from None
         return cls.from_json(text, source=str(path))
 
 
@@ -405,6 +409,20 @@ def _field(entry: Mapping[str, Any], key: str, types: tuple[type, ...], where: s
     if not isinstance(value, types):
         raise NetworkFormatError(f"{where}: {key!r} must be {' or '.join(t.__name__ for t in types)}")
     return value
+
+
+class _DuplicateKey(Exception):
+    pass
+
+
+def _refuse_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """JSON objects with a key twice are refused: json would silently keep the last one."""
+    doc: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in doc:
+            raise _DuplicateKey(key)
+        doc[key] = value
+    return doc
 
 
 def _neuron_from(entry: Any, i: int, source: str) -> Neuron:

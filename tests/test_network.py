@@ -112,6 +112,17 @@ def test_an_input_with_a_bias_or_activation_is_refused_not_dropped(field):
     assert Network.from_dict(doc) == small()
 
 
+def test_a_key_given_twice_and_a_non_utf8_file_are_refused(tmp_path):
+    text = small().to_json()
+    twice = text.replace('"format":', '"neurons": [], "format":', 1)
+    with pytest.raises(NetworkFormatError, match="key 'neurons' appears twice in one object"):
+        Network.from_json(twice)
+    path = tmp_path / "latin1.json"
+    path.write_bytes(text.replace('"connections"', '"connexions\xe9"').encode("latin-1"))
+    with pytest.raises(NetworkFormatError, match="latin1.json: not a network JSON file \\(not UTF-8"):
+        Network.load(path)
+
+
 def test_load_reports_unreadable_and_invalid_files(tmp_path):
     with pytest.raises(NetworkFormatError, match="cannot read network file"):
         Network.load(tmp_path / "missing.json")

@@ -127,7 +127,12 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
     assert manifest["code"].keys() == {"commit", "dirty"} and len(manifest["sessions"]) == 1
     here = manifest["sessions"][0]
     assert here["processor"] == manifest["platform"]["processor"] and here["blas"] == manifest["platform"]["blas"]
+    done = io.StringIO()  # a finished run: nothing to run, no session added
+    run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=done)
+    assert "nothing to run" in done.getvalue()
+    assert json.loads((out / "manifest.json").read_text()) == manifest
     quiet = io.StringIO()
+    _drop_one_stage(out)  # each resume below has a stage to run
     run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=quiet)
     if not here["code"]["dirty"]:  # same clean code, same machine (a checkout with edits is warned about)
         assert "warning" not in quiet.getvalue()
@@ -136,6 +141,7 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
     manifest["sessions"][-1].update(code={"commit": "0" * 40, "dirty": False}, processor="Some Other CPU")
     (out / "manifest.json").write_text(json.dumps(manifest))
     loud = io.StringIO()
+    _drop_one_stage(out)
     run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=loud)
     assert "processor Some Other CPU ->" in loud.getvalue()
     if here["code"]["commit"]:  # a git checkout (CI's clone is one)
@@ -147,8 +153,13 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
     del manifest["sessions"]
     (out / "manifest.json").write_text(json.dumps(manifest))
     unknown = io.StringIO()
+    _drop_one_stage(out)
     run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=unknown)
     assert "does not say which code made it" in unknown.getvalue()
+
+
+def _drop_one_stage(out):
+    sorted((out / "stages").glob("*.parquet"))[0].unlink()
 
 
 def test_eta_prices_each_unfinished_stage_by_its_arms_measured_cost(tmp_path):
@@ -239,6 +250,17 @@ def test_kill_minus_nine_then_resume_equals_an_uninterrupted_run(tmp_path):
         (("generations = 3", "generations = -5"), r"trainer 'ga'.*generations"),
         (('topology = "xor.json"', 'topology = "xor.json"\nstrategy = "nosuch"'), r"arms\[0\] \(fixed\).strategy: unknown growth strategy 'nosuch'"),
         (('topology = "wide.json"', 'topology = "missing.json"'), r"arms\[1\] \(wide\).topology: cannot read network file"),
+        (('name = "fixed"', 'name = "../escape"'), r"arms\[0\].name '../escape': an arm name becomes part of file names"),
+        (('name = "fixed"', 'name = ".hidden"'), r"arms\[0\].name '.hidden'"),
+        (('topology = "xor.json"', 'topology = "start"'),
+         r"arms\[0\] \(fixed\).topology \(start\): simulator 'xor' needs a network with 3 inputs"),
+        (('topology = "xor.json"', 'topology = "xor.json"\nstrategy_settings = { splits = 1 }'),
+         r"arms\[0\] \(fixed\).strategy_settings: only arms with a 'strategy'"),
+        (('name = "wide"', 'name = "wide"\nstrategy = "neat"\nevaluations = 200'),
+         r"arms\[1\] \(wide\).topology: strategy 'neat' evolves the topology itself"),
+        (('name = "wide"\ntopology = "wide.json"', 'name = "wide"\nstrategy = "neat"\nevaluations = "match_lineages"'),
+         r"'match_lineages' is neither a positive integer nor 'match_lineage'"),
+        (("seed = 7", "seed = 7\ndefault_preset = ['tiny']"), r"pipeline.default_preset must be a preset name"),
     ],
 )
 def test_bad_pipeline_files_are_refused_before_anything_runs(tmp_path, change, message):
@@ -320,3 +342,107 @@ def test_a_subset_of_arms_gives_the_same_results_as_the_full_run(tmp_path):
                                       read(tmp_path / "wide", table).drop(columns=["config_hash"], errors="ignore"))
     with pytest.raises(ConfigError, match="no arm named 'narrow'; arms in this pipeline: fixed, wide"):
         load_pipeline(str(path), arms=["narrow"])
+
+
+def test_a_preset_cannot_merge_settings_into_a_non_table_and_non_utf8_files_are_refused(tmp_path):
+    text = PIPELINE.format(repeats=2, generations=3).replace('name = "wide"', 'name = "wide"\nstrategy = "random"\n'
+                                                              'steps = 1\nstrategy_settings = 5')
+    text += "arms.wide.strategy_settings = { max_new_neurons = 2 }\n"
+    path = write_pipeline(tmp_path, text=text)
+    with pytest.raises(ConfigError, match=r"arms \(wide\).strategy_settings must be a table, got int"):
+        load_pipeline(str(path), preset="tiny")
+    path.write_bytes(b"[pipeline]\nname = \"caf\xe9\"\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_pipeline(str(path))
+
+
+def test_editing_a_topology_file_makes_another_config(tmp_path):
+    path = write_pipeline(tmp_path)
+    before = load_pipeline(str(path)).config_hash
+    layered_network(3, [3], 1).save(tmp_path / "wide.json")
+    assert load_pipeline(str(path)).config_hash != before
+    assert load_pipeline("table1", preset="smoke").arms[0].topology_sha256 is None  # shipped names: by name
+
+
+def test_an_executor_that_cannot_start_changes_nothing_on_disk(tmp_path):
+    from ncframe.errors import ExecutorError
+
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    out = tmp_path / "out"
+    run_pipeline(config, out, LocalExecutor(workers=1), stream=io.StringIO())
+
+    def snapshot():
+        return {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+
+    before = snapshot()
+    unreachable = DaskExecutor(scheduler="notanaddress")
+    with pytest.raises(ExecutorError, match="cannot connect to the scheduler at 'notanaddress'"):
+        run_pipeline(config, out, unreachable, fresh=True)  # --fresh: would discard the results
+    assert snapshot() == before
+    # a finished run needs no executor at all, and stays finished
+    assert run_pipeline(config, out, unreachable, stream=io.StringIO()).ran == 0
+    assert snapshot() == before
+    _drop_one_stage(out)
+    before = snapshot()
+    with pytest.raises(ExecutorError):
+        run_pipeline(config, out, unreachable)
+    assert snapshot() == before
+
+
+def test_fresh_removes_the_report_of_the_discarded_results(tmp_path):
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    out = tmp_path / "out"
+    run_pipeline(config, out, LocalExecutor(workers=1))
+    from ncframe.report import write_report
+
+    write_report(out)
+    assert (out / "report.md").exists() and (out / "table1.csv").exists()
+    run_pipeline(config, out, LocalExecutor(workers=1), fresh=True)
+    assert not (out / "report.md").exists() and not (out / "table1.csv").exists() and not (out / "figures").exists()
+
+
+@pytest.mark.parametrize("table", ["stages", "generations"])
+def test_an_unreadable_part_is_moved_aside_and_its_stage_runs_again(tmp_path, table):
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    reference, out = tmp_path / "reference", tmp_path / "out"
+    run_pipeline(config, reference, LocalExecutor(workers=1))
+    run_pipeline(config, out, LocalExecutor(workers=1))
+    part = sorted((out / table).glob("*.parquet"))[1]
+    truncated = part.read_bytes()[:100]
+    part.write_bytes(truncated)
+    loud = io.StringIO()
+    again = run_pipeline(config, out, LocalExecutor(workers=1), stream=loud)
+    assert again.ran == 1 and f"{table}/{part.name} could not be read" in loud.getvalue()
+    assert (out / "corrupt" / table / part.name).read_bytes() == truncated  # kept, not deleted
+    assert (out / "corrupt" / "stages" / part.name).exists()  # the commit mark went with it
+    for name in ("stages", "generations"):
+        pd.testing.assert_frame_equal(read(reference, name), read(out, name))
+
+
+def test_a_missing_manifest_resumes_when_the_stages_are_this_configs(tmp_path):
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    out = tmp_path / "out"
+    run_pipeline(config, out, LocalExecutor(workers=1))
+    (out / "manifest.json").unlink()
+    _drop_one_stage(out)
+    loud = io.StringIO()
+    again = run_pipeline(config, out, LocalExecutor(workers=1), stream=loud)
+    assert (again.resumed, again.ran) == (True, 1) and "had no manifest.json" in loud.getvalue()
+    assert json.loads((out / "manifest.json").read_text())["finished"]
+    other = load_pipeline(str(write_pipeline(tmp_path)), overrides={"pipeline.seed": 8})
+    (out / "manifest.json").unlink()
+    with pytest.raises(ConfigError, match="has no manifest.json and holds stages of a different config"):
+        run_pipeline(other, out, LocalExecutor(workers=1))
+    (out / "manifest.json").write_text("{not json")
+    with pytest.raises(ConfigError, match="is unreadable .*Nothing was changed. Move it away"):
+        run_pipeline(config, out, LocalExecutor(workers=1))
+    assert len(list((out / "stages").glob("*.parquet"))) == 4
+
+
+def test_pipeline_option_conflicts_are_refused(tmp_path):
+    path = write_pipeline(tmp_path)
+    for args, message in ((["--arms", ","], "names no arm"), (["--resume", "--fresh"], "pass one of them"),
+                          (["--generations", "-1"], "--generations must be a non-negative integer")):
+        result = CliRunner().invoke(main, ["pipeline", str(path), "--out", str(tmp_path / "out"), *args])
+        assert result.exit_code != 0 and message in result.output, result.output
+        assert not (tmp_path / "out").exists()

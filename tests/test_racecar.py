@@ -331,6 +331,16 @@ def test_simulate_command(tmp_path):
     net.save(tmp_path / "bad.json")
     out = CliRunner().invoke(main, ["simulate", str(tmp_path / "bad.json")])
     assert out.exit_code != 0 and "5 inputs and 2 outputs" in out.output
+    good = tmp_path / "good.json"
+    layered_network(5, [], 2).save(good)
+    text = good.read_text()
+    (tmp_path / "notes.txt").write_text("keep me")
+    for record, message in ((good, "is the network file itself"), (tmp_path / "notes.txt", "must end in .rrd"),
+                            (tmp_path / "nowhere" / "r.rrd", "does not exist"), (tmp_path, "is a directory")):
+        out = CliRunner().invoke(main, ["simulate", str(good), "--record", str(record)])
+        assert out.exit_code != 0 and message in out.output, out.output
+    assert good.read_text() == text and (tmp_path / "notes.txt").read_text() == "keep me"
+    assert not (tmp_path / "nowhere").exists()
 
 
 PORTABLE_EPISODES = """

@@ -248,6 +248,8 @@ def test_topology_evolver_json(tmp_path: Path) -> None:
         (["--task", "xor", "--strategy", "fake-neat", "--topology", "start"], "--topology"),
         (["--task", "steer", "--evaluations", "10"], "topology evolver"),
         (["--task", "steer", "--seed", "-3"], "seed"),
+        (["--task", "steer", "--seed", str(2**64)], "--seed must be an integer from 0 to"),
+        (["--task", "xor"], "default --topology start is the racecar's starting network"),
         (["--task", "steer", "--trainer-setting", "sigma"], "KEY=VALUE"),
         (["--task", "steer", "--trainer-setting", "sigmaa=0.3"], "sigmaa"),
         (["--task", "steer", "--trainer-setting", "mutation=1.5"], "mutation"),
@@ -272,6 +274,22 @@ def test_existing_outputs_kept_unless_overwrite(tmp_path: Path) -> None:
     assert (out / "network.json").read_text() == before
     assert run(*args, "--seed", "5", "--overwrite")[0] == 0
     assert (out / "network.json").read_text() != before
+
+
+def test_a_failed_overwrite_run_puts_the_earlier_outputs_back(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    args = ["--task", "steer", "--strategy", "split-first", "--steps", "2", "--generations", "1", "--population", "2",
+            "--out", str(out), "--quiet"]
+    assert run(*args)[0] == 0
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    SplitFirst.fail_at = 1  # the second growth step raises, after stages 0 and 1 of the new run are written
+    code, output = run(*args, "--seed", "5", "--overwrite")
+    assert code != 0
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    SplitFirst.fail_at = None
+    assert run(*args, "--seed", "5", "--overwrite")[0] == 0
+    assert not (out / ".overwritten").exists()
+    assert (out / "stages" / "stage-02.parquet").read_bytes() != before[Path("stages/stage-02.parquet")]
 
 
 def test_tiny_racecar_run(tmp_path: Path) -> None:

@@ -39,7 +39,7 @@ from ..network import Network
     show_default=True,
     help="Random subsets per subset size (sampled method).",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sampled method.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the sampled method.")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def command(network_file: str, weight: float, method: str, samples: int, seed: int, as_json: bool) -> None:
     """Print the number of neurons n, the integration I(X) and the neural complexity C_N, in nats."""

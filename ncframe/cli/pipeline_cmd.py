@@ -43,18 +43,26 @@ def command(name, list_only, preset, repeats, generations, seed, arm_names, out,
         return
     if not name:
         raise click.UsageError("give a pipeline NAME (see `ncframe pipeline --list`)")
-    for flag, value in (("--repeats", repeats), ("--generations", generations), ("--workers", workers)):
+    for flag, value in (("--repeats", repeats), ("--workers", workers)):
         if value is not None and value < 1:
             raise ConfigError(f"{flag} must be a positive integer, got {value}")
+    if generations is not None and generations < 0:  # 0: the initial population only, as in a pipeline file
+        raise ConfigError(f"--generations must be a non-negative integer, got {generations}")
     if seed is not None and seed < 0:
         raise ConfigError(f"--seed must be a non-negative integer, got {seed}")
+    if fresh and resume:
+        raise ConfigError("--fresh discards what the run folder holds and --resume keeps it; pass one of them")
+    arms = [a.strip() for a in arm_names.split(",") if a.strip()] if arm_names is not None else None
+    if arms == []:
+        raise ConfigError(f"--arms {arm_names!r} names no arm; give comma-separated arm names, or leave it out "
+                          "for every arm")
     config = load_pipeline(
         name,
         preset=preset,
         overrides={"pipeline.repeats": repeats, "trainer.generations": generations, "pipeline.seed": seed},
-        arms=[a.strip() for a in arm_names.split(",") if a.strip()] if arm_names else None,
+        arms=arms,
     )
-    subset = "-" + "+".join(a.name for a in config.arms) if arm_names else ""
+    subset = "-" + "+".join(a.name for a in config.arms) if arms else ""
     out = out or DEFAULT_RUNS / f"{config.name}-{config.preset}{subset}"
     settings = {}
     if executor_name == "local" and workers is not None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import sys
 import time
@@ -28,7 +29,7 @@ from ..api import (
     Trainer,
     TrainingResult,
 )
-from ..errors import ConfigError
+from ..errors import ConfigError, NcframeError
 from ..lineage import Stage, run_lineage
 from ..atomic import atomic_write_text
 from ..network import Network
@@ -38,6 +39,8 @@ from ..topologies import load_topology
 
 DEFAULT_EVALUATIONS = 15_000  # NEAT's XOR budget: 100 generations of 150
 DEFAULT_STEPS = 3  # the paper's lineages: start network plus three growth steps
+MAX_SEED = 2**63 - 1  # seeds are stored in int64 Parquet columns
+OVERWRITTEN = ".overwritten"  # OUT/.overwritten/: an earlier run's outputs while --overwrite runs
 
 
 # ------------------------------------------------------------------ progress
@@ -102,6 +105,7 @@ class Plan:
     steps: int = 0
     evaluations: int | None = None
     warm_start: bool = False
+    backup: Path | None = None  # with --overwrite: the earlier run's outputs, kept until this run succeeds
 
     @property
     def mode(self) -> str:
@@ -129,8 +133,9 @@ def make_plan(
 ) -> Plan:
     """Resolve names, build every object and check the output folder; raise before any work."""
     simulator = get_simulator(task)(**(simulator_settings or {}))
-    if seed < 0:
-        raise ConfigError(f"--seed must be a non-negative integer, got {seed}")
+    if not 0 <= seed <= MAX_SEED:
+        raise ConfigError(f"--seed must be an integer from 0 to {MAX_SEED} (it is stored as a 64-bit integer), "
+                          f"got {seed}")
     strategy_obj: GrowthStrategy | TopologyEvolver | None = None
     if strategy is not None:
         strategy_obj = get_growth_strategy(strategy)()
@@ -142,7 +147,8 @@ def make_plan(
         if given:
             raise ConfigError(
                 f"strategy {strategy!r} is a topology evolver (it builds its own networks); "
-                f"{', '.join(given)} do not apply to it: give --evaluations instead"
+                f"{', '.join(given)} {'does' if len(given) == 1 else 'do'} not apply to it: give --evaluations "
+                "instead (its own settings go in a pipeline file's strategy_settings)"
             )
         evaluations = DEFAULT_EVALUATIONS if evaluations is None else evaluations
         if evaluations < 1:
@@ -160,9 +166,15 @@ def make_plan(
             raise ConfigError("--steps needs --strategy NAME (the growth strategy that makes each step)")
         if steps is not None and steps < 0:
             raise ConfigError(f"--steps must be a non-negative integer, got {steps}")
+        network = load_topology(topology or "start")
+        try:
+            simulator.check_network(network)
+        except NcframeError as exc:
+            if topology is None:  # the default is the racecar's starting network
+                raise ConfigError(f"{exc}. The default --topology start is the racecar's starting network; give "
+                                  f"--topology FILE.json with a network for task {task!r}") from None
+            raise ConfigError(f"--topology {topology}: {exc}") from None
         topology = topology or "start"
-        network = load_topology(topology)
-        simulator.check_network(network)
         settings = dict(trainer_settings or {})
         settings.update({k: v for k, v in (("generations", generations), ("population", population)) if v is not None})
         trainer = get_trainer(trainer_name)(**settings)
@@ -202,8 +214,33 @@ def _prepare_out(plan: Plan, overwrite: bool) -> None:
         probe.unlink()
     except OSError as exc:
         raise ConfigError(f"cannot write to --out {plan.out}: {exc.strerror or exc}") from None
-    for path in existing:  # only our own output names, and only with --overwrite
-        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    if existing:  # only our own output names, and only with --overwrite: kept aside until this run succeeds
+        backup = plan.out / OVERWRITTEN
+        if backup.exists():
+            raise ConfigError(
+                f"{backup} holds the outputs of an earlier run that an interrupted --overwrite run set aside; move "
+                "them back into place (or delete that folder) before overwriting again"
+            )
+        backup.mkdir()
+        for path in existing:
+            os.replace(path, backup / path.name)
+        plan.backup = backup
+
+
+def _finish_overwrite(plan: Plan, succeeded: bool) -> None:
+    """Drop the earlier outputs after a successful run; after a failed one, put them back in place."""
+    if plan.backup is None:
+        return
+    if succeeded:
+        shutil.rmtree(plan.backup)
+        return
+    for path in plan.outputs:
+        if path.exists():
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+    for kept in plan.backup.iterdir():
+        os.replace(kept, plan.out / kept.name)
+    plan.backup.rmdir()
+    click.echo(f"the run did not finish; the earlier outputs in {plan.out} are back in place", err=True)
 
 
 # ------------------------------------------------------------------ summaries and files
@@ -411,7 +448,12 @@ def command(
                      evaluations=evaluations, overwrite=overwrite, warm_start=warm_start,
                      trainer_settings=parse_settings(trainer_setting, "--trainer-setting"),
                      simulator_settings=parse_settings(sim_setting, "--sim-setting"))
-    summary = execute(plan, quiet=quiet)
+    try:
+        summary = execute(plan, quiet=quiet)
+    except BaseException:  # an error or Ctrl-C: nothing of the earlier run is lost
+        _finish_overwrite(plan, succeeded=False)
+        raise
+    _finish_overwrite(plan, succeeded=True)
     if as_json:
         click.echo(json.dumps(summary, indent=2))
     else:

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
+from pathlib import Path
 
 import click
 
-from ..errors import ConfigError
+from ..errors import ConfigError, NcframeError
 
 
 @click.command("simulate")
@@ -26,6 +28,8 @@ def command(network: str | None, reference: bool, seed: int, noise: float | None
 
     if reference == (network is not None):
         raise ConfigError("give exactly one of NETWORK.json or --reference")
+    if record_path is not None:
+        _check_record_path(Path(record_path), None if network is None else Path(network))
     sim = RacecarSimulator(**({} if noise is None else {"noise": noise}))
     if reference:
         policy = ReferenceController(size=1)
@@ -35,8 +39,11 @@ def command(network: str | None, reference: bool, seed: int, noise: float | None
         from ..network import Network
 
         net = Network.load(network)
-        sim.check_network(net)
-        policy = CompiledNetwork(net).bind(net.parameters())
+        try:
+            sim.check_network(net)
+            policy = CompiledNetwork(net).bind(net.parameters())
+        except NcframeError as exc:
+            raise ConfigError(f"{network}: {exc}") from None
         controller = network
     evaluation = sim.evaluate(policy, seeds=[np.random.SeedSequence(seed)], record=record_path is not None)
     row = {"controller": controller, "seed": seed, "noise": sim.settings()["noise"], **evaluation.row(0)}
@@ -55,3 +62,19 @@ def command(network: str | None, reference: bool, seed: int, noise: float | None
     click.echo(f"reason    {row['reason']}")
     if record_path is not None:
         click.echo(f"recording {record_path}")
+
+
+def _check_record_path(path: Path, network: Path | None) -> None:
+    """Refuse a recording path that would overwrite something else, or cannot be written, before the episode."""
+    if network is not None and path.resolve() == network.resolve():
+        raise ConfigError(f"--record {path} is the network file itself; choose another name")
+    if path.suffix != ".rrd":
+        raise ConfigError(f"--record {path}: a Rerun recording's name must end in .rrd (this also keeps it from "
+                          "overwriting another kind of file)")
+    if path.is_dir():
+        raise ConfigError(f"--record {path} is a folder; give a file name ending in .rrd")
+    folder = path.parent
+    if not folder.is_dir():
+        raise ConfigError(f"--record {path}: folder {folder} does not exist (or is not a folder); create it first")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ConfigError(f"--record {path}: folder {folder} is not writable; choose another place")

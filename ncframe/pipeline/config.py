@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -27,6 +28,7 @@ PIPELINE_KEYS = {"name", "description", "task", "trainer", "repeats", "seed", "d
 ARM_KEYS = {"name", "label", "topology", "strategy", "steps", "strategy_settings", "evaluations", "paper_label"}
 TOP_KEYS = {"pipeline", "simulator", "trainer", "arms", "presets"}
 PRESET_KEYS = {"description", "pipeline", "simulator", "trainer", "arms"}
+ARM_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")  # arm names are part of the part files' names
 
 
 @dataclass(frozen=True)
@@ -42,6 +44,7 @@ class Arm:
     strategy_settings: dict[str, Any]
     evaluations: int | None  # evolver budget
     paper_label: str | None
+    topology_sha256: str | None = None  # of a JSON file's bytes: editing the file makes another config
 
     @property
     def stages(self) -> int:
@@ -86,6 +89,7 @@ class PipelineConfig:
                     "strategy_settings": a.strategy_settings,
                     "evaluations": a.evaluations,
                     "paper_label": a.paper_label,
+                    **({"topology_sha256": a.topology_sha256} if a.topology_sha256 else {}),
                 }
                 for a in self.arms
             ],
@@ -153,6 +157,8 @@ def load_pipeline(
     base_pipeline = doc.get("pipeline", {})
     _check_table(base_pipeline, where, "pipeline")
     preset = preset or base_pipeline.get("default_preset")
+    if preset is not None and not isinstance(preset, str):
+        raise ConfigError(f"{where}: pipeline.default_preset must be a preset name (a string), got {preset!r}")
     merged = {k: copy.deepcopy(v) for k, v in doc.items() if k != "presets"}
     if preset is not None:
         if preset not in presets:
@@ -183,7 +189,7 @@ def _read(path: Path) -> dict[str, Any]:
     try:
         with path.open("rb") as handle:
             return tomllib.load(handle)
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     except OSError as exc:
         raise ConfigError(f"cannot read pipeline file {path}: {exc.strerror or exc}") from None
@@ -207,7 +213,9 @@ def _apply_preset(merged: dict[str, Any], preset: Any, where: str, key: str) -> 
         _check_table(values, where, f"{key}.arms.{arm_name}")
         for field, value in values.items():
             if field == "strategy_settings" and isinstance(value, dict):
-                arms_by_name[arm_name].setdefault("strategy_settings", {}).update(copy.deepcopy(value))
+                base = arms_by_name[arm_name].setdefault("strategy_settings", {})
+                _check_table(base, where, f"arms ({arm_name}).strategy_settings")
+                base.update(copy.deepcopy(value))
             else:
                 arms_by_name[arm_name][field] = copy.deepcopy(value)
     return merged
@@ -225,7 +233,7 @@ def _validate(doc: dict[str, Any], where: str, preset: str) -> PipelineConfig:
     trainer_settings = doc.get("trainer", {})
     _check_table(simulator_settings, where, "simulator")
     _check_table(trainer_settings, where, "trainer")
-    _construct(lambda: get_simulator(task), simulator_settings, where, "pipeline.task / [simulator]")
+    simulator_obj = _construct(lambda: get_simulator(task), simulator_settings, where, "pipeline.task / [simulator]")
     trainer_obj = _construct(lambda: get_trainer(trainer), trainer_settings, where, "pipeline.trainer / [trainer]")
 
     raw_arms = doc.get("arms")
@@ -238,11 +246,16 @@ def _validate(doc: dict[str, Any], where: str, preset: str) -> PipelineConfig:
         _check_table(raw, where, key)
         _check_keys(raw, ARM_KEYS, where, key)
         arm_name = _str(raw, "name", where, key)
+        if not ARM_NAME.fullmatch(arm_name):
+            raise ConfigError(
+                f"{where}: {key}.name {arm_name!r}: an arm name becomes part of file names, so it may hold only "
+                "letters, digits, '_' and '-', and must start with a letter or digit"
+            )
         key = f"arms[{i}] ({arm_name})"
         if arm_name in seen:
             raise ConfigError(f"{where}: {key}: duplicate arm name {arm_name!r}")
         seen.add(arm_name)
-        arms.append(_arm(raw, arm_name, where, key, trainer_obj))
+        arms.append(_arm(raw, arm_name, where, key, trainer_obj, simulator_obj))
     return PipelineConfig(
         source=where,
         name=name,
@@ -258,7 +271,7 @@ def _validate(doc: dict[str, Any], where: str, preset: str) -> PipelineConfig:
     )
 
 
-def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any) -> Arm:
+def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any, simulator_obj: Any) -> Arm:
     label = _str(raw, "label", where, key, default=name)
     strategy = raw.get("strategy")
     settings = raw.get("strategy_settings", {})
@@ -266,11 +279,12 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any)
     topology = raw.get("topology")
     steps = 0
     evaluations = None
+    digest = None
     if strategy is None:
         kind = "fixed"
         if topology is None:
             raise ConfigError(f"{where}: {key}: an arm without 'strategy' needs a 'topology'")
-        for field in ("steps", "evaluations"):
+        for field in ("steps", "evaluations", "strategy_settings"):
             if field in raw:
                 raise ConfigError(f"{where}: {key}.{field}: only arms with a 'strategy' take {field!r}")
     else:
@@ -280,8 +294,10 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any)
         instance = _construct(lambda: cls, settings, where, f"{key}.strategy_settings")
         if issubclass(cls, TopologyEvolver):
             kind = "evolver"
-            if "steps" in raw:
-                raise ConfigError(f"{where}: {key}.steps: strategy {strategy!r} evolves topology itself; use 'evaluations'")
+            for field, instead in (("steps", "use 'evaluations'"), ("topology", "remove it")):
+                if field in raw:
+                    raise ConfigError(f"{where}: {key}.{field}: strategy {strategy!r} evolves the topology itself; "
+                                      f"{instead}")
             evaluations = _evaluations(raw, where, key, trainer_obj)
             try:
                 instance.check_budget(evaluations)
@@ -299,27 +315,32 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any)
             raise ConfigError(f"{where}: {key}.topology must be a string (a shipped name or a JSON path)")
         from ..topologies import load_topology
 
-        try:
-            load_topology(_topology_path(topology, where))
-        except NcframeError as exc:
-            raise ConfigError(f"{where}: {key}.topology: {exc}") from None
         topology = _topology_path(topology, where)
+        try:
+            network = load_topology(topology)
+        except NcframeError as exc:  # names the file
+            raise ConfigError(f"{where}: {key}.topology: {exc}") from None
+        try:
+            simulator_obj.check_network(network)
+        except NcframeError as exc:
+            raise ConfigError(f"{where}: {key}.topology ({topology}): {exc}") from None
+        if topology.endswith(".json"):
+            digest = hashlib.sha256(Path(topology).read_bytes()).hexdigest()
     paper_label = raw.get("paper_label")
     if paper_label is not None and not isinstance(paper_label, str):
         raise ConfigError(f"{where}: {key}.paper_label must be a string")
-    return Arm(name, label, kind, topology, strategy, steps, dict(settings), evaluations, paper_label)
+    return Arm(name, label, kind, topology, strategy, steps, dict(settings), evaluations, paper_label, digest)
 
 
 def _evaluations(raw: dict[str, Any], where: str, key: str, trainer_obj: Any) -> int:
     """An evolver's budget: an integer, or "match_lineage" = the episodes of one growth lineage."""
     value = raw.get("evaluations", "match_lineage")
-    if isinstance(value, str) and value.startswith("match_lineage"):
-        stages = 4
-        if ":" in value:
-            try:
-                stages = int(value.split(":", 1)[1])
-            except ValueError:
-                raise ConfigError(f"{where}: {key}.evaluations: 'match_lineage:N' needs an integer N") from None
+    if isinstance(value, str):
+        match = re.fullmatch(r"match_lineage(?::(\d+))?", value)
+        if match is None:
+            raise ConfigError(f"{where}: {key}.evaluations: {value!r} is neither a positive integer nor "
+                              "'match_lineage' / 'match_lineage:N' (N stages of one growth lineage)")
+        stages = int(match.group(1) or 4)
         population = getattr(trainer_obj, "population", None)
         generations = getattr(trainer_obj, "generations", None)
         if not isinstance(population, int) or not isinstance(generations, int):

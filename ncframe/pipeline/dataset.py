@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -37,6 +38,9 @@ from .config import PipelineConfig
 from .schema import TABLES
 
 MANIFEST = "manifest.json"
+CORRUPT = "corrupt"  # DIR/corrupt/<table>/<part>: parts that could not be read, moved aside on resume
+#: what ``ncframe report`` writes into a run folder; removed with the results by --fresh
+REPORT_FILES = ("report.md", "report.html", "report.json", "table1.csv", "tests.csv", "figures", "routes")
 MAIN_DEPENDENCIES = (
     "numpy", "scipy", "numba", "mujoco", "pluggy", "click", "pyarrow", "rerun-sdk", "statsmodels", "dask",
 )
@@ -60,36 +64,72 @@ class RunFolder:
     def read_manifest(self) -> dict[str, Any] | None:
         if not self.manifest_path.exists():
             return None
+        advice = ("Nothing was changed. Move it away (e.g. rename it to manifest.json.bad) and run the same command "
+                  "again: the run resumes if its stages were made by this config (their config_hash column); "
+                  "--fresh discards them instead")
         try:
-            return json.loads(self.manifest_path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ConfigError(f"{self.manifest_path} is unreadable ({exc}); move it away or use --fresh") from None
+            doc = json.loads(self.manifest_path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ConfigError(f"{self.manifest_path} is unreadable ({exc}). {advice}") from None
+        if not isinstance(doc, dict) or not isinstance(doc.get("sessions", []), list):
+            raise ConfigError(f"{self.manifest_path} is not a run manifest (a JSON object whose 'sessions' is a "
+                              f"list). {advice}")
+        return doc
 
     def has_results(self) -> bool:
         return any(self.table_dir(t).glob("*.parquet") for t in TABLES)
 
-    def prepare(self, config: PipelineConfig, *, fresh: bool, resume: bool | None) -> bool:
-        """Check the folder against ``config``; returns True when resuming earlier work.
+    def check(self, config: PipelineConfig, *, fresh: bool, resume: bool | None) -> bool:
+        """Check the folder against ``config`` and return True when resuming earlier work.
 
-        A folder holding another config is refused unless ``fresh`` (then its results are
-        removed). Nothing on disk changes before this check passes.
+        Changes nothing on disk. A folder holding another config is refused unless ``fresh``. A folder
+        whose manifest is missing resumes when every stage part was made by this config.
         """
+        if self.root.exists() and not self.root.is_dir():
+            raise ConfigError(f"--out {self.root} exists and is not a folder; choose another --out")
         manifest = self.read_manifest()
         existing = manifest is not None or (self.root.exists() and self.has_results())
-        if existing and not fresh:
-            old_hash = (manifest or {}).get("config_hash")
+        if not existing or fresh:
+            return False
+        if manifest is not None:
+            old_hash = manifest.get("config_hash")
             if old_hash != config.config_hash:
                 raise ConfigError(
                     f"{self.root} holds a run of a different config (hash {str(old_hash)[:12]}, this one "
                     f"{config.config_hash[:12]}); choose another --out DIR, or pass --fresh to discard it"
                 )
-            if resume is False:
-                raise ConfigError(f"{self.root} already holds this run; resume it (the default) or pass --fresh")
-            self._remove_temporaries()
-            return True
-        if existing and fresh:
+        else:
+            foreign = sorted({row["config_hash"] for row in self._rows(["config_hash"])} - {config.config_hash})
+            if foreign:
+                raise ConfigError(
+                    f"{self.root} has no manifest.json and holds stages of a different config (hash "
+                    f"{', '.join(h[:12] for h in foreign)}, this one {config.config_hash[:12]}); choose another "
+                    "--out DIR, or pass --fresh to discard them"
+                )
+        if resume is False:
+            raise ConfigError(f"{self.root} already holds this run; resume it (the default) or pass --fresh")
+        return True
+
+    def prepare(self, *, fresh: bool) -> list[Path]:
+        """Clear what this run replaces, once its executor has started.
+
+        With ``fresh``: every result, and the report made from them. Else stray temporaries; and a part
+        file that cannot be read is moved to ``DIR/corrupt/TABLE/`` together with its stage's ``stages``
+        part (the commit mark), so that the stage runs again. Returns the moved files' new paths.
+        """
+        if fresh:
             self._remove_results()
-        return False
+            return []
+        self._remove_temporaries()
+        bad = self.unreadable_parts()
+        marks = [self.table_dir("stages") / p.name for p in bad]
+        moved = []
+        for path in dict.fromkeys(bad + [m for m in marks if m.exists()]):
+            target = self.root / CORRUPT / path.parent.name / path.name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(path, target)
+            moved.append(target)
+        return moved
 
     def _remove_temporaries(self) -> None:
         for table in TABLES:
@@ -101,24 +141,46 @@ class RunFolder:
             folder = self.table_dir(table)
             for path in list(folder.glob("*.parquet")) + list(folder.glob(".*.tmp")):
                 path.unlink()
+        for name in REPORT_FILES:  # made from the results just removed: stale from here on
+            path = self.root / name
+            if path.is_dir():
+                shutil.rmtree(path)
+            else:
+                path.unlink(missing_ok=True)
         self.manifest_path.unlink(missing_ok=True)
+
+    def _rows(self, columns: list[str]) -> list[dict[str, Any]]:
+        """``columns`` of every readable committed ``stages`` part (unreadable ones: :meth:`unreadable_parts`)."""
+        rows: list[dict[str, Any]] = []
+        for path in sorted(self.table_dir("stages").glob("*.parquet")):
+            try:
+                rows.extend(pq.read_table(path, columns=columns).to_pylist())
+            except (OSError, pa.ArrowException):
+                continue
+        return rows
+
+    def unreadable_parts(self) -> list[Path]:
+        """Part files of any table that Parquet cannot read (truncated, or overwritten by hand)."""
+        bad = []
+        for table in TABLES:
+            for path in sorted(self.table_dir(table).glob("*.parquet")):
+                try:
+                    pq.read_metadata(path)
+                except (OSError, pa.ArrowException):
+                    bad.append(path)
+        return bad
 
     def finished(self) -> dict[tuple[str, int, int], str]:
         """(arm, repeat, step) -> trained network JSON of every finished stage."""
-        done: dict[tuple[str, int, int], str] = {}
-        for path in sorted(self.table_dir("stages").glob("*.parquet")):
-            table = pq.read_table(path, columns=["arm", "repeat", "step", "network_json"])
-            for row in table.to_pylist():
-                done[(row["arm"], row["repeat"], row["step"])] = row["network_json"]
-        return done
+        return {(row["arm"], row["repeat"], row["step"]): row["network_json"]
+                for row in self._rows(["arm", "repeat", "step", "network_json"])}
 
     def stage_seconds(self) -> dict[tuple[str, int], list[float]]:
         """(arm, step) -> wall seconds of its finished stages (for the progress display's ETA)."""
         costs: dict[tuple[str, int], list[float]] = {}
-        for path in sorted(self.table_dir("stages").glob("*.parquet")):
-            for row in pq.read_table(path, columns=["arm", "step", "wall_seconds"]).to_pylist():
-                if row["wall_seconds"] is not None:
-                    costs.setdefault((row["arm"], row["step"]), []).append(float(row["wall_seconds"]))
+        for row in self._rows(["arm", "step", "wall_seconds"]):
+            if row["wall_seconds"] is not None:
+                costs.setdefault((row["arm"], row["step"]), []).append(float(row["wall_seconds"]))
         return costs
 
     def write_stage(self, arm: str, repeat: int, step: int, rows: dict[str, list[dict[str, Any]]]) -> None:

@@ -102,17 +102,28 @@ def run_pipeline(
 ) -> RunSummary:
     """Run (or resume) ``config`` into ``out``; returns what was run and what was skipped."""
     folder = RunFolder(Path(out))
-    resumed = folder.prepare(config, fresh=fresh, resume=resume)
-    previous = folder.read_manifest() or {}
+    err = stream or sys.stderr
+    resumed = folder.check(config, fresh=fresh, resume=resume)  # nothing on disk changes before this passes
+    previous = (folder.read_manifest() or {}) if resumed else {}
+    total = sum(arm.stages * config.repeats for arm in config.arms)
+    if resumed and previous.get("finished") and not folder.unreadable_parts() and len(folder.finished()) == total:
+        err.write(f"{out}: every stage of this run is finished; nothing to run\n")
+        return RunSummary(Path(out), True, total, total, 0, 0.0)
+    executor.start()  # an executor that cannot start (a cluster out of reach) fails here, before any change
+    for path in folder.prepare(fresh=fresh):
+        err.write(f"warning: {path.parent.name}/{path.name} could not be read; moved to {path} and its stage "
+                  "runs again\n")
+    if resumed and not previous:
+        err.write(f"warning: {out} had no manifest.json; its stages were made by this config (their config_hash), "
+                  "so the run resumes with a new manifest that does not record the earlier sessions\n")
     started = previous.get("started", now()) if resumed else now()
     extra = {"executor": executor.name, "executor_settings": executor.settings()}
     sessions = (list(previous.get("sessions") or []) if resumed else []) + [session_entry(now())]
-    if resumed:
+    if resumed and previous:
         _warn_if_code_or_machine_changed(previous, sessions[-1], stream)
     folder.write_manifest(config, started=started, finished=None, extra=extra, sessions=sessions)
 
     finished = folder.finished()
-    total = sum(arm.stages * config.repeats for arm in config.arms)
     skipped = len(finished)
     progress = Progress(total, skipped, stream)
     costs = folder.stage_seconds()  # (arm, step) -> wall seconds of its finished stages, this session's included

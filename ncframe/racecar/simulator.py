@@ -64,7 +64,7 @@ def validate_settings(given: dict[str, Any]) -> dict[str, Any]:
         "time_limit": _number(s, "time_limit", 0.0, 3600.0, lo_open=True),
         "too_slow": _number(s, "too_slow", 0.0, 3600.0, lo_open=True),
         "laps": _number(s, "laps", 1, 100, integer=True),
-        "timestep": _number(s, "timestep", 0.0, 0.01, lo_open=True),
+        "timestep": _number(s, "timestep", 1e-4, 0.01),  # below 0.1 ms an episode takes minutes
         "control_rate": _number(s, "control_rate", 0.0, 1000.0, lo_open=True),
         "rollover_tilt": _number(s, "rollover_tilt", 5.0, 175.0),
         "threads": _number(s, "threads", 0, 1024, integer=True),

@@ -105,7 +105,7 @@ def _intro(doc: Document, run: RunData) -> None:
         f"{run.repeats if run.repeats is not None else '?'} repeats per arm (the paper: {PAPER_REPEATS}), "
         f"root seed {m.get('root_seed', '?')}",
         f"config hash `{str(m.get('config_hash', '?'))[:12]}`, started {m.get('started', '?')}, "
-        f"finished {m.get('finished') or 'not finished'}",
+        + (f"finished {m['finished']}" if m.get("finished") else "not finished"),
         f"{len(run.stages)} finished stages read from `{run.root}`",
     ]
     made_by = _made_by(m)
@@ -272,8 +272,8 @@ def _routes_section(doc: Document, routes: dict[str, Any]) -> None:
 def _problems(run: RunData) -> list[str]:
     out = list(run.notes)
     for path, reason in run.corrupted:
-        out.append(f"corrupted part file `{path}` was skipped ({reason}); rerun the pipeline with --resume after "
-                   "deleting it to recompute that stage")
+        out.append(f"corrupted part file `{path}` was skipped ({reason}); run the same `ncframe pipeline` command "
+                   "again: it moves unreadable parts to `corrupt/` and reruns their stages")
     for arm in run.missing_arms:
         info = run.arm(arm)
         out.append(f"arm `{arm}` ({info.label if info else arm}) has no finished stage: it is missing from every "

@@ -126,6 +126,9 @@ def _manifest(root: Path) -> tuple[dict[str, Any] | None, list[str]]:
         return None, [f"{path.name} is unreadable ({exc}): arm labels and expected stages are inferred from the data"]
     if not isinstance(doc, dict):
         return None, [f"{path.name} is not a JSON object: ignored"]
+    if not isinstance(doc.get("config", {}), dict):
+        return None, [f"{path.name} has no valid 'config' object: ignored; arm labels and expected stages are "
+                      "inferred from the data"]
     notes = []
     if not doc.get("finished"):
         notes.append("the run has not finished (manifest has no end time): this report covers the stages done so far")

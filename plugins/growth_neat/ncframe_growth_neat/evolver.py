@@ -59,9 +59,9 @@ class NeatEvolver(ncframe.TopologyEvolver):
         needed = self.config.population + self.config.final_episodes
         if max_evaluations < needed:
             raise ConfigError(
-                f"max_evaluations = {max_evaluations} does not fit one NEAT generation of "
-                f"{self.config.population} plus {self.config.final_episodes} final episode(s); "
-                "raise max_evaluations or lower 'population'"
+                f"an evaluation budget (max_evaluations) of {max_evaluations} does not fit one NEAT generation of "
+                f"{self.config.population} plus {self.config.final_episodes} final episode(s); raise the budget "
+                "(`ncframe run --evaluations`, a pipeline arm's 'evaluations') or lower the NEAT setting 'population'"
             )
 
     def evolve(
