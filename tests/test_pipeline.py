@@ -446,3 +446,8 @@ def test_pipeline_option_conflicts_are_refused(tmp_path):
         result = CliRunner().invoke(main, ["pipeline", str(path), "--out", str(tmp_path / "out"), *args])
         assert result.exit_code != 0 and message in result.output, result.output
         assert not (tmp_path / "out").exists()
+    (tmp_path / "afile").write_text("not a folder")
+    result = CliRunner().invoke(main, ["pipeline", str(path), "--out", str(tmp_path / "afile" / "sub")])
+    assert result.exit_code != 0 and "cannot write to --out" in result.output, result.output
+    result = CliRunner().invoke(main, ["pipeline", str(tmp_path)])
+    assert result.exit_code != 0 and "is a folder; give a .toml file" in result.output, result.output

@@ -40,6 +40,9 @@ def elsewhere_hint(path: Path) -> str:
               help="Wait until the viewer window is closed instead of returning at once.")
 def command(path: Path, wait: bool) -> None:
     """Open FILE.rrd (e.g. one of DIR/routes/*.rrd) in the Rerun viewer."""
+    if path.is_dir():
+        raise click.ClickException(f"{path} is a folder; give one recording in it, e.g. {path}/routes/*.rrd or "
+                                   f"{path}/*.rrd")
     if not path.is_file():
         raise click.ClickException(f"{path} does not exist; recordings are written by `ncframe report DIR` "
                                    "into DIR/routes/")

@@ -127,7 +127,8 @@ def resolve_path(name_or_path: str) -> Path:
     path = Path(name_or_path)
     if path.suffix == ".toml" or path.exists():
         if not path.is_file():
-            raise ConfigError(f"pipeline file {path} does not exist")
+            raise ConfigError(f"pipeline file {path} {'is a folder' if path.is_dir() else 'does not exist'}; "
+                              "give a .toml file (or a name from `ncframe pipeline --list`)")
         return path
     candidate = PIPELINE_DIR / f"{name_or_path}.toml"
     if candidate.is_file():

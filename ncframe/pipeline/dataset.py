@@ -110,6 +110,16 @@ class RunFolder:
             raise ConfigError(f"{self.root} already holds this run; resume it (the default) or pass --fresh")
         return True
 
+    def check_writable(self) -> None:
+        """Create the folder and write a probe file in it, so that an unusable --out fails before any stage."""
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            probe = self.root / ".ncframe-write-check.tmp"
+            probe.write_text("")
+            probe.unlink()
+        except OSError as exc:
+            raise ConfigError(f"cannot write to --out {self.root}: {exc.strerror or exc}; choose another --out") from None
+
     def prepare(self, *, fresh: bool) -> list[Path]:
         """Clear what this run replaces, once its executor has started.
 

@@ -110,6 +110,7 @@ def run_pipeline(
         err.write(f"{out}: every stage of this run is finished; nothing to run\n")
         return RunSummary(Path(out), True, total, total, 0, 0.0)
     executor.start()  # an executor that cannot start (a cluster out of reach) fails here, before any change
+    folder.check_writable()
     for path in folder.prepare(fresh=fresh):
         err.write(f"warning: {path.parent.name}/{path.name} could not be read; moved to {path} and its stage "
                   "runs again\n")
