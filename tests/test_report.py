@@ -182,6 +182,22 @@ def test_corrupted_part_is_named_skipped_and_reported(tmp_path):
     assert int(t1[(t1.arm == "random") & (t1.step == 3)].n.iloc[0]) == 3
 
 
+def test_table1_is_also_written_as_latex_with_labels_escaped(tmp_path):
+    from ncframe.report.tables import latex_escape
+
+    fake_run(tmp_path, repeats=3)
+    write_report(tmp_path, figures=False, routes=False)
+    t1 = pd.read_csv(tmp_path / "table1.csv")
+    tex = (tmp_path / "table1.tex").read_text()
+    rows = [line for line in tex.splitlines() if line.endswith(r"\\") and " & " in line][2:]  # after the header
+    assert len(rows) == len(t1) and tex.count(r"\begin{tabular}") == tex.count(r"\end{tabular}") == 1
+    first = t1.iloc[0]
+    assert rows[0].split(" & ")[:4] == [latex_escape(first.label), str(first.n), f"{first['min']:.2f}",
+                                        f"{first['mean']:.2f}"]
+    assert latex_escape("50% & a_b #1 {x} $y$ ~^\\") == (r"50\% \& a\_b \#1 \{x\} \$y\$ \textasciitilde{}"
+                                                      r"\textasciicircum{}\textbackslash{}")
+
+
 def test_partial_run_reports_what_is_there_and_what_is_missing(tmp_path):
     arms = ARMS + [{"name": "neat", "label": "NEAT", "kind": "evolver", "steps": 0, "strategy": "neat"}]
     fake_run(tmp_path, repeats=3, arms=ARMS, skip={("complexity", 1, 3), ("complexity", 2, 3)})

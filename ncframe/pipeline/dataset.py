@@ -40,7 +40,7 @@ from .schema import TABLES
 MANIFEST = "manifest.json"
 CORRUPT = "corrupt"  # DIR/corrupt/<table>/<part>: parts that could not be read, moved aside on resume
 #: what ``ncframe report`` writes into a run folder; removed with the results by --fresh
-REPORT_FILES = ("report.md", "report.html", "report.json", "table1.csv", "tests.csv", "figures", "routes")
+REPORT_FILES = ("report.md", "report.html", "report.json", "table1.csv", "table1.tex", "tests.csv", "figures", "routes")
 MAIN_DEPENDENCIES = (
     "numpy", "scipy", "numba", "mujoco", "pluggy", "click", "pyarrow", "rerun-sdk", "statsmodels", "dask",
 )

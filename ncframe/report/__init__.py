@@ -6,6 +6,7 @@
     report.md  (and report.html with format="html")   the report
     report.json                                       the same content as data
     table1.csv, tests.csv                             full-precision tables
+    table1.tex                                        Table 1 as a LaTeX tabular (booktabs)
     figures/*.png                                     Fig. 6-9 (matplotlib, no display needed)
     routes/*.rrd                                      Rerun recordings (racecar runs)
 """
@@ -22,7 +23,7 @@ from .jsonsafe import json_safe
 from .load import ReportError, RunData, load_run
 from .render import to_html, to_markdown
 from .stats import frame as tests_frame
-from .tables import write_csv
+from .tables import write_csv, write_latex
 
 __all__ = ["Report", "ReportError", "RunData", "load_run", "make_report", "report_json", "write_files", "write_report"]
 
@@ -51,7 +52,7 @@ def make_report(out_dir: str | Path, *, figures: bool = True, routes: bool = Tru
 def write_report(out_dir: str | Path, *, format: str = "md", figures: bool = True, routes: bool = True) -> Path:
     """Write the report into ``out_dir``; returns the path of report.md (report.html for format="html").
 
-    report.md, report.json, table1.csv and tests.csv are always written; figures and recordings
+    report.md, report.json, table1.csv, table1.tex and tests.csv are always written; figures and recordings
     unless switched off. Raises ReportError when DIR holds no results.
     """
     if format not in FORMATS:
@@ -70,6 +71,7 @@ def write_report(out_dir: str | Path, *, format: str = "md", figures: bool = Tru
 def write_files(report: Report, out: Path) -> dict[str, str]:
     files = {
         "table1": write_csv(report.table1, out / "table1.csv"),
+        "table1_latex": write_latex(report.table1, out / "table1.tex"),
         "tests": write_csv(tests_frame(report.tests.all()), out / "tests.csv"),
         "json": atomic_write_text(out / "report.json", json.dumps(report_json(report), indent=2) + "\n"),
         "md": atomic_write_text(out / "report.md", to_markdown(report.doc, out)),

@@ -46,3 +46,42 @@ def write_csv(table: pd.DataFrame, path: Path) -> Path:
     """Write atomically, full precision (the Markdown shows rounded values)."""
     atomic_write_text(path, table.to_csv(index=False))
     return path
+
+
+_LATEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+                  "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
+
+
+def latex_escape(text: str) -> str:
+    return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in str(text))
+
+
+def to_latex(table: pd.DataFrame) -> str:
+    """Table 1 as a LaTeX ``tabular`` (booktabs rules), ours beside the paper's, for a paper of one's own.
+
+    Two decimals as the paper prints them; "--" where a value is undefined (sd of one repeat, no paper row).
+    """
+
+    def num(value: float) -> str:
+        return "--" if value is None or not np.isfinite(value) else f"{value:.2f}"
+
+    lines = [
+        r"% Table 1 written by ncframe (full precision: table1.csv); needs \usepackage{booktabs}",
+        r"\begin{tabular}{lrrrrrrr}",
+        r"\toprule",
+        r" & & \multicolumn{4}{c}{final fitness, ours} & \multicolumn{2}{c}{paper} \\",
+        r"\cmidrule(lr){3-6} \cmidrule(lr){7-8}",
+        r"arm & $n$ & min & mean & max & sd & mean & sd \\",
+        r"\midrule",
+    ]
+    for row in table.itertuples(index=False):
+        cells = [latex_escape(row.label), str(int(row.n)), num(row.min), num(row.mean), num(row.max), num(row.sd),
+                 num(row.paper_mean), num(row.paper_sd)]
+        lines.append(" & ".join(cells) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}", ""]
+    return "\n".join(lines)
+
+
+def write_latex(table: pd.DataFrame, path: Path) -> Path:
+    atomic_write_text(path, to_latex(table))
+    return path
