@@ -51,3 +51,17 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def check_writable_folder(folder: str | os.PathLike[str], option: str = "--out") -> None:
+    """Create ``folder`` and write a probe file in it, so that an unusable output folder fails before any work."""
+    from .errors import ConfigError
+
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / ".ncframe-write-check.tmp"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigError(f"cannot write to {option} {folder}: {exc.strerror or exc}; choose another {option}") from None

@@ -31,7 +31,7 @@ from ..api import (
 )
 from ..errors import ConfigError, NcframeError
 from ..lineage import Stage, run_lineage
-from ..atomic import atomic_write_text
+from ..atomic import atomic_write_text, check_writable_folder
 from ..network import Network
 from ..plugins import get_growth_strategy, get_simulator, get_trainer
 from ..storage import detail_means, evaluation_rows, history_rows, json_text, write_rows
@@ -207,13 +207,7 @@ def _prepare_out(plan: Plan, overwrite: bool) -> None:
             f"{plan.out} already holds outputs of a run ({names}); pass --overwrite to replace them "
             "or choose another --out"
         )
-    try:
-        plan.out.mkdir(parents=True, exist_ok=True)
-        probe = plan.out / ".ncframe-write-check.tmp"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise ConfigError(f"cannot write to --out {plan.out}: {exc.strerror or exc}") from None
+    check_writable_folder(plan.out)
     if existing:  # only our own output names, and only with --overwrite: kept aside until this run succeeds
         backup = plan.out / OVERWRITTEN
         if backup.exists():

@@ -32,7 +32,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import ConfigError
-from ..atomic import atomic_write_text
+from ..atomic import atomic_write_text, check_writable_folder
 from ..storage import write_table
 from .config import PipelineConfig
 from .schema import TABLES
@@ -111,14 +111,8 @@ class RunFolder:
         return True
 
     def check_writable(self) -> None:
-        """Create the folder and write a probe file in it, so that an unusable --out fails before any stage."""
-        try:
-            self.root.mkdir(parents=True, exist_ok=True)
-            probe = self.root / ".ncframe-write-check.tmp"
-            probe.write_text("")
-            probe.unlink()
-        except OSError as exc:
-            raise ConfigError(f"cannot write to --out {self.root}: {exc.strerror or exc}; choose another --out") from None
+        """An unusable --out fails before any stage runs."""
+        check_writable_folder(self.root)
 
     def prepare(self, *, fresh: bool) -> list[Path]:
         """Clear what this run replaces, once its executor has started.
