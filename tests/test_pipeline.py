@@ -261,6 +261,8 @@ def test_kill_minus_nine_then_resume_equals_an_uninterrupted_run(tmp_path):
         (('name = "wide"\ntopology = "wide.json"', 'name = "wide"\nstrategy = "neat"\nevaluations = "match_lineages"'),
          r"'match_lineages' is neither a positive integer nor 'match_lineage'"),
         (("seed = 7", "seed = 7\ndefault_preset = ['tiny']"), r"pipeline.default_preset must be a preset name"),
+        (('name = "wide"', 'name = "wide"\nstrategy = "random"\nsteps = 1\nevaluations = 100'),
+         r"arms\[1\] \(wide\).evaluations: strategy 'random' grows a network that the trainer trains"),
     ],
 )
 def test_bad_pipeline_files_are_refused_before_anything_runs(tmp_path, change, message):
@@ -412,7 +414,9 @@ def test_an_unreadable_part_is_moved_aside_and_its_stage_runs_again(tmp_path, ta
     part.write_bytes(truncated)
     loud = io.StringIO()
     again = run_pipeline(config, out, LocalExecutor(workers=1), stream=loud)
-    assert again.ran == 1 and f"{table}/{part.name} could not be read" in loud.getvalue()
+    assert again.ran == 1 and f"{table}/{part.name} (unreadable) moved to" in loud.getvalue()
+    if table != "stages":
+        assert f"stages/{part.name} (its stage had an unreadable part) moved to" in loud.getvalue()
     assert (out / "corrupt" / table / part.name).read_bytes() == truncated  # kept, not deleted
     assert (out / "corrupt" / "stages" / part.name).exists()  # the commit mark went with it
     for name in ("stages", "generations"):
@@ -451,3 +455,75 @@ def test_pipeline_option_conflicts_are_refused(tmp_path):
     assert result.exit_code != 0 and "cannot write to --out" in result.output, result.output
     result = CliRunner().invoke(main, ["pipeline", str(tmp_path)])
     assert result.exit_code != 0 and "is a folder; give a .toml file" in result.output, result.output
+
+
+GROWTH_PIPELINE = PIPELINE.replace('name = "wide"\ntopology = "wide.json"',
+                                   'name = "wide"\ntopology = "wide.json"\nstrategy = "random"\nsteps = 3')
+
+
+def test_a_stage_rerun_mid_lineage_leaves_the_later_finished_stages_alone(tmp_path):
+    config = load_pipeline(str(write_pipeline(tmp_path, text=GROWTH_PIPELINE.format(repeats=1, generations=2))))
+    out = tmp_path / "out"
+    run_pipeline(config, out, LocalExecutor(workers=1))
+    later = {p.name: p.stat().st_mtime_ns for p in (out / "stages").glob("wide-*-s[23].parquet")}
+    part = out / "generations" / "wide-r000-s1.parquet"
+    part.write_bytes(b"PAR1 not parquet")
+    (out / "corrupt" / "generations").mkdir(parents=True)
+    (out / "corrupt" / "generations" / part.name).write_bytes(b"an earlier casualty")
+    again = run_pipeline(config, out, LocalExecutor(workers=1), stream=io.StringIO())
+    assert (again.ran, again.skipped, again.total_stages) == (1, 4, 5)
+    assert later == {p.name: p.stat().st_mtime_ns for p in (out / "stages").glob("wide-*-s[23].parquet")}
+    kept = sorted(p.name for p in (out / "corrupt" / "generations").iterdir())
+    assert kept == [part.name, part.name + ".1"]  # the earlier file is not replaced
+    assert (out / "corrupt" / "generations" / part.name).read_bytes() == b"an earlier casualty"
+
+
+def test_fresh_keeps_files_that_are_not_the_reports(tmp_path):
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    out = tmp_path / "out"
+    run_pipeline(config, out, LocalExecutor(workers=1))
+    (out / "figures").mkdir()
+    (out / "figures" / "fig7_learning_curves.png").write_bytes(b"png")
+    (out / "figures" / "my_notes.txt").write_text("mine")
+    (out / "notes.md").write_text("mine too")
+    run_pipeline(config, out, LocalExecutor(workers=1), fresh=True)
+    assert sorted(p.name for p in (out / "figures").iterdir()) == ["my_notes.txt"]
+    assert (out / "notes.md").read_text() == "mine too"
+
+
+def test_a_folder_without_manifest_is_not_adopted_on_too_little_evidence(tmp_path):
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    out = tmp_path / "out"
+    run_pipeline(config, out, LocalExecutor(workers=1))
+    (out / "manifest.json").unlink()
+    for part in (out / "stages").glob("*.parquet"):
+        part.unlink()
+    with pytest.raises(ConfigError, match="no manifest.json and holds no finished stage"):
+        run_pipeline(config, out, LocalExecutor(workers=1))
+    other = load_pipeline(str(write_pipeline(tmp_path)), overrides={"pipeline.repeats": 1})
+    run_pipeline(other, tmp_path / "one", LocalExecutor(workers=1))
+    (tmp_path / "one" / "manifest.json").unlink()
+    (out / "generations" / "fixed-r000-s0.parquet").rename(tmp_path / "one" / "generations" / "fixed-r009-s0.parquet")
+    with pytest.raises(ConfigError, match=r"part files that are no stage of this config \(fixed-r009-s0.parquet"):
+        run_pipeline(other, tmp_path / "one", LocalExecutor(workers=1))
+
+
+def test_every_stage_starts_from_the_topology_as_the_config_read_it(tmp_path):
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    layered_network(3, [6], 1).save(tmp_path / "wide.json")  # edited after the config was read
+    run_pipeline(config, tmp_path / "out", LocalExecutor(workers=1))
+    stages = read(tmp_path / "out", "stages")
+    assert list(stages[stages["arm"] == "wide"]["hidden"]) == [4, 4]
+
+
+def test_a_second_run_into_the_same_folder_is_refused(tmp_path):
+    from ncframe.pipeline.dataset import RunFolder
+
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    out = tmp_path / "out"
+    out.mkdir()
+    with RunFolder(out).lock():  # as if another `ncframe pipeline` were writing here
+        with pytest.raises(ConfigError, match="is being written by another ncframe run \\(pid "):
+            run_pipeline(config, out, LocalExecutor(workers=1))
+    assert not (out / "manifest.json").exists()
+    assert run_pipeline(config, out, LocalExecutor(workers=1)).ran == 4

@@ -292,6 +292,29 @@ def test_a_failed_overwrite_run_puts_the_earlier_outputs_back(tmp_path: Path) ->
     assert (out / "stages" / "stage-02.parquet").read_bytes() != before[Path("stages/stage-02.parquet")]
 
 
+def test_a_plain_kill_of_an_overwrite_run_puts_the_earlier_outputs_back(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    layered_network(3, [], 1).save(tmp_path / "x.json")
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "ncframe", "run", "--task", "xor", "--topology", str(tmp_path / "x.json"),
+           "--strategy", "random", "--steps", "3", "--population", "30", "--out", str(out), "--quiet"]
+    subprocess.run([*cmd, "--generations", "2"], check=True)
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    proc = subprocess.Popen([*cmd, "--generations", "3000", "--overwrite"], stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not ((out / ".overwritten").exists() and (out / "stages" / "stage-00.parquet").exists()) \
+            and time.monotonic() < deadline:  # the new run's first stage is written
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0 and "earlier outputs" in err, err
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+
+
 def test_tiny_racecar_run(tmp_path: Path) -> None:
     out = tmp_path / "racecar"
     summary = run_json("--task", "racecar", "--topology", "start", "--population", "4", "--generations", "2",

@@ -11,7 +11,9 @@ import json
 import math
 import os
 import shutil
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -212,13 +214,23 @@ def _prepare_out(plan: Plan, overwrite: bool) -> None:
         backup = plan.out / OVERWRITTEN
         if backup.exists():
             raise ConfigError(
-                f"{backup} holds the outputs of an earlier run that an interrupted --overwrite run set aside; move "
-                "them back into place (or delete that folder) before overwriting again"
+                f"{backup} holds the outputs of an earlier run that a killed --overwrite run set aside; "
+                f"{plan.out} holds what the killed run wrote. Delete those and move these back, or delete "
+                f"{backup}, before overwriting again"
             )
         backup.mkdir()
-        for path in existing:
-            os.replace(path, backup / path.name)
         plan.backup = backup
+        try:
+            for path in existing:
+                os.replace(path, backup / path.name)
+        except BaseException:  # interrupted while setting aside: put back what moved
+            _finish_overwrite(plan, succeeded=False)
+            raise
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    """SIGTERM (a plain ``kill``, ``timeout``) unwinds like Ctrl-C, so --overwrite can put the old outputs back."""
+    raise SystemExit(128 + signum)
 
 
 def _finish_overwrite(plan: Plan, succeeded: bool) -> None:
@@ -437,17 +449,23 @@ def command(
     quiet: bool,
 ) -> None:
     """Train one network (or one lineage / one NEAT run) and write network, history and final evaluation."""
-    plan = make_plan(task=task, topology=topology, trainer_name=trainer_name, generations=generations,
-                     population=population, seed=seed, out=out, strategy=strategy, steps=steps,
-                     evaluations=evaluations, overwrite=overwrite, warm_start=warm_start,
-                     trainer_settings=parse_settings(trainer_setting, "--trainer-setting"),
-                     simulator_settings=parse_settings(sim_setting, "--sim-setting"))
+    previous = signal.signal(signal.SIGTERM, _terminate) if threading.current_thread() is threading.main_thread() \
+        else None
     try:
-        summary = execute(plan, quiet=quiet)
-    except BaseException:  # an error or Ctrl-C: nothing of the earlier run is lost
-        _finish_overwrite(plan, succeeded=False)
-        raise
-    _finish_overwrite(plan, succeeded=True)
+        plan = make_plan(task=task, topology=topology, trainer_name=trainer_name, generations=generations,
+                         population=population, seed=seed, out=out, strategy=strategy, steps=steps,
+                         evaluations=evaluations, overwrite=overwrite, warm_start=warm_start,
+                         trainer_settings=parse_settings(trainer_setting, "--trainer-setting"),
+                         simulator_settings=parse_settings(sim_setting, "--sim-setting"))
+        try:
+            summary = execute(plan, quiet=quiet)
+        except BaseException:  # an error, Ctrl-C or a plain kill: nothing of the earlier run is lost
+            _finish_overwrite(plan, succeeded=False)
+            raise
+        _finish_overwrite(plan, succeeded=True)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     if as_json:
         click.echo(json.dumps(summary, indent=2))
     else:

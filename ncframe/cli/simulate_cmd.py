@@ -71,8 +71,6 @@ def _check_record_path(path: Path, network: Path | None) -> None:
     if path.suffix != ".rrd":
         raise ConfigError(f"--record {path}: a Rerun recording's name must end in .rrd (this also keeps it from "
                           "overwriting another kind of file)")
-    if path.is_dir():
-        raise ConfigError(f"--record {path} is a folder; give a file name ending in .rrd")
     folder = path.parent
     if not folder.is_dir():
         raise ConfigError(f"--record {path}: folder {folder} does not exist (or is not a folder); create it first")

@@ -19,7 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from ..api import GrowthStrategy, TopologyEvolver
-from ..errors import ConfigError, NcframeError
+from ..errors import ConfigError, NcframeError, NetworkFormatError
+from ..network import Network
 from ..plugins import get_growth_strategy, get_simulator, get_trainer
 
 PIPELINE_DIR = Path(__file__).resolve().parents[2] / "pipelines"
@@ -45,6 +46,7 @@ class Arm:
     evaluations: int | None  # evolver budget
     paper_label: str | None
     topology_sha256: str | None = None  # of a JSON file's bytes: editing the file makes another config
+    topology_json: str | None = None  # that file's text as read then: every stage starts from it, never re-reads
 
     @property
     def stages(self) -> int:
@@ -280,7 +282,7 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
     topology = raw.get("topology")
     steps = 0
     evaluations = None
-    digest = None
+    digest = text = None
     if strategy is None:
         kind = "fixed"
         if topology is None:
@@ -306,6 +308,10 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
                 raise ConfigError(f"{where}: {key}.evaluations ({evaluations}): {exc}") from None
         elif issubclass(cls, GrowthStrategy):
             kind = "growth"
+            if "evaluations" in raw:
+                raise ConfigError(f"{where}: {key}.evaluations: strategy {strategy!r} grows a network that the "
+                                  "trainer trains (its budget is the trainer's); 'evaluations' is for topology "
+                                  "evolvers such as neat")
             steps = _int(raw, "steps", where, key, minimum=0)
             if topology is None:
                 raise ConfigError(f"{where}: {key}: a growth arm needs the 'topology' it starts from")
@@ -314,23 +320,31 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
     if topology is not None:
         if not isinstance(topology, str):
             raise ConfigError(f"{where}: {key}.topology must be a string (a shipped name or a JSON path)")
-        from ..topologies import load_topology
+        from ..topologies import load_topology, topology_names
 
-        topology = _topology_path(topology, where)
+        shipped = topology in topology_names()
+        topology = topology if shipped else _topology_path(topology, where)
         try:
-            network = load_topology(topology)
+            if shipped or not Path(topology).is_file():
+                network = load_topology(topology)  # a shipped one, or the error naming the missing file
+            else:  # read once: the hash and every stage see the same bytes
+                data = Path(topology).read_bytes()
+                try:
+                    text = data.decode("utf-8")
+                except UnicodeDecodeError as exc:
+                    raise NetworkFormatError(f"{topology}: not a network JSON file (not UTF-8 text: {exc})") from None
+                network = Network.from_json(text, source=topology)
+                digest = hashlib.sha256(data).hexdigest()
         except NcframeError as exc:  # names the file
             raise ConfigError(f"{where}: {key}.topology: {exc}") from None
         try:
             simulator_obj.check_network(network)
         except NcframeError as exc:
             raise ConfigError(f"{where}: {key}.topology ({topology}): {exc}") from None
-        if topology.endswith(".json"):
-            digest = hashlib.sha256(Path(topology).read_bytes()).hexdigest()
     paper_label = raw.get("paper_label")
     if paper_label is not None and not isinstance(paper_label, str):
         raise ConfigError(f"{where}: {key}.paper_label must be a string")
-    return Arm(name, label, kind, topology, strategy, steps, dict(settings), evaluations, paper_label, digest)
+    return Arm(name, label, kind, topology, strategy, steps, dict(settings), evaluations, paper_label, digest, text)
 
 
 def _evaluations(raw: dict[str, Any], where: str, key: str, trainer_obj: Any) -> int:
@@ -348,6 +362,10 @@ def _evaluations(raw: dict[str, Any], where: str, key: str, trainer_obj: Any) ->
             raise ConfigError(
                 f"{where}: {key}.evaluations: 'match_lineage' needs a trainer with population and generations"
             )
+        if stages * generations * population < 1:
+            raise ConfigError(f"{where}: {key}.evaluations: '{value}' is {stages} x generations ({generations}) x "
+                              f"population ({population}) = 0 episodes; raise trainer.generations "
+                              "(--generations) or give an integer budget")
         return stages * generations * population
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ConfigError(f"{where}: {key}.evaluations must be a positive integer or 'match_lineage', got {value!r}")
@@ -355,10 +373,11 @@ def _evaluations(raw: dict[str, Any], where: str, key: str, trainer_obj: Any) ->
 
 
 def _topology_path(topology: str, where: str) -> str:
-    """Relative JSON paths are relative to the pipeline file."""
-    if topology.endswith(".json") and not Path(topology).is_absolute():
-        return str((Path(where).parent / topology).resolve())
-    return topology
+    """A relative network file path is relative to the pipeline file (any name that is not a shipped topology)."""
+    if Path(topology).is_absolute():
+        return topology
+    beside = (Path(where).parent / topology).resolve()
+    return str(beside) if topology.endswith(".json") or beside.exists() else topology
 
 
 def _lookup(get: Any, where: str, key: str) -> Any:

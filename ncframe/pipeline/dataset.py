@@ -21,6 +21,8 @@ import platform
 import shutil
 import subprocess
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cache
 from datetime import datetime, timezone
@@ -38,9 +40,11 @@ from .config import PipelineConfig
 from .schema import TABLES
 
 MANIFEST = "manifest.json"
+LOCK = ".ncframe.lock"  # held by the run writing into the folder
 CORRUPT = "corrupt"  # DIR/corrupt/<table>/<part>: parts that could not be read, moved aside on resume
-#: what ``ncframe report`` writes into a run folder; removed with the results by --fresh
-REPORT_FILES = ("report.md", "report.html", "report.json", "table1.csv", "table1.tex", "tests.csv", "figures", "routes")
+#: what ``ncframe report`` writes into a run folder (files, and folders with their patterns); --fresh removes them
+REPORT_FILES = ("report.md", "report.html", "report.json", "table1.csv", "table1.tex", "tests.csv")
+REPORT_FOLDERS = {"figures": "*.png", "routes": "*.rrd"}
 MAIN_DEPENDENCIES = (
     "numpy", "scipy", "numba", "mujoco", "pluggy", "click", "pyarrow", "rerun-sdk", "statsmodels", "dask",
 )
@@ -48,6 +52,15 @@ MAIN_DEPENDENCIES = (
 
 def part_name(arm: str, repeat: int, step: int) -> str:
     return f"{arm}-r{repeat:03d}-s{step}.parquet"
+
+
+def _free_name(path: Path) -> Path:
+    """``path``, or ``name.1``, ``name.2``, ... when taken: a file moved aside never replaces an earlier one."""
+    candidate, n = path, 0
+    while candidate.exists():
+        n += 1
+        candidate = path.with_name(f"{path.name}.{n}")
+    return candidate
 
 
 @dataclass
@@ -77,19 +90,21 @@ class RunFolder:
         return doc
 
     def has_results(self) -> bool:
-        return any(self.table_dir(t).glob("*.parquet") for t in TABLES)
+        return any(next(self.table_dir(t).glob("*.parquet"), None) is not None for t in TABLES)
 
     def check(self, config: PipelineConfig, *, fresh: bool, resume: bool | None) -> bool:
         """Check the folder against ``config`` and return True when resuming earlier work.
 
-        Changes nothing on disk. A folder holding another config is refused unless ``fresh``. A folder
-        whose manifest is missing resumes when every stage part was made by this config.
+        Changes nothing on disk. A folder holding another config is refused unless ``fresh`` (which
+        does not even read it). A folder whose manifest is missing resumes only when its stages show
+        that this config made them (:meth:`_check_without_manifest`).
         """
         if self.root.exists() and not self.root.is_dir():
             raise ConfigError(f"--out {self.root} exists and is not a folder; choose another --out")
+        if fresh:
+            return False
         manifest = self.read_manifest()
-        existing = manifest is not None or (self.root.exists() and self.has_results())
-        if not existing or fresh:
+        if manifest is None and not (self.root.exists() and self.has_results()):
             return False
         if manifest is not None:
             old_hash = manifest.get("config_hash")
@@ -99,41 +114,95 @@ class RunFolder:
                     f"{config.config_hash[:12]}); choose another --out DIR, or pass --fresh to discard it"
                 )
         else:
-            foreign = sorted({row["config_hash"] for row in self._rows(["config_hash"])} - {config.config_hash})
-            if foreign:
-                raise ConfigError(
-                    f"{self.root} has no manifest.json and holds stages of a different config (hash "
-                    f"{', '.join(h[:12] for h in foreign)}, this one {config.config_hash[:12]}); choose another "
-                    "--out DIR, or pass --fresh to discard them"
-                )
+            self._check_without_manifest(config)
         if resume is False:
             raise ConfigError(f"{self.root} already holds this run; resume it (the default) or pass --fresh")
         return True
+
+    def _check_without_manifest(self, config: PipelineConfig) -> None:
+        """Adopt parts without a manifest only when every ``stages`` part says it is this config's (its
+        ``config_hash`` column), there is at least one, and every part file is a stage of this config."""
+        hashes: set[Any] = set()
+        unknown = []
+        for path in sorted(self.table_dir("stages").glob("*.parquet")):
+            try:
+                hashes.update(pq.read_table(path, columns=["config_hash"]).column(0).to_pylist())
+            except (OSError, KeyError, pa.ArrowException):
+                unknown.append(path.name)
+        expected = {part_name(a.name, r, s) for a in config.arms for r in range(config.repeats)
+                    for s in range(a.stages)}
+        strays = sorted({p.name for t in TABLES for p in self.table_dir(t).glob("*.parquet")} - expected)
+        if unknown:
+            problem = f"stages part(s) {', '.join(unknown[:3])} cannot be read, so which config made them is unknown"
+        elif not hashes:
+            problem = "no finished stage to show which config made its part files"
+        elif hashes != {config.config_hash}:
+            other = ", ".join(str(h)[:12] for h in sorted(hashes - {config.config_hash}, key=str))
+            problem = f"stages of a different config (hash {other}, this one {config.config_hash[:12]})"
+        elif strays:
+            problem = f"part files that are no stage of this config ({', '.join(strays[:3])})"
+        else:
+            return
+        raise ConfigError(f"{self.root} has no manifest.json and holds {problem}; choose another --out DIR, or "
+                          "pass --fresh to discard them")
+
+    @contextmanager
+    def lock(self) -> Iterator[None]:
+        """Hold ``DIR/.ncframe.lock`` while a run writes here: a second run of the same folder would delete
+        the first one's temporary files and run its stages twice, so it is refused instead."""
+        try:
+            import fcntl
+        except ImportError:  # not POSIX: no locking
+            yield
+            return
+        with open(self.root / LOCK, "a+", encoding="utf-8") as handle:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                handle.seek(0)
+                holder = handle.read().strip() or "another process"
+                raise ConfigError(f"{self.root} is being written by another ncframe run ({holder}); wait for it "
+                                  "to end, or choose another --out") from None
+            handle.seek(0)
+            handle.truncate()
+            handle.write(f"pid {os.getpid()} on {platform.node()}\n")
+            handle.flush()
+            try:
+                yield
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
 
     def check_writable(self) -> None:
         """An unusable --out fails before any stage runs."""
         check_writable_folder(self.root)
 
-    def prepare(self, *, fresh: bool) -> list[Path]:
+    def prepare(self, *, fresh: bool) -> list[tuple[Path, Path, str]]:
         """Clear what this run replaces, once its executor has started.
 
         With ``fresh``: every result, and the report made from them. Else stray temporaries; and a part
-        file that cannot be read is moved to ``DIR/corrupt/TABLE/`` together with its stage's ``stages``
-        part (the commit mark), so that the stage runs again. Returns the moved files' new paths.
+        file that cannot be read is moved to ``DIR/corrupt/TABLE/`` after its stage's ``stages`` part
+        (the commit mark, moved first so that an interruption never leaves a finished stage without its
+        rows), so that the stage runs again. Returns (old path, new path, why) of every moved file.
         """
         if fresh:
             self._remove_results()
             return []
         self._remove_temporaries()
         bad = self.unreadable_parts()
-        marks = [self.table_dir("stages") / p.name for p in bad]
-        moved = []
-        for path in dict.fromkeys(bad + [m for m in marks if m.exists()]):
-            target = self.root / CORRUPT / path.parent.name / path.name
-            target.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(path, target)
-            moved.append(target)
-        return moved
+        marks = [m for m in dict.fromkeys(self.table_dir("stages") / p.name for p in bad) if m.exists()]
+        moves = [(m, "its stage had an unreadable part" if m not in bad else "unreadable") for m in marks]
+        moves += [(p, "unreadable") for p in bad if p not in marks]
+        done = []
+        for path, why in moves:
+            target = _free_name(self.root / CORRUPT / path.parent.name / path.name)
+            try:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(path, target)
+            except OSError as exc:
+                raise ConfigError(f"cannot move {path} ({why}) to {target}: {exc.strerror or exc}; move or delete "
+                                  "it by hand and run the same command again") from None
+            done.append((path, target, why))
+        return done
 
     def _remove_temporaries(self) -> None:
         for table in TABLES:
@@ -141,17 +210,21 @@ class RunFolder:
                 tmp.unlink(missing_ok=True)
 
     def _remove_results(self) -> None:
+        """The manifest first (parts without one are never taken for this run), then the parts, then the
+        report's own files (other files in its folders stay)."""
+        self.manifest_path.unlink(missing_ok=True)
         for table in TABLES:
             folder = self.table_dir(table)
             for path in list(folder.glob("*.parquet")) + list(folder.glob(".*.tmp")):
                 path.unlink()
         for name in REPORT_FILES:  # made from the results just removed: stale from here on
-            path = self.root / name
-            if path.is_dir():
-                shutil.rmtree(path)
-            else:
+            (self.root / name).unlink(missing_ok=True)
+        for name, pattern in REPORT_FOLDERS.items():
+            folder = self.root / name
+            for path in folder.glob(pattern):
                 path.unlink(missing_ok=True)
-        self.manifest_path.unlink(missing_ok=True)
+            if folder.is_dir() and not folder.is_symlink() and not any(folder.iterdir()):
+                folder.rmdir()
 
     def _rows(self, columns: list[str]) -> list[dict[str, Any]]:
         """``columns`` of every readable committed ``stages`` part (unreadable ones: :meth:`unreadable_parts`)."""

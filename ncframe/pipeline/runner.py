@@ -111,9 +111,18 @@ def run_pipeline(
         return RunSummary(Path(out), True, total, total, 0, 0.0)
     executor.start()  # an executor that cannot start (a cluster out of reach) fails here, before any change
     folder.check_writable()
-    for path in folder.prepare(fresh=fresh):
-        err.write(f"warning: {path.parent.name}/{path.name} could not be read; moved to {path} and its stage "
-                  "runs again\n")
+    with folder.lock():  # one run per folder; checked again now that no other run can change it
+        resumed = folder.check(config, fresh=fresh, resume=resume)
+        previous = (folder.read_manifest() or {}) if resumed else {}
+        return _run_locked(config, folder, executor, resumed, previous, fresh, stream, on_stage)
+
+
+def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, resumed: bool, previous: dict,
+                fresh: bool, stream: TextIO | None, on_stage: Callable[[StageOutput], None] | None) -> RunSummary:
+    out, err = folder.root, stream or sys.stderr
+    total = sum(arm.stages * config.repeats for arm in config.arms)
+    for old, new, why in folder.prepare(fresh=fresh):
+        err.write(f"warning: {old.parent.name}/{old.name} ({why}) moved to {new}; its stage runs again\n")
     if resumed and not previous:
         err.write(f"warning: {out} had no manifest.json; its stages were made by this config (their config_hash), "
                   "so the run resumes with a new manifest that does not record the earlier sessions\n")
@@ -136,11 +145,11 @@ def run_pipeline(
     in_flight = len(first)
 
     def follow(output: StageOutput) -> list[StageTask]:
-        """The lineage's next stage, now that this one is written."""
+        """The lineage's next unfinished stage, now that this one is written (a stage rerun because its
+        parts were unreadable may have finished stages after it)."""
         arm, repeat, step = output.task_key
-        if step + 1 >= config.arm(arm).stages:
-            return []
-        return [StageTask(config, arm, repeat, step + 1, finished[output.task_key])]
+        nxt = _next_unfinished(config, finished, arm, repeat, step)
+        return [] if nxt is None else [StageTask(config, arm, repeat, nxt, finished[(arm, repeat, nxt - 1)])]
 
     progress.update(running=min(in_flight, workers), force=True,
                     remaining_seconds=_remaining_seconds(config, finished, costs, workers))
@@ -153,7 +162,7 @@ def run_pipeline(
         stage_seconds.setdefault(arm, []).append(output.stages[0]["wall_seconds"])
         costs.setdefault((arm, step), []).append(output.stages[0]["wall_seconds"])
         ran += 1
-        if step + 1 >= config.arm(arm).stages:  # else its next stage takes its place
+        if _next_unfinished(config, finished, arm, repeat, step) is None:  # else its next stage takes its place
             in_flight -= 1
         if on_stage is not None:
             on_stage(output)
@@ -194,6 +203,14 @@ def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: Text
             "in the last bits from an uninterrupted run; the manifest's `sessions` record both. "
             "Use --fresh for a run made by one code version on one machine.\n"
         )
+
+
+def _next_unfinished(config: PipelineConfig, finished: dict, arm: str, repeat: int, step: int) -> int | None:
+    """The first step after ``step`` of this lineage that has not finished (None: the lineage is done)."""
+    for later in range(step + 1, config.arm(arm).stages):
+        if (arm, repeat, later) not in finished:
+            return later
+    return None
 
 
 def _first_unfinished(config: PipelineConfig, finished: dict[tuple[str, int, int], str]) -> list[StageTask]:

@@ -89,8 +89,9 @@ def run_stage(task: StageTask) -> StageOutput:
     else:
         from ..topologies import load_topology
 
-        if task.step == 0:
-            network = load_topology(arm.topology)
+        if task.step == 0:  # a file's text as the config read (and hashed) it, else a shipped topology
+            network = (Network.from_json(arm.topology_json, source=arm.topology) if arm.topology_json
+                       else load_topology(arm.topology))
         else:
             network = Network.from_json(task.previous_network, source=f"stage {task.step - 1} of {task.key}")
         if arm.kind == "fixed":

@@ -235,7 +235,7 @@ def significance_sentence(c: Comparison) -> str:
     w, s = c.welch, c.student
     sig_w = w.p < ALPHA
     sig_s = s.p < ALPHA
-    if c.diff == 0:
+    if abs(c.diff) <= 1e-12 * max(1.0, abs(c.mean_a), abs(c.mean_b)):  # the same values summed in another order
         lead = f"{c.a_label} has the same mean final fitness as {c.b_label} ("
     else:
         direction = "higher" if c.diff > 0 else "lower"
