@@ -182,8 +182,10 @@ def _checked(cov: np.ndarray) -> np.ndarray:
     except np.linalg.LinAlgError:
         low = float(np.min(np.linalg.eigvalsh(c)))
         raise ComplexityError(
-            f"covariance is not positive definite (smallest eigenvalue {low:.3g}); entropy needs |COV| > 0. "
-            "A perfectly redundant or constant neuron causes this: remove it or add independent noise."
+            f"covariance is not positive definite (smallest eigenvalue {low:.3g}, largest entry {scale:.3g}); "
+            "entropy needs |COV| > 0. A perfectly redundant or constant neuron causes this (remove it or add "
+            "independent noise), and so does a covariance spanning more orders of magnitude than float64 resolves "
+            "(e.g. a very large connection weight: use a smaller one)"
         ) from None
     return c
 
