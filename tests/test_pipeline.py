@@ -364,6 +364,11 @@ def test_editing_a_topology_file_makes_another_config(tmp_path):
     layered_network(3, [3], 1).save(tmp_path / "wide.json")
     assert load_pipeline(str(path)).config_hash != before
     assert load_pipeline("table1", preset="smoke").arms[0].topology_sha256 is None  # shipped names: by name
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    for name in ("xortest.toml", "xor.json", "wide.json"):
+        (moved / name).write_bytes((tmp_path / name).read_bytes())
+    assert load_pipeline(str(moved / "xortest.toml")).config_hash == load_pipeline(str(path)).config_hash
 
 
 def test_an_executor_that_cannot_start_changes_nothing_on_disk(tmp_path):

@@ -99,8 +99,16 @@ class PipelineConfig:
 
     @property
     def config_hash(self) -> str:
-        """SHA-256 of the canonical JSON of the resolved config (the source path is not part of it)."""
-        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        """SHA-256 of the canonical JSON of the resolved config.
+
+        Paths are not part of it: not the pipeline file's, and a topology file counts by its content
+        (``topology_sha256``), so a project folder that moves keeps its runs resumable.
+        """
+        doc = self.to_dict()
+        for arm in doc["arms"]:
+            if arm.get("topology_sha256"):
+                arm["topology"] = None
+        text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
     def arm(self, name: str) -> Arm:
