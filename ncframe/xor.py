@@ -1,7 +1,9 @@
 """The XOR task: the classic check that a topology-growing method can find a hidden neuron.
 
 Inputs are the two operands plus a constant bias input of 1; the single output is read
-as true above 0.5. Fitness is NEAT's ``(4 - sum |error|)^2`` (maximum 16).
+as true above 0.5. Fitness is NEAT's ``(4 - sum |error|)^2`` (maximum 16), with each output
+clipped to [0, 1] first: NEAT's sigmoid never leaves that range, and an unbounded activation
+(relu, identity) must not score again by being far wrong (error above 4).
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ class XorSimulator(Simulator):
         outputs = np.asarray(policy.act(np.broadcast_to(XOR_INPUTS, (policy.size, 4, 3))))[:, :, 0]
         finite = np.isfinite(outputs).all(axis=1)
         outputs = np.where(np.isfinite(outputs), outputs, 0.5)
-        error = np.abs(outputs - XOR_TARGETS).sum(axis=1)
+        error = np.abs(np.clip(outputs, 0.0, 1.0) - XOR_TARGETS).sum(axis=1)  # at most 4
         fitness = np.where(finite, (4.0 - error) ** 2, 0.0)
         solved = finite & ((outputs > 0.5) == (XOR_TARGETS > 0.5)).all(axis=1)
         return Evaluation(fitness=fitness, details={"solved": solved, "error": error})

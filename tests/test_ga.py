@@ -269,3 +269,18 @@ def test_final_candidates_on_a_deterministic_task_change_nothing_but_the_cost() 
     assert many.evaluations == one.evaluations + 3 * 5
     with pytest.raises(ConfigError, match="final_candidates"):
         GATrainer(population=4, final_candidates=5)
+
+
+def test_xor_fitness_is_bounded_whatever_the_output_activation() -> None:
+    from ncframe import CompiledNetwork
+
+    net = layered_network(3, [], 1, activation="identity")  # unbounded outputs
+    far = CompiledNetwork(net).bind(np.array([[8.0, 8.0, 8.0, 0.0]]))  # outputs 8, 16, 16, 24: all far wrong
+    zero = CompiledNetwork(net).bind(np.zeros((1, 4)))
+    sim = XorSimulator()
+    seeds = [np.random.SeedSequence(0)]
+    assert sim.evaluate(far, seeds=seeds).fitness[0] == 4.0  # two patterns right (clipped to 1), two wrong
+    assert sim.evaluate(zero, seeds=seeds).fitness[0] == 4.0  # outputs 0: the two false patterns right
+    for weights in np.random.default_rng(0).normal(0, 30, (50, 4)):
+        fitness = sim.evaluate(CompiledNetwork(net).bind(weights[None]), seeds=seeds).fitness[0]
+        assert 0.0 <= fitness <= 16.0
