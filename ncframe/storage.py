@@ -24,7 +24,7 @@ from .atomic import atomic_path
 def write_table(table: pa.Table, path: str | os.PathLike[str]) -> Path:
     """Write ``table`` to ``path`` atomically (temporary file in the same folder, then rename)."""
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp)
+        pq.write_table(table, tmp, write_page_checksum=True)  # so that a damaged page is detected on resume
     return Path(path)
 
 

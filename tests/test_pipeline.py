@@ -408,6 +408,22 @@ def test_fresh_removes_the_report_of_the_discarded_results(tmp_path):
     assert not (out / "report.md").exists() and not (out / "table1.csv").exists() and not (out / "figures").exists()
 
 
+def test_a_damaged_page_behind_an_intact_footer_is_found(tmp_path):
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    reference, out = tmp_path / "reference", tmp_path / "out"
+    run_pipeline(config, reference, LocalExecutor(workers=1))
+    run_pipeline(config, out, LocalExecutor(workers=1))
+    part = out / "generations" / "wide-r001-s0.parquet"
+    data = bytearray(part.read_bytes())
+    data[60:300] = bytes(b ^ 0x55 for b in data[60:300])  # inside the first column's pages; footer untouched
+    part.write_bytes(bytes(data))
+    pq.read_metadata(part)  # the footer still reads
+    loud = io.StringIO()
+    assert run_pipeline(config, out, LocalExecutor(workers=1), stream=loud).ran == 1
+    assert "generations/wide-r001-s0.parquet (unreadable)" in loud.getvalue()
+    pd.testing.assert_frame_equal(read(reference, "generations"), read(out, "generations"))
+
+
 @pytest.mark.parametrize("table", ["stages", "generations"])
 def test_an_unreadable_part_is_moved_aside_and_its_stage_runs_again(tmp_path, table):
     config = load_pipeline(str(write_pipeline(tmp_path)))

@@ -90,7 +90,7 @@ class RunFolder:
         return doc
 
     def has_results(self) -> bool:
-        return any(next(self.table_dir(t).glob("*.parquet"), None) is not None for t in TABLES)
+        return any(self._parts(t) for t in TABLES)
 
     def check(self, config: PipelineConfig, *, fresh: bool, resume: bool | None) -> bool:
         """Check the folder against ``config`` and return True when resuming earlier work.
@@ -101,6 +101,9 @@ class RunFolder:
         """
         if self.root.exists() and not self.root.is_dir():
             raise ConfigError(f"--out {self.root} exists and is not a folder; choose another --out")
+        for name in (MANIFEST, LOCK):
+            if (self.root / name).exists() and not (self.root / name).is_file():
+                raise ConfigError(f"{self.root / name} is not a file; ncframe keeps its {name} there: move it away")
         if fresh:
             return False
         manifest = self.read_manifest()
@@ -124,14 +127,14 @@ class RunFolder:
         ``config_hash`` column), there is at least one, and every part file is a stage of this config."""
         hashes: set[Any] = set()
         unknown = []
-        for path in sorted(self.table_dir("stages").glob("*.parquet")):
+        for path in self._parts("stages"):
             try:
                 hashes.update(pq.read_table(path, columns=["config_hash"]).column(0).to_pylist())
             except (OSError, KeyError, pa.ArrowException):
                 unknown.append(path.name)
         expected = {part_name(a.name, r, s) for a in config.arms for r in range(config.repeats)
                     for s in range(a.stages)}
-        strays = sorted({p.name for t in TABLES for p in self.table_dir(t).glob("*.parquet")} - expected)
+        strays = sorted({p.name for t in TABLES for p in self._parts(t)} - expected)
         if unknown:
             problem = f"stages part(s) {', '.join(unknown[:3])} cannot be read, so which config made them is unknown"
         elif not hashes:
@@ -155,7 +158,11 @@ class RunFolder:
         except ImportError:  # not POSIX: no locking
             yield
             return
-        with open(self.root / LOCK, "a+", encoding="utf-8") as handle:
+        try:
+            handle = open(self.root / LOCK, "a+", encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(f"cannot open the run's lock file {self.root / LOCK}: {exc.strerror or exc}") from None
+        with handle:
             try:
                 fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
@@ -215,21 +222,22 @@ class RunFolder:
         self.manifest_path.unlink(missing_ok=True)
         for table in TABLES:
             folder = self.table_dir(table)
-            for path in list(folder.glob("*.parquet")) + list(folder.glob(".*.tmp")):
+            for path in self._parts(table) + [p for p in folder.glob(".*.tmp") if p.is_file()]:
                 path.unlink()
         for name in REPORT_FILES:  # made from the results just removed: stale from here on
             (self.root / name).unlink(missing_ok=True)
         for name, pattern in REPORT_FOLDERS.items():
             folder = self.root / name
             for path in folder.glob(pattern):
-                path.unlink(missing_ok=True)
+                if path.is_file():
+                    path.unlink()
             if folder.is_dir() and not folder.is_symlink() and not any(folder.iterdir()):
                 folder.rmdir()
 
     def _rows(self, columns: list[str]) -> list[dict[str, Any]]:
         """``columns`` of every readable committed ``stages`` part (unreadable ones: :meth:`unreadable_parts`)."""
         rows: list[dict[str, Any]] = []
-        for path in sorted(self.table_dir("stages").glob("*.parquet")):
+        for path in self._parts("stages"):
             try:
                 rows.extend(pq.read_table(path, columns=columns).to_pylist())
             except (OSError, pa.ArrowException):
@@ -237,15 +245,23 @@ class RunFolder:
         return rows
 
     def unreadable_parts(self) -> list[Path]:
-        """Part files of any table that Parquet cannot read (truncated, or overwritten by hand)."""
+        """Part files of any table that cannot be read whole (truncated, damaged, overwritten by hand).
+
+        Each is read in full, with the page checksums ncframe writes verified: a file whose footer
+        survived can still hold a damaged page.
+        """
         bad = []
         for table in TABLES:
-            for path in sorted(self.table_dir(table).glob("*.parquet")):
+            for path in self._parts(table):
                 try:
-                    pq.read_metadata(path)
+                    pq.read_table(path, page_checksum_verification=True)
                 except (OSError, pa.ArrowException):
                     bad.append(path)
         return bad
+
+    def _parts(self, table: str) -> list[Path]:
+        """The committed part files of ``table`` (a folder named like one is not a part)."""
+        return [p for p in sorted(self.table_dir(table).glob("*.parquet")) if p.is_file()]
 
     def finished(self) -> dict[tuple[str, int, int], str]:
         """(arm, repeat, step) -> trained network JSON of every finished stage."""

@@ -141,7 +141,7 @@ def _read_parts(root: Path, table: str, schema: pa.Schema) -> tuple[pd.DataFrame
     for path in sorted(folder.glob("*.parquet")) if folder.is_dir() else []:
         rel = str(path.relative_to(root))
         try:
-            data = pq.read_table(path)
+            data = pq.read_table(path, page_checksum_verification=True)
         except Exception as exc:  # pyarrow raises several types for damaged files
             bad.append((rel, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'unreadable'}"))
             continue
