@@ -35,6 +35,10 @@ class ExecutorError(NcframeError):
     """An executor cannot start or reach its workers (e.g. a Dask scheduler out of reach)."""
 
 
+class StageError(NcframeError):
+    """A pipeline stage failed (a plugin raised, or its result was unusable); the message names the stage."""
+
+
 class ReportError(NcframeError):
     """A folder cannot be reported on at all (no results, not a run folder)."""
 

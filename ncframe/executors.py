@@ -55,7 +55,8 @@ class LocalExecutor(Executor):
         self, fn: Callable[[Any], Any], items: Iterable[Any], follow: Callable[[Any], Iterable[Any]]
     ) -> Iterator[Any]:
         """Follow-up items are submitted as soon as their result is taken, ahead of items still waiting
-        (a lineage goes on while other lineages wait), with at most ``workers`` items in flight."""
+        (a lineage goes on while other lineages wait), with at most ``workers`` items in flight. After a
+        failure nothing more is submitted, the items running finish and are yielded, then it raises."""
         ready = deque(items)
         if self.workers == 1:
             while ready:
@@ -66,14 +67,21 @@ class LocalExecutor(Executor):
         if self._pool is None:
             self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
         running: set = set()
-        while ready or running:
-            while ready and len(running) < self.workers:
+        failure: BaseException | None = None
+        while running or (ready and failure is None):
+            while failure is None and ready and len(running) < self.workers:
                 running.add(self._pool.submit(fn, ready.popleft()))
             done, running = wait(running, return_when=FIRST_COMPLETED)
             for future in done:
+                if future.exception() is not None:  # submit nothing more; let the others finish
+                    failure = failure or future.exception()
+                    continue
                 result = future.result()
                 yield result
-                ready.extendleft(reversed(list(follow(result))))
+                if failure is None:
+                    ready.extendleft(reversed(list(follow(result))))
+        if failure is not None:
+            raise failure
 
     def close(self) -> None:
         if self._pool is not None:
@@ -149,16 +157,24 @@ class DaskExecutor(Executor):
     def run_chained(
         self, fn: Callable[[Any], Any], items: Iterable[Any], follow: Callable[[Any], Iterable[Any]]
     ) -> Iterator[Any]:
-        """Follow-up items go to the cluster as soon as their result is taken; the scheduler places them."""
+        """Follow-up items go to the cluster as soon as their result is taken; the scheduler places them.
+        After a failure nothing more is submitted, the items running finish and are yielded, then it raises."""
         from distributed import as_completed
 
         client = self._connect()
         futures = as_completed(client.map(fn, list(items), pure=False))
+        failure: BaseException | None = None
         for future in futures:
+            if future.status == "error":  # submit nothing more; let the others finish
+                failure = failure or future.exception()
+                continue
             result = future.result()
             yield result
-            for item in follow(result):
-                futures.add(client.submit(fn, item, pure=False))
+            if failure is None:
+                for item in follow(result):
+                    futures.add(client.submit(fn, item, pure=False))
+        if failure is not None:
+            raise failure
 
     def close(self) -> None:
         if self._client is not None:

@@ -85,7 +85,15 @@ def detail_means(evaluation: Evaluation) -> dict[str, float]:
 
 def json_text(value: Any) -> str:
     """Compact JSON for a nested record stored in one string column (growth records, settings)."""
-    return json.dumps(value, sort_keys=True, default=_plain)
+    return json.dumps(value, sort_keys=True, default=_json_default)
+
+
+def _json_default(value: Any) -> Any:
+    """numpy scalars and arrays as plain values; anything else is named instead of json's circular-reference error."""
+    if isinstance(value, (np.generic, np.ndarray)):
+        return _plain(value)
+    raise TypeError(f"a {type(value).__name__} cannot be stored as JSON; records and settings must hold numbers, "
+                    "strings, booleans, None, lists and dicts (numpy values are converted)")
 
 
 def _plain(value: Any) -> Any:

@@ -10,13 +10,15 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import ClassVar
 
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
 
-from ncframe import layered_network
+from ncframe import hookimpl, layered_network, plugins
+from ncframe.api import GrowthResult, GrowthStrategy
 from ncframe.cli import main
 from ncframe.errors import ConfigError
 from ncframe.executors import DaskExecutor, LocalExecutor
@@ -548,3 +550,73 @@ def test_a_second_run_into_the_same_folder_is_refused(tmp_path):
             run_pipeline(config, out, LocalExecutor(workers=1))
     assert not (out / "manifest.json").exists()
     assert run_pipeline(config, out, LocalExecutor(workers=1)).ran == 4
+
+
+def _slow_or_failing(x: float) -> float:
+    """Sleeps ``x`` seconds and returns it; a negative ``x`` fails at once."""
+    if x < 0:
+        raise ValueError(f"deliberate failure for {x}")
+    time.sleep(x)
+    return x
+
+
+@pytest.mark.parametrize(("make", "delivered"), [(lambda: LocalExecutor(workers=2), [1.0]),
+                                                 (lambda: DaskExecutor(workers=2), [0.1, 1.0])], ids=["local", "dask"])
+def test_after_a_failure_the_running_items_finish_and_nothing_more_starts(make, delivered):
+    executor = make()
+    got = []
+    try:
+        with pytest.raises(ValueError, match="deliberate failure for -1"):
+            for result in executor.run_chained(_slow_or_failing, [1.0, -1.0, 0.1], lambda r: [0.2] if r == 1.0 else []):
+                got.append(result)
+    finally:
+        executor.close()
+    # local: the running item is delivered, the waiting one never starts; dask had all three submitted at once
+    # and delivers all that succeed; neither submits the follow-up (0.2) of a result taken after the failure
+    assert sorted(got) == delivered
+
+
+class _Splitter(GrowthStrategy):
+    """Splits the first enabled connection; raises while ``broken`` (a plugin with a bug, then fixed)."""
+
+    name: ClassVar[str] = "splitter"
+    broken: ClassVar[bool] = False
+
+    def grow(self, network, *, rng):
+        if _Splitter.broken:
+            raise RuntimeError("a bug in the plugin")
+        from ncframe.growth import split_connection
+
+        grown, _ = split_connection(network, network.enabled_connections[0])
+        return GrowthResult(grown, True, None)  # no record: allowed
+
+
+class _SplitterPlugin:
+    @hookimpl
+    def register_growth_strategies(self, register):
+        register(_Splitter)
+
+
+def test_a_failing_stage_is_named_and_the_stages_before_it_are_kept(tmp_path):
+    from ncframe.errors import StageError
+
+    plugins.reset(extra_plugins=((_SplitterPlugin(), "splitter-test"),))
+    try:
+        text = PIPELINE.format(repeats=2, generations=2).replace(
+            'name = "wide"\ntopology = "wide.json"', 'name = "wide"\ntopology = "wide.json"\nstrategy = "splitter"\nsteps = 2')
+        config = load_pipeline(str(write_pipeline(tmp_path, text=text)))
+        reference = run_pipeline(config, tmp_path / "reference", LocalExecutor(workers=1))
+        out = tmp_path / "out"
+        _Splitter.broken = True
+        with pytest.raises(StageError, match=r"(?s)stage wide repeat 0 step 1 \(strategy 'splitter'.*failed.*"
+                                             r"RuntimeError: a bug in the plugin"):
+            run_pipeline(config, out, LocalExecutor(workers=1))
+        assert (out / "stages" / "wide-r000-s0.parquet").exists()  # finished before the failure: kept
+        _Splitter.broken = False
+        again = run_pipeline(config, out, LocalExecutor(workers=1))
+        assert again.resumed and again.ran + again.skipped == reference.ran
+        for table in ("stages", "generations", "growth"):
+            pd.testing.assert_frame_equal(read(tmp_path / "reference", table), read(out, table))
+    finally:
+        _Splitter.broken = False
+        plugins.reset()

@@ -12,6 +12,7 @@ import hashlib
 import json
 import math
 import time
+import traceback
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
@@ -19,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..api import GrowthResult, TrainingResult
+from ..errors import NcframeError, StageError
 from ..lineage import run_lineage
 from ..network import Network
 from ..plugins import get_growth_strategy, get_simulator, get_trainer
@@ -76,7 +78,26 @@ def _components(config: PipelineConfig, arm_name: str) -> tuple[Any, Any, Any]:
 
 
 def run_stage(task: StageTask) -> StageOutput:
-    """Run one stage and return its rows (picklable, top-level: executors ship it to workers)."""
+    """Run one stage and return its rows (picklable, top-level: executors ship it to workers).
+
+    A failure is raised as :class:`StageError` naming the stage and its plugins (the original's
+    type, message and last frames in the text, since executors carry it across processes).
+    """
+    try:
+        return _run_stage(task)
+    except Exception as exc:
+        arm = task.config.arm(task.arm)
+        parts = [f"strategy {arm.strategy!r}" if arm.strategy else f"topology {arm.topology!r}",
+                 f"trainer {task.config.trainer!r}", f"task {task.config.task!r}"]
+        where = "".join(traceback.format_exception(exc, limit=-3)).rstrip() if not isinstance(exc, NcframeError) \
+            else f"{type(exc).__name__}: {exc}"
+        raise StageError(
+            f"stage {task.arm} repeat {task.repeat} step {task.step} ({', '.join(parts)}) failed; the stages "
+            f"finished before it are kept, and the same command resumes once the cause is fixed.\n{where}"
+        ) from None
+
+
+def _run_stage(task: StageTask) -> StageOutput:
     config = task.config
     arm = config.arm(task.arm)
     simulator, trainer, strategy = _components(config, task.arm)
@@ -158,7 +179,7 @@ def _rows(
     ]
     growth_rows = []
     if growth is not None and previous is not None:
-        record = growth.record
+        record = growth.record if growth.record is not None else {}
         # Measured here, the same way for every strategy, so arms are comparable.
         before, after = _complexity(previous), _complexity(growth.network)
         growth_rows.append(
