@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
+import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -35,6 +37,7 @@ class LocalExecutor(Executor):
             raise ConfigError(f"executor 'local': workers must be a positive integer, got {workers!r}")
         self.workers = workers
         self._pool: ProcessPoolExecutor | None = None
+        self._running: set = set()  # futures in flight, so that close() can tell an interrupted run
 
     def run(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Any]:
         items = list(items)
@@ -43,11 +46,11 @@ class LocalExecutor(Executor):
                 yield fn(item)
             return
         if self._pool is None:
-            # spawn: MuJoCo and BLAS thread pools do not survive fork reliably.
-            self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
-        pending = {self._pool.submit(fn, item) for item in items}
+            self._pool = _pool(self.workers)
+        pending = self._running = {self._pool.submit(fn, item) for item in items}
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            self._running = pending
             for future in done:
                 yield future.result()
 
@@ -65,13 +68,15 @@ class LocalExecutor(Executor):
                 ready.extendleft(reversed(list(follow(result))))
             return
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+            self._pool = _pool(self.workers)
         running: set = set()
         failure: BaseException | None = None
         while running or (ready and failure is None):
             while failure is None and ready and len(running) < self.workers:
                 running.add(self._pool.submit(fn, ready.popleft()))
+            self._running = running
             done, running = wait(running, return_when=FIRST_COMPLETED)
+            self._running = running
             for future in done:
                 if future.exception() is not None:  # submit nothing more; let the others finish
                     failure = failure or future.exception()
@@ -85,11 +90,34 @@ class LocalExecutor(Executor):
 
     def close(self) -> None:
         if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
+            busy = [f for f in self._running if not f.done()]
+            if busy:  # interrupted (Ctrl-C, kill, an error elsewhere): nobody wants those results now
+                for process in list(getattr(self._pool, "_processes", {}).values()):
+                    process.terminate()
+            self._pool.shutdown(wait=not busy, cancel_futures=True)
             self._pool = None
+            self._running = set()
 
     def settings(self) -> dict[str, Any]:
         return {"workers": self.workers}
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    # spawn: MuJoCo and BLAS thread pools do not survive fork reliably.
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_exit_with_parent, initargs=(os.getpid(),))
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Worker initializer: end this worker once the process that started it is gone (``kill -9`` of a
+    pipeline), instead of finishing its stage for nobody and idling on."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="ncframe-exit-with-parent", daemon=True).start()
 
 
 class DaskExecutor(Executor):

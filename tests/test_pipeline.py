@@ -620,3 +620,43 @@ def test_a_failing_stage_is_named_and_the_stages_before_it_are_kept(tmp_path):
     finally:
         _Splitter.broken = False
         plugins.reset()
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads child processes from /proc (Linux)")
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["kill", "kill-9"])
+def test_workers_do_not_outlive_a_killed_pipeline(tmp_path, sig):
+    path = write_pipeline(tmp_path, repeats=4, generations=3000)
+    cmd = [sys.executable, "-m", "ncframe", "pipeline", str(path), "--out", str(tmp_path / "out"), "--workers", "2",
+           "--no-report"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def children() -> set[int]:
+        found = set()
+        for task in Path(f"/proc/{proc.pid}/task").glob("*"):
+            text = (task / "children").read_text() if (task / "children").exists() else ""
+            found.update(int(p) for p in text.split())
+        return found
+
+    deadline = time.monotonic() + 60
+    workers: set[int] = set()
+    while len(workers) < 3 and time.monotonic() < deadline:  # two workers plus the resource tracker
+        workers = children()
+        time.sleep(0.05)
+    time.sleep(1.0)  # the workers are busy with their first stages now
+    proc.send_signal(sig)
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 15
+    while any(Path(f"/proc/{pid}").exists() and "zombie" not in _state(pid) for pid in workers) \
+            and time.monotonic() < deadline:
+        time.sleep(0.1)
+    alive = [pid for pid in workers if Path(f"/proc/{pid}").exists() and "zombie" not in _state(pid)]
+    for pid in alive:
+        os.kill(pid, signal.SIGKILL)
+    assert not alive, "worker processes outlived the pipeline"
+
+
+def _state(pid: int) -> str:
+    try:
+        return next(line for line in Path(f"/proc/{pid}/status").read_text().splitlines() if line.startswith("State"))
+    except (OSError, StopIteration):
+        return "zombie"

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import signal
 import sys
+import threading
 from pathlib import Path
 
 import click
@@ -13,6 +15,11 @@ from ..pipeline import list_pipelines, load_pipeline, run_pipeline
 from ..plugins import get_executor
 
 DEFAULT_RUNS = Path("data") / "runs"
+
+
+def _terminate(signum: int, frame) -> None:
+    """SIGTERM unwinds like Ctrl-C, so the executor's workers are stopped on the way out."""
+    raise SystemExit(128 + signum)
 
 
 @click.command("pipeline")
@@ -72,10 +79,14 @@ def command(name, list_only, preset, repeats, generations, seed, arm_names, out,
     elif scheduler is not None:
         raise ConfigError("--scheduler applies to --executor dask only")
     executor = get_executor(executor_name)(**settings)
+    previous = signal.signal(signal.SIGTERM, _terminate) if threading.current_thread() is threading.main_thread() \
+        else None
     try:
         summary = run_pipeline(config, out, executor, fresh=fresh, resume=resume, stream=sys.stderr)
     finally:
-        executor.close()
+        executor.close()  # also after Ctrl-C or a plain kill: workers are stopped, not left running
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     result = {
         "out": str(summary.out),
         "config_hash": config.config_hash,
