@@ -156,6 +156,12 @@ def test_power_analysis_gives_the_smallest_sufficient_repeats():
         n = repeats_for_power(d)
         assert power(d, n) >= 0.8 > power(d, n - 1)
     assert repeats_for_power(0.0) is None
+    # large effects: statsmodels' solver returns NaN here; the answer is the minimum design
+    assert repeats_for_power(8.4) == 2 and repeats_for_power(3.0) == 4  # statsmodels: 3.07 -> 4
+    from ncframe.report.stats import power_of
+
+    assert power_of(8.4, 2, 2) == pytest.approx(power(8.4, 2)) and power_of(8.4, 2, 2) > 0.9
+    assert power_of(0.5, 15, 15) == pytest.approx(power(0.5, 15))
 
 
 # ---------------------------------------------------------------- bad input

@@ -11,7 +11,6 @@ turns or stays at the first corner), far from the normal distributions a t-test 
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -19,7 +18,6 @@ import numpy as np
 import pandas as pd
 from scipy import stats as sps
 from statsmodels.stats.multitest import multipletests
-from statsmodels.stats.power import TTestIndPower
 from statsmodels.stats.weightstats import CompareMeans, DescrStatsW, ttest_ind
 
 from .jsonsafe import json_safe
@@ -111,9 +109,7 @@ def compare(a: np.ndarray, b: np.ndarray, *, family: str, a_key: tuple[str, int]
     result.cohen_d = diff / pooled if pooled > 0 else None
     if result.cohen_d is not None:
         result.n_for_power = repeats_for_power(abs(result.cohen_d))
-        result.achieved_power = float(
-            TTestIndPower().power(abs(result.cohen_d), nobs1=a.size, alpha=ALPHA, ratio=b.size / a.size)
-        )
+        result.achieved_power = power_of(result.cohen_d, a.size, b.size)
     return result
 
 
@@ -123,21 +119,32 @@ def _ttest(a: np.ndarray, b: np.ndarray, usevar: str) -> TTest:
     return TTest(float(t), float(df), float(p), float(low), float(high))
 
 
+def power_of(effect: float, n_a: int, n_b: int, *, alpha: float = ALPHA) -> float:
+    """Power of the two-sided two-sample t-test (pooled) for a standardised difference ``effect``.
+
+    The noncentral t directly: statsmodels' solver gives up (NaN) on large effects with few repeats.
+    """
+    df = n_a + n_b - 2
+    crit = float(sps.t.ppf(1 - alpha / 2, df))
+    nc = abs(effect) * math.sqrt(n_a * n_b / (n_a + n_b))
+    return float(min(1.0, sps.nct.sf(crit, df, nc) + sps.nct.cdf(-crit, df, nc)))
+
+
 def repeats_for_power(effect: float, *, alpha: float = ALPHA, power: float = POWER) -> int | None:
-    """Repeats per group that detect a standardised difference ``effect`` (two-sided); None if no effect."""
+    """The smallest repeats per group (at least 2) that detect ``effect`` (two-sided); None if no effect."""
     if not math.isfinite(effect) or effect <= 0:
         return None
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            n = TTestIndPower().solve_power(effect_size=effect, alpha=alpha, power=power, ratio=1.0,
-                                            alternative="two-sided")
-        except Exception:  # the root finder gives up on effects too small to matter
-            return None
-    n = float(np.squeeze(n))
-    if not math.isfinite(n):
-        return None
-    return max(2, math.ceil(n))
+    low, high = 2, 2
+    while power_of(effect, high, high, alpha=alpha) < power:  # doubling, then bisection over integers
+        low, high = high, high * 2
+        if high > 10**7:
+            return None  # an effect too small to matter
+    if power_of(effect, low, low, alpha=alpha) >= power:
+        return low
+    while high - low > 1:
+        mid = (low + high) // 2
+        low, high = (low, mid) if power_of(effect, mid, mid, alpha=alpha) >= power else (mid, high)
+    return high
 
 
 def holm(comparisons: list[Comparison]) -> None:
