@@ -150,7 +150,7 @@ def test_power_analysis_gives_the_smallest_sufficient_repeats():
         df = 2 * n - 2
         crit = sps.t.ppf(0.975, df)
         nc = d * math.sqrt(n / 2)
-        return sps.nct.sf(crit, df, nc) + sps.nct.cdf(-crit, df, nc)
+        return sps.nct.sf(crit, df, nc) + np.nan_to_num(sps.nct.cdf(-crit, df, nc))  # scipy: NaN for some nc
 
     for d in (0.5, 1.0, 1.47):
         n = repeats_for_power(d)

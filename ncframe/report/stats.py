@@ -127,7 +127,11 @@ def power_of(effect: float, n_a: int, n_b: int, *, alpha: float = ALPHA) -> floa
     df = n_a + n_b - 2
     crit = float(sps.t.ppf(1 - alpha / 2, df))
     nc = abs(effect) * math.sqrt(n_a * n_b / (n_a + n_b))
-    return float(min(1.0, sps.nct.sf(crit, df, nc) + sps.nct.cdf(-crit, df, nc)))
+    upper = float(sps.nct.sf(crit, df, nc))
+    if not math.isfinite(upper):
+        upper = 1.0 - float(sps.nct.cdf(crit, df, nc))
+    lower = float(sps.nct.cdf(-crit, df, nc))  # the wrong-sign tail: negligible, and NaN in scipy for some nc
+    return min(1.0, upper + (lower if math.isfinite(lower) else 0.0))
 
 
 def repeats_for_power(effect: float, *, alpha: float = ALPHA, power: float = POWER) -> int | None:
