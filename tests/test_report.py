@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
 from scipy import stats as sps
@@ -394,3 +395,20 @@ def test_route_drives_say_when_other_code_made_the_run():
     assert "unrecorded code" in _drive_caveat(SimpleNamespace(manifest={}))
     if here:  # in ncframe's own git checkout (CI's clone is one)
         assert _drive_caveat(same) == ""
+
+
+def test_non_finite_final_fitness_is_left_out_everywhere_and_said(tmp_path):
+    fake_run(tmp_path, repeats=4)
+    part = tmp_path / "stages" / part_name("complexity", 0, 1)
+    table = pq.read_table(part)
+    frame = table.to_pandas()
+    frame["final_fitness"] = np.inf
+    pq.write_table(pa.Table.from_pandas(frame, schema=table.schema, preserve_index=False), part)
+    run = load_run(tmp_path)
+    assert any("not a finite number (complexity r0 s1)" in note for note in run.notes)
+    t1 = table1(run)
+    row = t1[(t1.arm == "complexity") & (t1.step == 1)].iloc[0]
+    assert row.n == 3 and np.isfinite(row["mean"])
+    report = make_report(tmp_path, figures=False, routes=False)
+    step1 = next(c for c in report.tests.steps if c.a == ("complexity", 1))
+    assert step1.n_a == 3 and report.tests.best is not None

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -99,6 +100,13 @@ def load_run(root: str | Path) -> RunData:
         if not frame.empty:
             mask = [k in keys for k in zip(frame["arm"], frame["repeat"], frame["step"])]
             frames[table] = frame[mask].reset_index(drop=True)
+    bad_fitness = ~np.isfinite(stages["final_fitness"].astype(float))
+    if bad_fitness.any():  # NaN or inf: one value in one place, so that Table 1, the tests and the best step agree
+        which = ", ".join(f"{a} r{r} s{st}" for a, r, st in
+                          stages.loc[bad_fitness, ["arm", "repeat", "step"]].itertuples(index=False))
+        notes.append(f"{int(bad_fitness.sum())} stage(s) have a final fitness that is not a finite number ({which}): "
+                     "they are left out of Table 1 and the tests")
+        stages = stages.assign(final_fitness=stages["final_fitness"].astype(float).where(~bad_fitness))
     arms, repeats = _arms(manifest, stages)
     missing_stages, missing_arms = _missing(arms, repeats, keys)
     return RunData(

@@ -204,7 +204,7 @@ def run_tests(run: RunData, *, treatment: str = "complexity", baseline: str = "r
     """The paper's comparisons on this run's final fitness."""
     out = Tests()
     fitness = {k: g["final_fitness"].to_numpy(float) for k, g in run.stages.groupby(["arm", "step"])}
-    fitness = {(str(a), int(s)): v for (a, s), v in fitness.items()}
+    fitness = {(str(a), int(s)): v[np.isfinite(v)] for (a, s), v in fitness.items()}  # non-finite: noted by load
     t_arm, b_arm = run.arm(treatment), run.arm(baseline)
     if t_arm is None or b_arm is None:
         missing = [n for n, a in ((treatment, t_arm), (baseline, b_arm)) if a is None]
