@@ -65,6 +65,12 @@ class BrokenPlugin:
 class Registry:
     entries: dict[str, dict[str, PluginEntry]] = field(default_factory=lambda: {k: {} for k in KINDS})
     broken: list[BrokenPlugin] = field(default_factory=list)
+    clashes: dict[tuple[str, str], list[str]] = field(default_factory=dict)  # (kind, name) -> the plugins claiming it
+
+    def clash_message(self, kind: str, name: str) -> str:
+        human = KINDS[kind][2]
+        return (f"{len(self.clashes[(kind, name)])} plugins register the {human} {name!r}: "
+                f"{' and '.join(self.clashes[(kind, name)])}; uninstall or rename all but one of them")
 
     def all_entries(self) -> list[PluginEntry]:
         return [e for kind in KINDS for e in sorted(self.entries[kind].values(), key=lambda e: e.name)]
@@ -129,7 +135,7 @@ def load_plugins(
             source = _Source(f"{ep.name} = {ep.value}", dist, ver)
             try:
                 obj = ep.load()
-            except Exception as exc:
+            except (Exception, SystemExit) as exc:  # SystemExit: a module that runs argparse on import
                 reg.broken.append(
                     BrokenPlugin(
                         source.plugin,
@@ -153,9 +159,7 @@ def load_plugins(
                 impl.function(register=register)
             except PluginTypeError as exc:
                 reg.broken.append(BrokenPlugin(source.plugin, source.distribution, source.version, str(exc)))
-            except DuplicatePluginError:
-                raise
-            except Exception as exc:
+            except (Exception, SystemExit) as exc:
                 reg.broken.append(
                     BrokenPlugin(
                         source.plugin,
@@ -194,13 +198,15 @@ def _make_register(kind: str, bases: tuple[type, ...], human: str, source: _Sour
         name = getattr(cls, "name", None)
         if not isinstance(name, str) or not name:
             raise PluginTypeError(f"{where} registered {cls.__name__} without a non-empty string 'name'")
-        existing = reg.entries[kind].get(name)
-        if existing is not None:
-            raise DuplicatePluginError(
-                f"two plugins register the {human} {name!r}: {existing.plugin} ({existing.distribution} "
-                f"{existing.version}) and {source.plugin} ({source.distribution} {source.version}); "
-                f"uninstall or rename one of them"
-            )
+        existing = reg.entries[kind].pop(name, None)
+        if existing is not None or (kind, name) in reg.clashes:
+            # which one would run would depend on install order: none does; the name is refused when asked for
+            claims = reg.clashes.setdefault(
+                (kind, name), [f"{existing.plugin} ({existing.distribution} {existing.version})"] if existing else [])
+            claims.append(f"{source.plugin} ({source.distribution} {source.version})")
+            reg.broken.append(BrokenPlugin(source.plugin, source.distribution, source.version,
+                                           reg.clash_message(kind, name)))
+            return
         description = (getattr(cls, "description", "") or (cls.__doc__ or "").strip()).splitlines()
         reg.entries[kind][name] = PluginEntry(
             kind, name, cls, description[0] if description else "", source.distribution, source.version,
@@ -218,6 +224,8 @@ def _describe(exc: BaseException) -> str:
 def get_entry(kind: str, name: str) -> PluginEntry:
     """The entry for ``name`` of ``kind``; unknown names list the known ones (and broken plugins)."""
     reg = registry()
+    if (kind, name) in reg.clashes:
+        raise DuplicatePluginError(reg.clash_message(kind, name))
     try:
         return reg.entries[kind][name]
     except KeyError:

@@ -61,10 +61,15 @@ def test_unknown_name_lists_the_known_ones():
         plugins.get_simulator("nope")
 
 
-def test_duplicate_names_name_both_plugins():
+def test_a_name_two_plugins_claim_is_refused_when_asked_for_and_the_rest_works():
     module = plugin_module("copycat", register_simulators=lambda register: register(XorSimulator))
-    with pytest.raises(DuplicatePluginError, match=r"ncframe.default_simulators .*and copycat"):
-        plugins.reset(extra_plugins=((module, "copycat"),))
+    reg = plugins.reset(extra_plugins=((module, "copycat"),))
+    with pytest.raises(DuplicatePluginError, match=r"2 plugins register the simulator 'xor': "
+                                                   r"ncframe.default_simulators .*and copycat"):
+        plugins.get_simulator("xor")
+    assert any(b.plugin == "copycat" and "2 plugins register the simulator 'xor'" in b.error for b in reg.broken)
+    assert plugins.get_simulator("racecar").name == "racecar"  # everything else keeps working
+    assert "xor" not in reg.entries["simulator"]
 
 
 def test_wrong_type_marks_the_plugin_broken_and_keeps_the_rest():
@@ -152,3 +157,12 @@ def test_no_hook_runs_at_import_time():
 def test_unknown_strategy_message_uses_the_right_plural():
     with pytest.raises(UnknownPluginError, match=r"known growth strategies: .*random"):
         plugins.get_growth_strategy("nope")
+
+
+def test_a_hook_that_calls_sys_exit_only_marks_its_plugin_broken():
+    def exits(register):
+        raise SystemExit(2)  # e.g. argparse run by a plugin module
+
+    reg = plugins.reset(extra_plugins=((plugin_module("exiter", register_simulators=exits), "exiter"),))
+    assert any(b.plugin == "exiter" and "SystemExit" in b.error for b in reg.broken)
+    assert plugins.get_simulator("xor").name == "xor"
