@@ -254,6 +254,9 @@ def test_auto_settings_follow_the_task():
         ({"batch_mode": "fast"}, "batch_mode"),
         ({"compatibility_threshold": 0}, "compatibility_threshold"),
         ({"evolve_bias": "yes"}, "evolve_bias"),
+        ({"weight_init_range": float("inf")}, "weight_init_range' must be a finite number"),
+        ({"complexity_weight": float("inf")}, "complexity_weight' must be a finite number"),
+        ({"add_connection_attempts": 10**9}, "add_connection_attempts' must be at most 10000"),
     ],
 )
 def test_malformed_config_is_refused_naming_the_key(settings, key):

@@ -167,6 +167,8 @@ def _coerce(name: str, value: Any, kind: type) -> Any:
     if kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
             raise ConfigError(f"NEAT setting {name!r} must be a number, got {value!r}")
+        if math.isinf(value) and name != "fitness_threshold":  # inf there means "never stop early"
+            raise ConfigError(f"NEAT setting {name!r} must be a finite number, got {value!r}")
         return float(value)
     if not isinstance(value, str):
         raise ConfigError(f"NEAT setting {name!r} must be a string, got {value!r}")
@@ -192,6 +194,14 @@ def _at_least(minimum: int) -> Callable[[str, int], None]:
     def check(name: str, value: int) -> None:
         if value < minimum:
             raise ConfigError(f"NEAT setting {name!r} must be at least {minimum}, got {value!r}")
+
+    return check
+
+
+def _at_most(maximum: int) -> Callable[[str, int], None]:
+    def check(name: str, value: int) -> None:
+        if value > maximum:
+            raise ConfigError(f"NEAT setting {name!r} must be at most {maximum}, got {value!r}")
 
     return check
 
@@ -237,7 +247,7 @@ _CHECKS: dict[str, Callable[[str, Any], None]] = {
     "weight_bound": _positive,
     "add_node": _probability,
     "add_connection": _probability,
-    "add_connection_attempts": _at_least(1),
+    "add_connection_attempts": lambda n, v: (_at_least(1)(n, v), _at_most(10_000)(n, v)),
     "bias_mutation": _probability,
     "fitness_threshold": _threshold,
     "max_generations": _at_least(0),
