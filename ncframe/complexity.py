@@ -142,8 +142,17 @@ def covariance_from_connections(adjacency: np.ndarray, weight: float) -> np.ndar
                 f"(radius * |weight| = {radius * abs(weight):.6g} >= 1) noise fed around its loops "
                 f"(Q = I + W + W^2 + ...) grows without bound, so there is no stationary covariance. Use a weight with |weight| < {1.0 / radius:.6g}."
             )
-    q = np.linalg.solve(np.eye(n) - weight * a, np.eye(n))
-    cov = q @ q.T
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):
+            q = np.linalg.solve(np.eye(n) - weight * a, np.eye(n))
+            cov = q @ q.T
+    except np.linalg.LinAlgError:
+        q = cov = np.full((n, n), np.nan)
+    if not np.all(np.isfinite(cov)):
+        raise ComplexityError(
+            f"at weight {weight:g} the covariance (I - W)^-1 (I - W)^-T of this {n}-neuron network overflows or "
+            "cannot be solved in float64; use a smaller weight (the default is 1)"
+        )
     return (cov + cov.T) / 2.0
 
 

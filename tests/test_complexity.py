@@ -313,3 +313,12 @@ def test_cli_reports_bad_files_and_unstable_graphs_cleanly(tmp_path):
     assert unstable.exit_code != 0 and "no stationary covariance" in unstable.output
     stable = CliRunner().invoke(main, ["complexity", str(rec), "--weight", "0.5", "--json"])
     assert stable.exit_code == 0 and json.loads(stable.output)["n"] == 3
+
+
+@pytest.mark.parametrize("weight", [1e200, 1e50])
+def test_a_weight_too_large_for_float64_is_a_named_error(weight):
+    from ncframe import layered_network
+    from ncframe.complexity import network_complexity
+
+    with pytest.raises(ComplexityError, match="overflows or cannot be solved in float64; use a smaller weight"):
+        network_complexity(layered_network(5, [10, 10, 3], 2), weight=weight)
