@@ -412,3 +412,17 @@ def test_non_finite_final_fitness_is_left_out_everywhere_and_said(tmp_path):
     report = make_report(tmp_path, figures=False, routes=False)
     step1 = next(c for c in report.tests.steps if c.a == ("complexity", 1))
     assert step1.n_a == 3 and report.tests.best is not None
+
+
+def test_an_odd_manifest_config_does_not_stop_the_report(tmp_path):
+    fake_run(tmp_path, repeats=3)
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    arms = manifest["config"]["arms"]
+    arms[0]["steps"] = "two"
+    dropped = arms.pop()  # an arm the data has and the config does not list
+    manifest["config"]["repeats"] = 10**9
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    run = load_run(tmp_path)
+    assert run.repeats is None and dropped["name"] in [a.name for a in run.arms]
+    assert any(f"arm(s) {dropped['name']} are in the data but not in the manifest's config" in n for n in run.notes)
+    write_report(tmp_path, figures=False, routes=False)

@@ -108,6 +108,11 @@ def load_run(root: str | Path) -> RunData:
                      "they are left out of Table 1 and the tests")
         stages = stages.assign(final_fitness=stages["final_fitness"].astype(float).where(~bad_fitness))
     arms, repeats = _arms(manifest, stages)
+    listed = {a.get("name") for a in ((manifest or {}).get("config") or {}).get("arms") or [] if isinstance(a, dict)}
+    unlisted = sorted({str(a) for a in stages["arm"]} - listed) if listed else []
+    if unlisted:
+        notes.append(f"arm(s) {', '.join(unlisted)} are in the data but not in the manifest's config: shown with "
+                     "the labels and steps their stages carry")
     missing_stages, missing_arms = _missing(arms, repeats, keys)
     return RunData(
         root=root,
@@ -184,22 +189,35 @@ def _arms(manifest: dict[str, Any] | None, stages: pd.DataFrame) -> tuple[list[A
                 name=str(a.get("name")),
                 label=str(a.get("label") or a.get("name")),
                 kind=str(a.get("kind") or "fixed"),
-                steps=int(a.get("steps") or 0),
+                steps=_count(a.get("steps"), 0),
                 paper_label=a.get("paper_label"),
                 strategy=a.get("strategy"),
             )
             for a in raw
             if isinstance(a, dict) and a.get("name")
         ]
-        repeats = config.get("repeats")
-        return arms, int(repeats) if isinstance(repeats, int) else None
+        named = {a.name for a in arms}
+        arms += [a for a in _arms_from_data(stages) if a.name not in named]  # in the data, not in the config
+        repeats = _count(config.get("repeats"), None)
+        return arms, repeats if repeats is None or 1 <= repeats <= MAX_REPEATS else None
+    return _arms_from_data(stages), None
+
+
+MAX_REPEATS = 100_000  # a manifest claiming more is not believed (the expected-stage list would not fit)
+
+
+def _count(value: Any, default: int | None) -> int | None:
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else default
+
+
+def _arms_from_data(stages: pd.DataFrame) -> list[ArmInfo]:
     arms = []
     for name, group in stages.groupby("arm", sort=False):
         kind = str(group["kind"].dropna().iloc[0]) if group["kind"].notna().any() else "fixed"
         label = str(group["label"].dropna().iloc[0]) if group["label"].notna().any() else str(name)
         arms.append(ArmInfo(str(name), label, kind, int(group["step"].max()), None,
                             group["strategy"].dropna().iloc[0] if group["strategy"].notna().any() else None))
-    return arms, None
+    return arms
 
 
 def _missing(arms: list[ArmInfo], repeats: int | None, keys: set[tuple[str, int, int]]):
