@@ -114,7 +114,7 @@ def test_resume_skips_finished_stages_and_refuses_other_configs(tmp_path):
     assert (again.resumed, again.ran, again.skipped) == (True, 0, 4)
     assert before == {p: p.stat().st_mtime_ns for p in (out / "stages").glob("*.parquet")}
     other = load_pipeline(str(path), overrides={"pipeline.repeats": 3})
-    with pytest.raises(ConfigError, match="holds a run of a different config"):
+    with pytest.raises(ConfigError, match="holds a run of a different config .*differs in repeats: 2 there, 3 here"):
         run_pipeline(other, out, LocalExecutor(workers=1))
     assert before == {p: p.stat().st_mtime_ns for p in (out / "stages").glob("*.parquet")}
     fresh = run_pipeline(other, out, LocalExecutor(workers=1), fresh=True)

@@ -54,6 +54,35 @@ def part_name(arm: str, repeat: int, step: int) -> str:
     return f"{arm}-r{repeat:03d}-s{step}.parquet"
 
 
+def config_difference(old: Any, new: dict[str, Any]) -> str:
+    """What differs between a run's recorded config and this one, in a few words (for the refusal)."""
+    if not isinstance(old, dict):
+        return "the run folder's manifest records no config"
+    out = []
+    for key in sorted(set(old) | set(new)):
+        if key == "arms":
+            old_arms = {a.get("name"): a for a in old.get("arms") or [] if isinstance(a, dict)}
+            new_arms = {a["name"]: a for a in new["arms"]}
+            for name in sorted(set(old_arms) | set(new_arms), key=str):
+                if name not in new_arms:
+                    out.append(f"arm {name!r} only in the run folder")
+                elif name not in old_arms:
+                    out.append(f"arm {name!r} only in this config")
+                else:
+                    fields = sorted(k for k in set(old_arms[name]) | set(new_arms[name])
+                                    if old_arms[name].get(k) != new_arms[name].get(k))
+                    if fields:
+                        out.append(f"arm {name!r}: {', '.join(fields)}")
+        elif old.get(key) != new.get(key):
+            out.append(f"{key}: {_short(old.get(key))} there, {_short(new.get(key))} here")
+    return "differs in " + "; ".join(out[:4]) + (f" and {len(out) - 4} more" if len(out) > 4 else "") if out else ""
+
+
+def _short(value: Any) -> str:
+    text = json.dumps(value, sort_keys=True, default=str)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _free_name(path: Path) -> Path:
     """``path``, or ``name.1``, ``name.2``, ... when taken: a file moved aside never replaces an earlier one."""
     candidate, n = path, 0
@@ -112,9 +141,11 @@ class RunFolder:
         if manifest is not None:
             old_hash = manifest.get("config_hash")
             if old_hash != config.config_hash:
+                differs = config_difference(manifest.get("config"), config.to_dict())
                 raise ConfigError(
                     f"{self.root} holds a run of a different config (hash {str(old_hash)[:12]}, this one "
-                    f"{config.config_hash[:12]}); choose another --out DIR, or pass --fresh to discard it"
+                    f"{config.config_hash[:12]}{'; ' + differs if differs else ''}); choose another --out DIR, "
+                    "or pass --fresh to discard it"
                 )
         else:
             self._check_without_manifest(config)
