@@ -141,11 +141,14 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
     # As if the first session had run from other code on another CPU:
     manifest = json.loads((out / "manifest.json").read_text())
     manifest["sessions"][-1].update(code={"commit": "0" * 40, "dirty": False}, processor="Some Other CPU")
+    manifest["sessions"][-1]["versions"]["numpy"] = "0.0.1"  # as if another numpy (or plugin) had run
     (out / "manifest.json").write_text(json.dumps(manifest))
     loud = io.StringIO()
     _drop_one_stage(out)
     run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=loud)
-    assert "processor Some Other CPU ->" in loud.getvalue()
+    assert "processor Some Other CPU ->" in loud.getvalue() and "numpy 0.0.1 ->" in loud.getvalue()
+    resolved = json.loads((out / "manifest.json").read_text())["resolved_settings"]
+    assert resolved["trainer"]["crossover"] == 0.8 and resolved["strategies"] == {}  # defaults filled in
     if here["code"]["commit"]:  # a git checkout (CI's clone is one)
         assert "ncframe commit 000000000000 ->" in loud.getvalue()
     sessions = json.loads((out / "manifest.json").read_text())["sessions"]

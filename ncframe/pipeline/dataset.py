@@ -383,6 +383,7 @@ def session_entry(started: str) -> dict[str, Any]:
         "started": started,
         "code": code_info(),
         "ncframe": versions().get("ncframe"),
+        "versions": versions(),  # plugins and dependencies of this session: a resume may run other ones
         "processor": machine["processor"],
         "numpy_simd": machine["numpy_simd"],
         "blas": machine["blas"],

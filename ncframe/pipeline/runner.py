@@ -9,13 +9,14 @@ after its last finished stage — with the same seeds, hence the same results.
 
 from __future__ import annotations
 
+import json
 import statistics
 import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from ..api import Executor
 from .config import PipelineConfig
@@ -127,7 +128,8 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
         err.write(f"warning: {out} had no manifest.json; its stages were made by this config (their config_hash), "
                   "so the run resumes with a new manifest that does not record the earlier sessions\n")
     started = previous.get("started", now()) if resumed else now()
-    extra = {"executor": executor.name, "executor_settings": executor.settings()}
+    extra = {"executor": executor.name, "executor_settings": executor.settings(),
+             "resolved_settings": resolved_settings(config)}
     sessions = (list(previous.get("sessions") or []) if resumed else []) + [session_entry(now())]
     if resumed and previous:
         _warn_if_code_or_machine_changed(previous, sessions[-1], stream)
@@ -173,6 +175,22 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
     return RunSummary(Path(out), resumed, total, skipped, ran, time.monotonic() - begin, stage_seconds)
 
 
+def resolved_settings(config: PipelineConfig) -> dict[str, Any]:
+    """Every component's ``settings()``, defaults filled in: what ran, beyond the keys the file gave."""
+    from ..plugins import get_growth_strategy, get_simulator, get_trainer
+    from ..storage import json_text
+
+    def plain(obj: Any) -> Any:
+        return json.loads(json_text(obj.settings()))
+
+    return {
+        "simulator": plain(get_simulator(config.task)(**config.simulator_settings)),
+        "trainer": plain(get_trainer(config.trainer)(**config.trainer_settings)),
+        "strategies": {arm.name: plain(get_growth_strategy(arm.strategy)(**arm.strategy_settings))
+                       for arm in config.arms if arm.strategy},
+    }
+
+
 def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: TextIO | None) -> None:
     """Say so when a run is resumed from other code or on another machine.
 
@@ -197,6 +215,10 @@ def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: Text
     for key in ("processor", "numpy_simd", "blas", "libc"):
         if earlier.get(key) is not None and current[key] is not None and earlier[key] != current[key]:
             changes.append(f"{key} {earlier[key]} -> {current[key]}")
+    old_versions, new_versions = earlier.get("versions") or {}, current.get("versions") or {}
+    for dist in sorted(set(old_versions) & set(new_versions)):
+        if dist != "ncframe" and old_versions[dist] != new_versions[dist]:
+            changes.append(f"{dist} {old_versions[dist]} -> {new_versions[dist]}")
     if changes:
         (stream or sys.stderr).write(
             "warning: resuming a run started " + "; ".join(changes) + ". Stages run from here on may differ "
