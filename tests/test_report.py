@@ -39,7 +39,7 @@ MEANS = {("start", 0): 0.1, ("benchmark1", 0): 10.0, ("random", 0): 0.1, ("rando
          ("complexity", 3): 10.5}
 
 
-def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=(), task: str = "xor") -> Path:
+def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=(), task: str = "racecar") -> Path:
     """A run folder in the pipeline's exact schema with known fitness values (no simulator needed)."""
     rng = np.random.default_rng(seed)
     base = layered_network(5, [2], 2)
@@ -294,6 +294,10 @@ steps = 2
     md = (out / "report.md").read_text()
     assert "](figures/fig7_learning_curves.png)" in md
     assert "routes need the racecar simulator" in md  # xor has no track: said, not crashed
+    assert "no paper cells are filled in" in md and "sections + 32 x laps" not in md  # the paper is the racecar's
+    assert "the paper's **6.89**" not in md and "The shape of the paper's result" not in md
+    t1 = pd.read_csv(out / "table1.csv")
+    assert t1["paper_mean"].isna().all()
     assert "made by ncframe commit" in md and "in 1 session" in md  # which code and machine made it
 
 

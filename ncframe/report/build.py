@@ -48,7 +48,7 @@ def build_report(run: RunData, *, figures: dict[str, Any] | None = None,
     _table1_section(doc, run, t1)
     _tests_section(doc, tests)
     _power_section(doc, tests)
-    _complexity_section(doc, cx)
+    _complexity_section(doc, cx, paper=run.is_paper_task)
     if figures is not None:
         _figures_section(doc, figures)
     if routes is not None:
@@ -126,9 +126,13 @@ def _table1_section(doc: Document, run: RunData, t1: pd.DataFrame) -> None:
                      _f(r.paper_min), _f(r.paper_mean), _f(r.paper_max), _f(r.paper_sd)])
     doc.add(Table(["Method", "n", "min", "mean", "max", "sd", "paper min", "paper mean", "paper max", "paper sd"],
                   rows))
-    doc.add(Para("Fitness = (sections + 32 x laps) / time. sd is the sample standard deviation (n - 1). "
-                 "Paper cells are empty where the paper has no row (NEAT; the trained starting network that "
-                 "begins each growth lineage, step 0). Full precision in `table1.csv`."))
+    if run.is_paper_task:
+        doc.add(Para("Fitness = (sections + 32 x laps) / time. sd is the sample standard deviation (n - 1). "
+                     "Paper cells are empty where the paper has no row (NEAT; the trained starting network that "
+                     "begins each growth lineage, step 0). Full precision in `table1.csv`."))
+    else:
+        doc.add(Para(f"Fitness is task `{run.task}`'s own. sd is the sample standard deviation (n - 1). The paper's "
+                     "numbers are for its racecar, so no paper cells are filled in. Full precision in `table1.csv`."))
     checks = _shape_checks(run, t1, None)
     if checks:
         doc.add(Para("The shape of the paper's result, checked on ours:"),
@@ -138,7 +142,9 @@ def _table1_section(doc: Document, run: RunData, t1: pd.DataFrame) -> None:
 
 def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[dict[str, Any]]:
     means = {(r.arm, int(r.step)): r.mean for r in t1.itertuples()}
-    checks = []
+    checks: list[dict[str, Any]] = []
+    if not run.is_paper_task:  # the paper's claims are about its racecar
+        return checks
 
     def add(claim: str, keys: list[tuple[str, int]], test) -> None:
         if all(k in means and math.isfinite(means[k]) for k in keys):
@@ -239,10 +245,11 @@ def _power_section(doc: Document, tests: Tests) -> None:
         doc.add(Para("No comparison could be tested, so there is no effect to size."))
 
 
-def _complexity_section(doc: Document, cx: ComplexitySummary) -> None:
+def _complexity_section(doc: Document, cx: ComplexitySummary, *, paper: bool = True) -> None:
     doc.add(Heading(1, "Neural complexity C_N along the growth lineages"))
     start = "n/a" if cx.start_cn is None else f"{cx.start_cn:.2f}"
-    doc.add(Para(f"C_N of the starting network: ours **{start}** nats, the paper's **{cx.paper_start_cn:.2f}**. "
+    theirs = f", the paper's **{cx.paper_start_cn:.2f}** (its racecar network)" if paper else ""
+    doc.add(Para(f"C_N of the starting network: ours **{start}** nats{theirs}. "
                  "Ours follows the linear Gaussian model of `ncframe.complexity` (every weight set to one constant, DESIGN.md); the "
                  "paper does not say how its covariance was obtained, so the absolute values need not agree. The "
                  "increases are each lineage's C_N at step k over its own step 0, averaged over lineages."))

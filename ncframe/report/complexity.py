@@ -78,7 +78,8 @@ def complexity_summary(run: RunData) -> ComplexitySummary:
                 mean_connections=float(at["connections"].mean()),
                 mean_attempts=float(g["attempts"].mean()) if len(g) and g["attempts"].notna().any() else None,
                 accepted_share=float(g["accepted"].mean()) if len(g) else None,
-                paper_increase_pct=PAPER_COMPLEXITY_INCREASE.get(step) if arm.strategy == "complexity" else None,
+                paper_increase_pct=(PAPER_COMPLEXITY_INCREASE.get(step)
+                                    if arm.strategy == "complexity" and run.is_paper_task else None),
             ))
     return out
 

@@ -68,6 +68,11 @@ class RunData:
         return ((self.manifest or {}).get("config") or {}).get("task")
 
     @property
+    def is_paper_task(self) -> bool:
+        """The paper's figures apply: the racecar task (or a run that does not say its task)."""
+        return self.task in (None, "racecar")
+
+    @property
     def finished(self) -> bool:
         return bool((self.manifest or {}).get("finished"))
 

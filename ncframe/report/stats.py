@@ -218,7 +218,7 @@ def run_tests(run: RunData, *, treatment: str = "complexity", baseline: str = "r
                 continue
             c = compare(a, b, family="steps", a_key=(treatment, step), b_key=(baseline, step),
                         a_label=run.label(treatment, step), b_label=run.label(baseline, step))
-            c.paper = paper_test((treatment, step), (baseline, step))
+            c.paper = paper_test((treatment, step), (baseline, step)) if run.is_paper_task else None
             out.steps.append(c)
         holm(out.steps)
     growth_keys = [k for k in fitness if (info := run.arm(k[0])) is not None and info.kind == "growth" and k[1] >= 1
@@ -231,7 +231,7 @@ def run_tests(run: RunData, *, treatment: str = "complexity", baseline: str = "r
                 continue
             c = compare(fitness[(arm.name, 0)], fitness[best], family="versus_best", a_key=(arm.name, 0), b_key=best,
                         a_label=run.label(arm.name, 0), b_label=run.label(*best))
-            c.paper = paper_test((arm.name, 0), best)
+            c.paper = paper_test((arm.name, 0), best) if run.is_paper_task else None
             out.versus_best.append(c)
         holm(out.versus_best)
     else:

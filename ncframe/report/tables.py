@@ -29,7 +29,7 @@ def table1(run: RunData) -> pd.DataFrame:
     stats["_order"] = stats["arm"].map(lambda a: order.get(a, len(order)))
     stats = stats.sort_values(["_order", "step"]).drop(columns="_order").reset_index(drop=True)
     stats["label"] = [run.label(a, int(s)) for a, s in zip(stats["arm"], stats["step"])]
-    paper = paper_table1()
+    paper = paper_table1() if run.is_paper_task else None  # another task: no paper rows beside it
     if paper is not None:
         paper = paper.rename(columns={c: f"paper_{c}" for c in ("min", "mean", "max", "sd")})
         stats = stats.merge(paper.drop(columns=["paper_label"]), on=["arm", "step"], how="left")
