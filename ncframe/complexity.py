@@ -289,7 +289,7 @@ def _refuse_large_exact(n: int) -> None:
     if n > EXACT_MAX_N:
         raise ComplexityError(
             f"exact neural complexity of {n} neurons needs 2^{n} subsets; the exact limit is {EXACT_MAX_N}. "
-            "Use method='sampled' (or 'auto')."
+            "Use the sampled method (method='sampled' or 'auto' in Python, `--method sampled` on the command line)."
         )
 
 

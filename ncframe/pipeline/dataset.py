@@ -142,6 +142,9 @@ class RunFolder:
             old_hash = manifest.get("config_hash")
             if old_hash != config.config_hash:
                 differs = config_difference(manifest.get("config"), config.to_dict())
+                if old_hash is None:
+                    raise ConfigError(f"{self.manifest_path} records no config_hash, so which config made this run "
+                                      "is unknown; choose another --out DIR, or pass --fresh to discard it")
                 raise ConfigError(
                     f"{self.root} holds a run of a different config (hash {str(old_hash)[:12]}, this one "
                     f"{config.config_hash[:12]}{'; ' + differs if differs else ''}); choose another --out DIR, "
