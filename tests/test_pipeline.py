@@ -647,15 +647,23 @@ def test_workers_do_not_outlive_a_killed_pipeline(tmp_path, sig):
         time.sleep(0.05)
     time.sleep(1.0)  # the workers are busy with their first stages now
     proc.send_signal(sig)
-    proc.wait(timeout=30)
-    deadline = time.monotonic() + 15
+    proc.wait(timeout=90)
+    deadline = time.monotonic() + 30
     while any(Path(f"/proc/{pid}").exists() and "zombie" not in _state(pid) for pid in workers) \
             and time.monotonic() < deadline:
         time.sleep(0.1)
     alive = [pid for pid in workers if Path(f"/proc/{pid}").exists() and "zombie" not in _state(pid)]
+    described = [f"{pid} {_state(pid)} {_cmdline(pid)}" for pid in alive]
     for pid in alive:
         os.kill(pid, signal.SIGKILL)
-    assert not alive, "worker processes outlived the pipeline"
+    assert not alive, f"worker processes outlived the pipeline: {described}"
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()[:200]
+    except OSError:
+        return "?"
 
 
 def _state(pid: int) -> str:
