@@ -12,6 +12,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, ClassVar
 
 from .api import Executor
@@ -45,14 +46,14 @@ class LocalExecutor(Executor):
             for item in items:
                 yield fn(item)
             return
-        if self._pool is None:
-            self._pool = _pool(self.workers)
-        pending = self._running = {self._pool.submit(fn, item) for item in items}
+        pool = self._start_pool()
+        pending = self._running  # one set, updated in place: close() sees every future the moment it exists
+        pending.update(pool.submit(fn, item) for item in items)
         while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            self._running = pending
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            pending -= done
             for future in done:
-                yield future.result()
+                yield self._result(future)
 
     def run_chained(
         self, fn: Callable[[Any], Any], items: Iterable[Any], follow: Callable[[Any], Iterable[Any]]
@@ -67,16 +68,14 @@ class LocalExecutor(Executor):
                 yield result
                 ready.extendleft(reversed(list(follow(result))))
             return
-        if self._pool is None:
-            self._pool = _pool(self.workers)
-        running: set = set()
+        pool = self._start_pool()
+        running = self._running  # one set, updated in place (see run)
         failure: BaseException | None = None
         while running or (ready and failure is None):
             while failure is None and ready and len(running) < self.workers:
-                running.add(self._pool.submit(fn, ready.popleft()))
-            self._running = running
-            done, running = wait(running, return_when=FIRST_COMPLETED)
-            self._running = running
+                running.add(pool.submit(fn, ready.popleft()))
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            running -= done
             for future in done:
                 if future.exception() is not None:  # submit nothing more; let the others finish
                     failure = failure or future.exception()
@@ -86,14 +85,36 @@ class LocalExecutor(Executor):
                 if failure is None:
                     ready.extendleft(reversed(list(follow(result))))
         if failure is not None:
-            raise failure
+            self._result_of_failure(failure)
+
+    def _start_pool(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            self._pool = _pool(self.workers)
+        return self._pool
+
+    def _result(self, future: Any) -> Any:
+        if future.exception() is not None:
+            self._result_of_failure(future.exception())
+        return future.result()
+
+    def _result_of_failure(self, failure: BaseException) -> None:
+        """Raise ``failure``; a worker that died (killed, out of memory) is an ExecutorError, and the broken
+        pool is dropped so that the executor can be used again."""
+        if isinstance(failure, BrokenProcessPool):
+            self._pool = None
+            self._running = set()
+            raise ExecutorError(
+                f"executor 'local': a worker process died ({failure}); the stages it and the other workers were "
+                "running are lost, the finished ones are kept: run the same command again to resume"
+            ) from None
+        raise failure
 
     def close(self) -> None:
+        """Shut the workers down. After an interruption (Ctrl-C, kill) a worker may be mid-stage: it is not
+        waited for; it exits when its stage ends, or within a second once this process is gone
+        (:func:`_exit_with_parent`), which is how ``ncframe pipeline`` leaves after an interruption."""
         if self._pool is not None:
-            busy = [f for f in self._running if not f.done()]
-            if busy:  # interrupted (Ctrl-C, kill, an error elsewhere): nobody wants those results now
-                for process in list(getattr(self._pool, "_processes", {}).values()):
-                    process.terminate()
+            busy = any(not f.done() for f in self._running)
             self._pool.shutdown(wait=not busy, cancel_futures=True)
             self._pool = None
             self._running = set()

@@ -198,6 +198,8 @@ def _make_register(kind: str, bases: tuple[type, ...], human: str, source: _Sour
         name = getattr(cls, "name", None)
         if not isinstance(name, str) or not name:
             raise PluginTypeError(f"{where} registered {cls.__name__} without a non-empty string 'name'")
+        if (entry := reg.entries[kind].get(name)) is not None and entry.cls is cls and entry.plugin == source.plugin:
+            return  # the same class registered again by the same plugin: nothing is ambiguous
         existing = reg.entries[kind].pop(name, None)
         if existing is not None or (kind, name) in reg.clashes:
             # which one would run would depend on install order: none does; the name is refused when asked for

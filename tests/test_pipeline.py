@@ -149,10 +149,17 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
     assert "processor Some Other CPU ->" in loud.getvalue() and "numpy 0.0.1 ->" in loud.getvalue()
     resolved = json.loads((out / "manifest.json").read_text())["resolved_settings"]
     assert resolved["trainer"]["crossover"] == 0.8 and resolved["strategies"] == {}  # defaults filled in
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["resolved_settings"]["trainer"]["sigma"] = 99.0  # as if the trainer's defaults had been others
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    changed = io.StringIO()
+    _drop_one_stage(out)
+    run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=changed)
+    assert "defaults the components filled in changed since the last session (trainer" in changed.getvalue()
     if here["code"]["commit"]:  # a git checkout (CI's clone is one)
         assert "ncframe commit 000000000000 ->" in loud.getvalue()
     sessions = json.loads((out / "manifest.json").read_text())["sessions"]
-    assert len(sessions) == 3 and sessions[1]["processor"] == "Some Other CPU"
+    assert len(sessions) == 4 and sessions[1]["processor"] == "Some Other CPU"
     # A manifest from before sessions were recorded cannot tell: said so.
     manifest = json.loads((out / "manifest.json").read_text())
     del manifest["sessions"]
@@ -555,28 +562,56 @@ def test_a_second_run_into_the_same_folder_is_refused(tmp_path):
     assert run_pipeline(config, out, LocalExecutor(workers=1)).ran == 4
 
 
-def _slow_or_failing(x: float) -> float:
-    """Sleeps ``x`` seconds and returns it; a negative ``x`` fails at once."""
+def _slow_or_failing(item: tuple[float, str]) -> float:
+    """A negative value fails (after leaving a mark); a slow value waits for that mark, then ``x`` seconds more,
+    so that its result comes after the failure however the workers are scheduled."""
+    x, mark = item
     if x < 0:
+        Path(mark).write_text("failed")
         raise ValueError(f"deliberate failure for {x}")
+    if x >= 1.0:
+        deadline = time.monotonic() + 60
+        while not Path(mark).exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
     time.sleep(x)
     return x
 
 
 @pytest.mark.parametrize(("make", "delivered"), [(lambda: LocalExecutor(workers=2), [1.0]),
                                                  (lambda: DaskExecutor(workers=2), [0.1, 1.0])], ids=["local", "dask"])
-def test_after_a_failure_the_running_items_finish_and_nothing_more_starts(make, delivered):
+def test_after_a_failure_the_running_items_finish_and_nothing_more_starts(tmp_path, make, delivered):
+    mark = str(tmp_path / "failed")
     executor = make()
     got = []
     try:
         with pytest.raises(ValueError, match="deliberate failure for -1"):
-            for result in executor.run_chained(_slow_or_failing, [1.0, -1.0, 0.1], lambda r: [0.2] if r == 1.0 else []):
+            for result in executor.run_chained(_slow_or_failing, [(1.0, mark), (-1.0, mark), (0.1, mark)],
+                                               lambda r: [(0.2, mark)] if r == 1.0 else []):
                 got.append(result)
     finally:
         executor.close()
     # local: the running item is delivered, the waiting one never starts; dask had all three submitted at once
     # and delivers all that succeed; neither submits the follow-up (0.2) of a result taken after the failure
     assert sorted(got) == delivered
+
+
+def _die(item: float) -> float:
+    if item < 0:
+        os.kill(os.getpid(), signal.SIGKILL)  # a worker killed (out of memory, say)
+    time.sleep(item)
+    return item
+
+
+def test_a_worker_that_dies_is_an_executor_error_and_the_executor_can_go_on():
+    from ncframe.errors import ExecutorError
+
+    executor = LocalExecutor(workers=2)
+    try:
+        with pytest.raises(ExecutorError, match="a worker process died.*run the same command again to resume"):
+            list(executor.run_chained(_die, [0.5, -1.0], lambda r: []))
+        assert sorted(executor.run_chained(_die, [0.1, 0.2], lambda r: [])) == [0.1, 0.2]
+    finally:
+        executor.close()
 
 
 class _Splitter(GrowthStrategy):
@@ -647,7 +682,12 @@ def test_workers_do_not_outlive_a_killed_pipeline(tmp_path, sig):
         time.sleep(0.05)
     time.sleep(1.0)  # the workers are busy with their first stages now
     proc.send_signal(sig)
-    proc.wait(timeout=90)
+    try:
+        code = proc.wait(timeout=90)
+    finally:
+        proc.kill()  # never leak the pipeline itself
+    assert code in (-sig, 128 + sig), f"the pipeline was not interrupted (exit code {code})"
+    assert len(workers) >= 3, "the workers never started; make the stages slower if this fails"
     deadline = time.monotonic() + 30
     while any(Path(f"/proc/{pid}").exists() and "zombie" not in _state(pid) for pid in workers) \
             and time.monotonic() < deadline:

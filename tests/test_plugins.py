@@ -166,3 +166,16 @@ def test_a_hook_that_calls_sys_exit_only_marks_its_plugin_broken():
     reg = plugins.reset(extra_plugins=((plugin_module("exiter", register_simulators=exits), "exiter"),))
     assert any(b.plugin == "exiter" and "SystemExit" in b.error for b in reg.broken)
     assert plugins.get_simulator("xor").name == "xor"
+
+
+def test_one_plugin_registering_the_same_class_twice_is_no_clash():
+    class TwiceXor(XorSimulator):
+        name = "twice-xor"
+
+    def twice(register):
+        register(TwiceXor)
+        register(TwiceXor)
+
+    reg = plugins.reset(extra_plugins=((plugin_module("twice", register_simulators=twice), "twice"),))
+    assert plugins.get_simulator("twice-xor") is TwiceXor
+    assert not reg.clashes and not any(b.plugin == "twice" for b in reg.broken)

@@ -297,7 +297,8 @@ steps = 2
     assert "no paper cells are filled in" in md and "sections + 32 x laps" not in md  # the paper is the racecar's
     assert "the paper's **6.89**" not in md and "The shape of the paper's result" not in md
     t1 = pd.read_csv(out / "table1.csv")
-    assert t1["paper_mean"].isna().all()
+    assert t1["paper_mean"].isna().all() and "paper" not in (out / "table1.tex").read_text().split("\\midrule")[0]
+    assert "paper Student p" not in md and "The paper used 15 repeats" not in md and "(the paper: 15)" not in md
     assert "made by ncframe commit" in md and "in 1 session" in md  # which code and machine made it
 
 

@@ -2,10 +2,44 @@
 
 from __future__ import annotations
 
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import click
 
 from .. import __version__
 from ..errors import NcframeError
+
+
+class Terminated(BaseException):
+    """SIGTERM (a plain ``kill``, ``timeout``), raised so that commands unwind as after Ctrl-C.
+
+    A BaseException but not a SystemExit: a stage's plugin may call ``sys.exit``, which is reported as
+    that stage failing, while this is the user stopping the command.
+    """
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"terminated by signal {signum}")
+        self.exit_code = 128 + signum
+
+
+@contextmanager
+def terminate_unwinds() -> Iterator[None]:
+    """While inside, SIGTERM raises :class:`Terminated` (main thread only; elsewhere nothing changes)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise Terminated(signum)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 class NcframeGroup(click.Group):
@@ -16,6 +50,9 @@ class NcframeGroup(click.Group):
             return super().invoke(ctx)
         except NcframeError as exc:
             raise click.ClickException(str(exc)) from exc
+        except Terminated as exc:
+            click.echo(f"ncframe: {exc}", err=True)
+            ctx.exit(exc.exit_code)
 
 
 @click.group(cls=NcframeGroup)

@@ -3,23 +3,19 @@
 from __future__ import annotations
 
 import json
-import signal
+import os
 import sys
-import threading
 from pathlib import Path
 
 import click
 
 from ..errors import ConfigError
+from . import Terminated, terminate_unwinds
 from ..pipeline import list_pipelines, load_pipeline, run_pipeline
 from ..plugins import get_executor
 
 DEFAULT_RUNS = Path("data") / "runs"
 
-
-def _terminate(signum: int, frame) -> None:
-    """SIGTERM unwinds like Ctrl-C, so the executor's workers are stopped on the way out."""
-    raise SystemExit(128 + signum)
 
 
 @click.command("pipeline")
@@ -79,14 +75,19 @@ def command(name, list_only, preset, repeats, generations, seed, arm_names, out,
     elif scheduler is not None:
         raise ConfigError("--scheduler applies to --executor dask only")
     executor = get_executor(executor_name)(**settings)
-    previous = signal.signal(signal.SIGTERM, _terminate) if threading.current_thread() is threading.main_thread() \
-        else None
     try:
-        summary = run_pipeline(config, out, executor, fresh=fresh, resume=resume, stream=sys.stderr)
+        with terminate_unwinds():
+            summary = run_pipeline(config, out, executor, fresh=fresh, resume=resume, stream=sys.stderr)
+    except (KeyboardInterrupt, Terminated) as exc:
+        # Stopped by the user. Workers may be mid-stage: their results are not needed, so do not wait for
+        # them (or for the pool's threads at interpreter exit); each exits once this process is gone.
+        executor.close()
+        click.echo(f"\ninterrupted: the finished stages are kept in {out}; run the same command to resume", err=True)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(exc.exit_code if isinstance(exc, Terminated) else 130)
     finally:
-        executor.close()  # also after Ctrl-C or a plain kill: workers are stopped, not left running
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        executor.close()
     result = {
         "out": str(summary.out),
         "config_hash": config.config_hash,

@@ -11,9 +11,7 @@ import json
 import math
 import os
 import shutil
-import signal
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +30,7 @@ from ..api import (
     TrainingResult,
 )
 from ..errors import ConfigError, NcframeError
+from . import terminate_unwinds
 from ..lineage import Stage, run_lineage
 from ..atomic import atomic_write_text, check_writable_folder
 from ..network import Network
@@ -226,11 +225,6 @@ def _prepare_out(plan: Plan, overwrite: bool) -> None:
         except BaseException:  # interrupted while setting aside: put back what moved
             _finish_overwrite(plan, succeeded=False)
             raise
-
-
-def _terminate(signum: int, frame: Any) -> None:
-    """SIGTERM (a plain ``kill``, ``timeout``) unwinds like Ctrl-C, so --overwrite can put the old outputs back."""
-    raise SystemExit(128 + signum)
 
 
 def _finish_overwrite(plan: Plan, succeeded: bool) -> None:
@@ -449,9 +443,7 @@ def command(
     quiet: bool,
 ) -> None:
     """Train one network (or one lineage / one NEAT run) and write network, history and final evaluation."""
-    previous = signal.signal(signal.SIGTERM, _terminate) if threading.current_thread() is threading.main_thread() \
-        else None
-    try:
+    with terminate_unwinds():  # a plain kill unwinds like Ctrl-C, so --overwrite can put the old outputs back
         plan = make_plan(task=task, topology=topology, trainer_name=trainer_name, generations=generations,
                          population=population, seed=seed, out=out, strategy=strategy, steps=steps,
                          evaluations=evaluations, overwrite=overwrite, warm_start=warm_start,
@@ -463,9 +455,6 @@ def command(
             _finish_overwrite(plan, succeeded=False)
             raise
         _finish_overwrite(plan, succeeded=True)
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
     if as_json:
         click.echo(json.dumps(summary, indent=2))
     else:

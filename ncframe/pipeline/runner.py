@@ -133,6 +133,13 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
     sessions = (list(previous.get("sessions") or []) if resumed else []) + [session_entry(now())]
     if resumed and previous:
         _warn_if_code_or_machine_changed(previous, sessions[-1], stream)
+        old = previous.get("resolved_settings")
+        if old is not None and old != extra["resolved_settings"]:
+            changed = sorted(k for k in set(old) | set(extra["resolved_settings"])
+                             if old.get(k) != extra["resolved_settings"].get(k))
+            err.write(f"warning: the defaults the components filled in changed since the last session ({', '.join(changed)}"
+                      " in resolved_settings: a plugin or ncframe version with other defaults); stages run from here on "
+                      "use the new ones. Use --fresh for a run made with one set of settings.\n")
     folder.write_manifest(config, started=started, finished=None, extra=extra, sessions=sessions)
 
     finished = folder.finished()
@@ -216,9 +223,10 @@ def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: Text
         if earlier.get(key) is not None and current[key] is not None and earlier[key] != current[key]:
             changes.append(f"{key} {earlier[key]} -> {current[key]}")
     old_versions, new_versions = earlier.get("versions") or {}, current.get("versions") or {}
-    for dist in sorted(set(old_versions) & set(new_versions)):
-        if dist != "ncframe" and old_versions[dist] != new_versions[dist]:
-            changes.append(f"{dist} {old_versions[dist]} -> {new_versions[dist]}")
+    if old_versions:  # sessions recorded before versions were have none to compare
+        for dist in sorted(set(old_versions) | set(new_versions)):
+            if dist != "ncframe" and old_versions.get(dist) != new_versions.get(dist):
+                changes.append(f"{dist} {old_versions.get(dist) or '(absent)'} -> {new_versions.get(dist) or '(absent)'}")
     if changes:
         (stream or sys.stderr).write(
             "warning: resuming a run started " + "; ".join(changes) + ". Stages run from here on may differ "

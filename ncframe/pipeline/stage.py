@@ -85,7 +85,7 @@ def run_stage(task: StageTask) -> StageOutput:
     """
     try:
         return _run_stage(task)
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:  # SystemExit: a plugin calling sys.exit; Ctrl-C and kill pass
         arm = task.config.arm(task.arm)
         parts = [f"strategy {arm.strategy!r}" if arm.strategy else f"topology {arm.topology!r}",
                  f"trainer {task.config.trainer!r}", f"task {task.config.task!r}"]

@@ -46,8 +46,8 @@ def build_report(run: RunData, *, figures: dict[str, Any] | None = None,
     problems = _problems(run)
     _intro(doc, run)
     _table1_section(doc, run, t1)
-    _tests_section(doc, tests)
-    _power_section(doc, tests)
+    _tests_section(doc, tests, paper=run.is_paper_task)
+    _power_section(doc, tests, paper=run.is_paper_task)
     _complexity_section(doc, cx, paper=run.is_paper_task)
     if figures is not None:
         _figures_section(doc, figures)
@@ -102,7 +102,8 @@ def _intro(doc: Document, run: RunData) -> None:
     ga = ", ".join(f"{k} {trainer[k]}" for k in ("population", "generations", "crossover", "mutation") if k in trainer)
     facts = [
         f"task `{run.task or '?'}`, trainer `{config.get('trainer', '?')}` ({ga or 'default settings'}), "
-        f"{run.repeats if run.repeats is not None else '?'} repeats per arm (the paper: {PAPER_REPEATS}), "
+        f"{run.repeats if run.repeats is not None else '?'} repeats per arm"
+        + (f" (the paper: {PAPER_REPEATS}), " if run.is_paper_task else ", ") +
         f"root seed {m.get('root_seed', '?')}",
         f"config hash `{str(m.get('config_hash', '?'))[:12]}`, started {m.get('started', '?')}, "
         + (f"finished {m['finished']}" if m.get("finished") else "not finished"),
@@ -111,21 +112,26 @@ def _intro(doc: Document, run: RunData) -> None:
     made_by = _made_by(m)
     if made_by:
         facts.append(made_by)
-    doc.add(Para("Our numbers come from our own simulator and are set beside the paper's (Jorgensen, Haynes & "
-                 "Norlund, Table 1) whichever way they fall: the protocol must match, the decimals will not."),
-            Bullets(facts))
+    if run.is_paper_task:
+        doc.add(Para("Our numbers come from our own simulator and are set beside the paper's (Jorgensen, Haynes & "
+                     "Norlund, Table 1) whichever way they fall: the protocol must match, the decimals will not."))
+    else:
+        doc.add(Para(f"A run of task `{run.task}`: the paper's figures are for its racecar, so none are set beside "
+                     "these; arms are compared by their names (`complexity` against `random`, step by step)."))
+    doc.add(Bullets(facts))
     if not run.finished or run.missing_stages or run.missing_arms or run.corrupted:
         doc.add(Para("**This is a partial dataset**: see *What this report could not use* at the end."))
 
 
 def _table1_section(doc: Document, run: RunData, t1: pd.DataFrame) -> None:
-    doc.add(Heading(1, "Table 1: final fitness over repeats, beside the paper"))
+    paper = run.is_paper_task
+    doc.add(Heading(1, "Table 1: final fitness over repeats" + (", beside the paper" if paper else "")))
     rows = []
     for r in t1.itertuples():
-        rows.append([r.label, str(r.n), _f(r.min), _f(r.mean), _f(r.max), _f(r.sd),
-                     _f(r.paper_min), _f(r.paper_mean), _f(r.paper_max), _f(r.paper_sd)])
-    doc.add(Table(["Method", "n", "min", "mean", "max", "sd", "paper min", "paper mean", "paper max", "paper sd"],
-                  rows))
+        rows.append([r.label, str(r.n), _f(r.min), _f(r.mean), _f(r.max), _f(r.sd)]
+                    + ([_f(r.paper_min), _f(r.paper_mean), _f(r.paper_max), _f(r.paper_sd)] if paper else []))
+    doc.add(Table(["Method", "n", "min", "mean", "max", "sd"]
+                  + (["paper min", "paper mean", "paper max", "paper sd"] if paper else []), rows))
     if run.is_paper_task:
         doc.add(Para("Fitness = (sections + 32 x laps) / time. sd is the sample standard deviation (n - 1). "
                      "Paper cells are empty where the paper has no row (NEAT; the trained starting network that "
@@ -168,10 +174,10 @@ def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[d
     return checks
 
 
-def _tests_section(doc: Document, tests: Tests) -> None:
+def _tests_section(doc: Document, tests: Tests, *, paper: bool = True) -> None:
     doc.add(Heading(1, "Complexification against randomised evolution (two-sample t-tests, 5 % level)"))
     if tests.steps:
-        doc.add(_comparison_table(tests.steps))
+        doc.add(_comparison_table(tests.steps, paper=paper))
         doc.add(Bullets([significance_sentence(c) for c in tests.steps]))
         paper_rows = [c for c in tests.steps if c.paper]
         if paper_rows:
@@ -189,13 +195,13 @@ def _tests_section(doc: Document, tests: Tests) -> None:
     if tests.best is not None and tests.versus_best:
         best = tests.versus_best[0].b_label
         doc.add(Para(f"The best growth step of this run (highest mean final fitness, steps 1-3) is **{best}**."),
-                _comparison_table(tests.versus_best),
+                _comparison_table(tests.versus_best, paper=paper),
                 Bullets([significance_sentence(c) for c in tests.versus_best]))
     else:
         doc.add(Para("No comparison: the run lacks either a finished growth step or a NEAT/benchmark arm."))
 
 
-def _comparison_table(comparisons: list[Comparison]) -> Table:
+def _comparison_table(comparisons: list[Comparison], *, paper: bool = True) -> Table:
     rows = []
     for c in comparisons:
         w, s = c.welch, c.student
@@ -208,12 +214,10 @@ def _comparison_table(comparisons: list[Comparison]) -> Table:
             _p(s.p) if s else "-", _p(s.p_holm) if s and s.p_holm is not None else "-",
             _p(c.mann_whitney_p) if c.mann_whitney_p is not None else "-",
             _f(c.cohen_d), _sig(c),
-            _p(c.paper["student_p"]) if c.paper else "-",
-        ])
+        ] + ([_p(c.paper["student_p"]) if c.paper else "-"] if paper else []))
     return Table(["comparison (a vs b)", "n", "mean a / b", "a - b", "% of b", "% of a", "95 % CI (Welch)",
                   "Welch t (df)", "Welch p", "Holm", "Student p", "Holm", "Mann-Whitney p", "Cohen's d",
-                  "significant at 5 %",
-                  "paper Student p"], rows)
+                  "significant at 5 %"] + (["paper Student p"] if paper else []), rows)
 
 
 def _sig(c: Comparison) -> str:
@@ -225,22 +229,24 @@ def _sig(c: Comparison) -> str:
     return "no"
 
 
-def _power_section(doc: Document, tests: Tests) -> None:
+def _power_section(doc: Document, tests: Tests, *, paper: bool = True) -> None:
     doc.add(Heading(1, "Power: how many repeats would detect the observed effect"))
     rows = []
     for c in tests.all():
+        theirs = c.paper or {}
+        extra = [(f"d {_f(theirs.get('cohen_d'))}, n {theirs.get('n_for_power') or '-'}") if theirs else "-"]
         if not c.tested:
-            rows.append([f"{c.a_label} vs {c.b_label}", "-", "-", "-", "-", "-"])
+            rows.append([f"{c.a_label} vs {c.b_label}", "-", "-", "-", "-"] + (["-"] if paper else []))
             continue
-        paper = c.paper or {}
         rows.append([f"{c.a_label} vs {c.b_label}", _f(c.cohen_d), str(c.n_a if c.n_a == c.n_b else f"{c.n_a}/{c.n_b}"),
-                     _f(c.achieved_power), str(c.n_for_power) if c.n_for_power else "no effect",
-                     (f"d {_f(paper.get('cohen_d'))}, n {paper.get('n_for_power') or '-'}") if paper else "-"])
+                     _f(c.achieved_power), str(c.n_for_power) if c.n_for_power else "no effect"]
+                    + (extra if paper else []))
     if rows:
-        doc.add(Para("Two-sided two-sample t-test at alpha 5 %, 80 % power (statsmodels TTestIndPower), for the "
-                     f"standardised difference (Cohen's d) we observed. The paper used {PAPER_REPEATS} repeats per arm."),
-                Table(["comparison", "observed d", "our repeats", "power of our design", "repeats for 80 % power",
-                       "paper's d and repeats needed"], rows))
+        doc.add(Para("Two-sided two-sample t-test at alpha 5 %, 80 % power (from the noncentral t distribution), for "
+                     "the standardised difference (Cohen's d) we observed."
+                     + (f" The paper used {PAPER_REPEATS} repeats per arm." if paper else "")),
+                Table(["comparison", "observed d", "our repeats", "power of our design", "repeats for 80 % power"]
+                      + (["paper's d and repeats needed"] if paper else []), rows))
     else:
         doc.add(Para("No comparison could be tested, so there is no effect to size."))
 

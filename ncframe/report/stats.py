@@ -125,13 +125,16 @@ def power_of(effect: float, n_a: int, n_b: int, *, alpha: float = ALPHA) -> floa
     The noncentral t directly: statsmodels' solver gives up (NaN) on large effects with few repeats.
     """
     df = n_a + n_b - 2
+    if n_a < 1 or n_b < 1 or df < 1:
+        return math.nan  # no t-test with fewer than three values in all
     crit = float(sps.t.ppf(1 - alpha / 2, df))
     nc = abs(effect) * math.sqrt(n_a * n_b / (n_a + n_b))
     upper = float(sps.nct.sf(crit, df, nc))
     if not math.isfinite(upper):
         upper = 1.0 - float(sps.nct.cdf(crit, df, nc))
     lower = float(sps.nct.cdf(-crit, df, nc))  # the wrong-sign tail: negligible, and NaN in scipy for some nc
-    return min(1.0, upper + (lower if math.isfinite(lower) else 0.0))
+    power = upper + (lower if math.isfinite(lower) else 0.0)
+    return min(1.0, power) if math.isfinite(power) else math.nan
 
 
 def repeats_for_power(effect: float, *, alpha: float = ALPHA, power: float = POWER) -> int | None:

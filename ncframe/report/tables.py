@@ -65,18 +65,20 @@ def to_latex(table: pd.DataFrame) -> str:
     def num(value: float) -> str:
         return "--" if value is None or not np.isfinite(value) else f"{value:.2f}"
 
+    paper = bool(table["paper_mean"].notna().any())  # no paper columns for another task
     lines = [
         r"% Table 1 written by ncframe (full precision: table1.csv); needs \usepackage{booktabs}",
-        r"\begin{tabular}{lrrrrrrr}",
+        r"\begin{tabular}{lrrrrrrr}" if paper else r"\begin{tabular}{lrrrrr}",
         r"\toprule",
-        r" & & \multicolumn{4}{c}{final fitness, ours} & \multicolumn{2}{c}{paper} \\",
-        r"\cmidrule(lr){3-6} \cmidrule(lr){7-8}",
-        r"arm & $n$ & min & mean & max & sd & mean & sd \\",
+        r" & & \multicolumn{4}{c}{final fitness, ours} & \multicolumn{2}{c}{paper} \\" if paper
+        else r" & & \multicolumn{4}{c}{final fitness} \\",
+        r"\cmidrule(lr){3-6} \cmidrule(lr){7-8}" if paper else r"\cmidrule(lr){3-6}",
+        r"arm & $n$ & min & mean & max & sd & mean & sd \\" if paper else r"arm & $n$ & min & mean & max & sd \\",
         r"\midrule",
     ]
     for row in table.itertuples(index=False):
-        cells = [latex_escape(row.label), str(int(row.n)), num(row.min), num(row.mean), num(row.max), num(row.sd),
-                 num(row.paper_mean), num(row.paper_sd)]
+        cells = [latex_escape(row.label), str(int(row.n)), num(row.min), num(row.mean), num(row.max), num(row.sd)]
+        cells += [num(row.paper_mean), num(row.paper_sd)] if paper else []
         lines.append(" & ".join(cells) + r" \\")
     lines += [r"\bottomrule", r"\end{tabular}", ""]
     return "\n".join(lines)
