@@ -141,6 +141,9 @@ def _exit_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="ncframe-exit-with-parent", daemon=True).start()
 
 
+_DASK_RECOUNT_S = 5.0  # how often a waiting dask executor counts the cluster's worker threads again
+
+
 class DaskExecutor(Executor):
     """A Dask cluster: ``scheduler`` is an existing scheduler's address; without one a local cluster starts.
 
@@ -206,22 +209,35 @@ class DaskExecutor(Executor):
     def run_chained(
         self, fn: Callable[[Any], Any], items: Iterable[Any], follow: Callable[[Any], Iterable[Any]]
     ) -> Iterator[Any]:
-        """Follow-up items go to the cluster as soon as their result is taken; the scheduler places them.
-        After a failure nothing more is submitted, the items running finish and are yielded, then it raises."""
-        from distributed import as_completed
+        """As the local executor: follow-up items go ahead of items still waiting, and at most as many items
+        are in flight as the cluster has worker threads (counted again every few seconds, so that workers
+        joining later get work). After a failure nothing more is submitted, the items running finish and are
+        yielded, then it raises: only those, not every first stage of the pipeline, run on after an error."""
+        from distributed import TimeoutError as DaskTimeout
+        from distributed import wait as dask_wait
 
         client = self._connect()
-        futures = as_completed(client.map(fn, list(items), pure=False))
+        ready = deque(items)
+        running: set = set()
         failure: BaseException | None = None
-        for future in futures:
-            if future.status == "error":  # submit nothing more; let the others finish
-                failure = failure or future.exception()
-                continue
-            result = future.result()
-            yield result
+        while running or (ready and failure is None):
             if failure is None:
-                for item in follow(result):
-                    futures.add(client.submit(fn, item, pure=False))
+                slots = max(1, sum(client.nthreads().values()))  # no worker yet: one item waits for one
+                while ready and len(running) < slots:
+                    running.add(client.submit(fn, ready.popleft(), pure=False))
+            try:
+                done, _ = dask_wait(list(running), timeout=_DASK_RECOUNT_S, return_when="FIRST_COMPLETED")
+            except DaskTimeout:
+                continue
+            running -= set(done)
+            for future in done:
+                if future.status == "error":  # submit nothing more; let the others finish
+                    failure = failure or future.exception()
+                    continue
+                result = future.result()
+                yield result
+                if failure is None:
+                    ready.extendleft(reversed(list(follow(result))))
         if failure is not None:
             raise failure
 

@@ -577,9 +577,9 @@ def _slow_or_failing(item: tuple[float, str]) -> float:
     return x
 
 
-@pytest.mark.parametrize(("make", "delivered"), [(lambda: LocalExecutor(workers=2), [1.0]),
-                                                 (lambda: DaskExecutor(workers=2), [0.1, 1.0])], ids=["local", "dask"])
-def test_after_a_failure_the_running_items_finish_and_nothing_more_starts(tmp_path, make, delivered):
+@pytest.mark.parametrize("make", [lambda: LocalExecutor(workers=2), lambda: DaskExecutor(workers=2)],
+                         ids=["local", "dask"])
+def test_after_a_failure_the_running_items_finish_and_nothing_more_starts(tmp_path, make):
     mark = str(tmp_path / "failed")
     executor = make()
     got = []
@@ -590,9 +590,9 @@ def test_after_a_failure_the_running_items_finish_and_nothing_more_starts(tmp_pa
                 got.append(result)
     finally:
         executor.close()
-    # local: the running item is delivered, the waiting one never starts; dask had all three submitted at once
-    # and delivers all that succeed; neither submits the follow-up (0.2) of a result taken after the failure
-    assert sorted(got) == delivered
+    # the running item is delivered, the waiting one (0.1) never starts (one item in flight per worker), and
+    # the follow-up (0.2) of a result taken after the failure is not submitted
+    assert got == [1.0]
 
 
 def _die(item: float) -> float:
