@@ -323,6 +323,28 @@ def test_overshoot_of_a_known_route():
     assert {t["turn"] for t in overshoot(stuck, TRACK)["turns"]} == {1}
 
 
+def test_fig8_and_fig9_are_a_pair_whose_drives_both_finish(tmp_path):
+    """The paper's good and poor controllers both drive the track, a factor 2 apart in fitness: the pair is
+    chosen from the re-driven episodes, not from the stored fitness alone."""
+    from ncframe.report.drive import choose, final_stages
+
+    run = load_run(fake_run(tmp_path))
+    finals = final_stages(run).sort_values("final_fitness", ascending=False)
+    keys = [(str(r.arm), int(r.repeat), int(r.step)) for r in finals.itertuples()]
+    drives = {k: {"fitness": 0.05, "reason": "too_slow"} for k in keys}
+    drives[keys[1]] = {"fitness": 10.0, "reason": "finished"}  # the best stored fitness, keys[0], did not finish
+    below_mean = [k for k, r in zip(keys, finals.itertuples()) if r.final_fitness < finals["final_fitness"].mean()]
+    above_mean = [k for k in keys[2:] if k not in below_mean]
+    drives[below_mean[0]] = {"fitness": 4.0, "reason": "finished"}
+    drives[below_mean[1]] = {"fitness": 9.0, "reason": "finished"}
+    drives[above_mean[0]] = {"fitness": 5.1, "reason": "finished"}  # nearer half of 10, but above the mean
+    roles = {c.role: (c.arm, c.repeat, c.step) for c in choose(run, drives) if c.role in ("good", "poor")}
+    assert roles == {"good": keys[1], "poor": below_mean[0]}
+    # no finishing drive (or no drives at all): the stored final fitness decides, as before
+    fallback = {c.role: (c.arm, c.repeat, c.step) for c in choose(run) if c.role in ("good", "poor")}
+    assert fallback["good"] == keys[0] and fallback["poor"] in below_mean
+
+
 def test_racecar_routes_are_recorded_and_read_back(tmp_path):
     from rerun.chunk import RrdReader
 

@@ -38,12 +38,16 @@ def final_stages(run: RunData) -> pd.DataFrame:
     return st[st["step"] == last]
 
 
-def choose(run: RunData) -> list[Choice]:
+def choose(run: RunData, drives: dict[tuple[str, int, int], dict[str, Any]] | None = None) -> list[Choice]:
     """Per arm the best and the worst final controller; plus Fig. 8's good and Fig. 9's poor one.
 
-    Good: the highest final fitness of all final controllers. Poor: among final controllers below
-    the mean that still complete at least one lap (else: reach 8 sections; else: any), the one
-    nearest half the good one's fitness -- the paper's pair differs by about a factor 2.
+    The paper's pair both drive the track ("an average lap" of each), the poor one with "a less than average
+    fitness", a factor 2 below the good one; overshoot is only comparable over the same turns. So, with the
+    re-driven episodes of the final controllers (``drives``): good is the highest final fitness among those
+    whose drive finishes; poor, among the others whose drive finishes, has a final fitness below the mean (else
+    any) and the drive fitness nearest half the good drive's. Without a finishing pair (or without drives):
+    good is the highest final fitness, poor among those below the mean that complete a lap (else reach 8
+    sections; else any) the final fitness nearest half the good one's.
     """
     finals = final_stages(run)
     out: list[Choice] = []
@@ -57,17 +61,43 @@ def choose(run: RunData) -> list[Choice]:
         if (worst["repeat"], worst["step"]) != (best["repeat"], best["step"]):
             out.append(Choice(arm.name, int(worst["repeat"]), int(worst["step"]), "worst"))
     if not finals.empty:
-        good = finals.loc[finals["final_fitness"].idxmax()]
-        out.append(Choice(str(good["arm"]), int(good["repeat"]), int(good["step"]), "good"))
-        others = finals.drop(index=good.name)
-        below = others[others["final_fitness"] < finals["final_fitness"].mean()]
-        for pool in (below[below["laps"] >= 1], below[below["sections"] >= 8], below, others):
-            if not pool.empty:
-                target = 0.5 * float(good["final_fitness"])
-                poor = pool.loc[(pool["final_fitness"] - target).abs().idxmin()]
-                out.append(Choice(str(poor["arm"]), int(poor["repeat"]), int(poor["step"]), "poor"))
-                break
+        pair = _finishing_pair(finals, drives or {}) or _stored_pair(finals)
+        out.extend(Choice(str(row["arm"]), int(row["repeat"]), int(row["step"]), role)
+                   for role, row in zip(("good", "poor"), pair) if row is not None)
     return out
+
+
+def _key(row: pd.Series) -> tuple[str, int, int]:
+    return (str(row["arm"]), int(row["repeat"]), int(row["step"]))
+
+
+def _finishing_pair(finals: pd.DataFrame, drives: dict) -> tuple[pd.Series, pd.Series] | None:
+    """(good, poor) whose drives both finish, poor the drive fitness nearest half the good one's; else None."""
+    fitness = finals.apply(lambda r: drives[_key(r)]["fitness"] if _key(r) in drives else math.nan, axis=1)
+    finished = finals.apply(lambda r: _key(r) in drives and drives[_key(r)]["reason"] == "finished", axis=1)
+    if not finished.any():
+        return None
+    good_index = finals.loc[finished, "final_fitness"].idxmax()
+    good_fitness = float(fitness[good_index])
+    others = finished & (fitness < good_fitness) & (finals.index != good_index)
+    below = others & (finals["final_fitness"] < finals["final_fitness"].mean())
+    for pool in (below, others):
+        if pool.any():
+            poor_index = (fitness[pool] - 0.5 * good_fitness).abs().idxmin()
+            return finals.loc[good_index], finals.loc[poor_index]
+    return None
+
+
+def _stored_pair(finals: pd.DataFrame) -> tuple[pd.Series, pd.Series | None]:
+    """(good, poor) from the stored final fitness alone (no finishing pair among the drives)."""
+    good = finals.loc[finals["final_fitness"].idxmax()]
+    others = finals.drop(index=good.name)
+    below = others[others["final_fitness"] < finals["final_fitness"].mean()]
+    for pool in (below[below["laps"] >= 1], below[below["sections"] >= 8], below, others):
+        if not pool.empty:
+            target = 0.5 * float(good["final_fitness"])
+            return good, pool.loc[(pool["final_fitness"] - target).abs().idxmin()]
+    return good, None
 
 
 def simulator_for(run: RunData):
@@ -103,21 +133,24 @@ def drive(sim, run: RunData, arm: str, repeat: int, step: int) -> dict[str, Any]
 
 
 def drive_choices(run: RunData) -> dict[str, Any]:
-    """Drive every chosen controller once; {'drives': {(arm, repeat, step): drive}, 'choices', 'note'}."""
+    """Drive every final controller once, then choose; {'drives': {(arm, repeat, step): drive}, 'choices', 'note'}.
+
+    All final controllers are driven (not only the chosen ones) because Fig. 8/9's pair is chosen by how their
+    drives end; a drive is one episode, well under a second.
+    """
     sim, note = simulator_for(run)
     if sim is None:
         return {"drives": {}, "choices": [], "note": note, "track": None}
-    choices = choose(run)
     drives: dict[tuple[str, int, int], dict[str, Any]] = {}
     failed: list[str] = []
-    for c in choices:
-        key = (c.arm, c.repeat, c.step)
-        if key in drives or any(f.startswith(f"{key}") for f in failed):
-            continue
+    for _, row in final_stages(run).iterrows():
+        key = _key(row)
         try:
             drives[key] = drive(sim, run, *key)
         except Exception as exc:  # e.g. a recurrent network the compiled policy cannot run: name it, go on
             failed.append(f"{key}: {type(exc).__name__}: {exc}")
-    choices = [c for c in choices if (c.arm, c.repeat, c.step) in drives]
+    choices = [c for c in choose(run, drives) if (c.arm, c.repeat, c.step) in drives]
+    chosen = {(c.arm, c.repeat, c.step) for c in choices}
+    drives = {key: d for key, d in drives.items() if key in chosen}
     note = ("could not re-drive " + "; ".join(failed)) if failed else None
     return {"drives": drives, "choices": choices, "note": note, "track": sim.track}
