@@ -69,23 +69,11 @@ class LocalExecutor(Executor):
                 ready.extendleft(reversed(list(follow(result))))
             return
         pool = self._start_pool()
-        running = self._running  # one set, updated in place (see run)
-        failure: BaseException | None = None
-        while running or (ready and failure is None):
-            while failure is None and ready and len(running) < self.workers:
-                running.add(pool.submit(fn, ready.popleft()))
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
-            running -= done
-            for future in done:
-                if future.exception() is not None:  # submit nothing more; let the others finish
-                    failure = failure or future.exception()
-                    continue
-                result = future.result()
-                yield result
-                if failure is None:
-                    ready.extendleft(reversed(list(follow(result))))
-        if failure is not None:
-            self._result_of_failure(failure)
+        yield from _chained(lambda item: pool.submit(fn, item),
+                            lambda running: wait(running, return_when=FIRST_COMPLETED)[0],
+                            lambda: self.workers, ready, follow,
+                            self._running,  # one set, updated in place (see run)
+                            self._result_of_failure)
 
     def _start_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
@@ -139,6 +127,32 @@ def _exit_with_parent(parent: int) -> None:
         os._exit(1)
 
     threading.Thread(target=watch, name="ncframe-exit-with-parent", daemon=True).start()
+
+
+def _chained(submit: Callable[[Any], Any], any_done: Callable[[set], set], slots: Callable[[], int],
+             ready: deque, follow: Callable[[Any], Iterable[Any]], running: set,
+             raise_failure: Callable[[BaseException], None]) -> Iterator[Any]:
+    """The submission loop of both executors' ``run_chained``: at most ``slots()`` futures in flight, a
+    result's follow-up items ahead of the items waiting; after a failure nothing more is submitted, the
+    running futures finish and their results are yielded, then ``raise_failure(first failure)``."""
+    failure: BaseException | None = None
+    while running or (ready and failure is None):
+        if failure is None:
+            room = slots()
+            while ready and len(running) < room:
+                running.add(submit(ready.popleft()))
+        done = any_done(running)
+        running -= done
+        for future in done:
+            if future.exception() is not None:  # submit nothing more; let the others finish
+                failure = failure or future.exception()
+                continue
+            result = future.result()
+            yield result
+            if failure is None:
+                ready.extendleft(reversed(list(follow(result))))
+    if failure is not None:
+        raise_failure(failure)
 
 
 _DASK_RECOUNT_S = 5.0  # how often a waiting dask executor counts the cluster's worker threads again
@@ -217,29 +231,19 @@ class DaskExecutor(Executor):
         from distributed import wait as dask_wait
 
         client = self._connect()
-        ready = deque(items)
-        running: set = set()
-        failure: BaseException | None = None
-        while running or (ready and failure is None):
-            if failure is None:
-                slots = max(1, sum(client.nthreads().values()))  # no worker yet: one item waits for one
-                while ready and len(running) < slots:
-                    running.add(client.submit(fn, ready.popleft(), pure=False))
+
+        def any_done(running: set) -> set:
             try:
-                done, _ = dask_wait(list(running), timeout=_DASK_RECOUNT_S, return_when="FIRST_COMPLETED")
-            except DaskTimeout:
-                continue
-            running -= set(done)
-            for future in done:
-                if future.status == "error":  # submit nothing more; let the others finish
-                    failure = failure or future.exception()
-                    continue
-                result = future.result()
-                yield result
-                if failure is None:
-                    ready.extendleft(reversed(list(follow(result))))
-        if failure is not None:
+                return set(dask_wait(list(running), timeout=_DASK_RECOUNT_S, return_when="FIRST_COMPLETED")[0])
+            except DaskTimeout:  # nothing finished: count the threads again
+                return set()
+
+        def raise_failure(failure: BaseException) -> None:
             raise failure
+
+        yield from _chained(lambda item: client.submit(fn, item, pure=False), any_done,
+                            lambda: max(1, sum(client.nthreads().values())),  # no worker yet: one item waits
+                            deque(items), follow, set(), raise_failure)
 
     def close(self) -> None:
         if self._client is not None:
