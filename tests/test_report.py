@@ -307,18 +307,36 @@ def test_overshoot_of_a_known_route():
     from ncframe.racecar import TRACK
     from ncframe.report.overshoot import overshoot
 
-    # drive the centreline exactly, but 0.8 units right of it (outside) on the straight after turn 1
     s = np.arange(1.0, TRACK.length + 5.0, 0.1)
-    pts = np.array([TRACK.point_at(v)[0] for v in s])
-    after1 = (s > TRACK.corner_s[0] + 2.0) & (s < TRACK.corner_s[0] + 5.0)
-    pts[after1, 0] += 0.8
+    centre = np.array([TRACK.point_at(v)[0] for v in s])
     section = np.floor(s / TRACK.section_length).astype(int) % TRACK.n_sections
-    traj = {"x": pts[:, 0], "y": pts[:, 1], "section": section}
-    result = overshoot(traj, TRACK)
-    by_turn = {(t["lap"], t["turn"]): t for t in result["turns"]}
-    assert by_turn[(1, 1)]["overshoot"] == pytest.approx(0.8) and by_turn[(1, 1)]["signed"] == pytest.approx(-0.8)
-    assert all(by_turn[(1, k)]["overshoot"] < 1e-9 for k in (2, 3, 4))
+
+    def route(after_turn: int, lo: float, hi: float, shift: float) -> dict:
+        """The centreline, shifted ``shift`` units to the left of travel (+ = infield) between lo and hi units
+        past corner ``after_turn`` (1: the straight after it runs up, along +y: left of travel is -x)."""
+        pts = centre.copy()
+        cs = TRACK.corner_s[after_turn - 1]
+        pts[(s > cs + lo) & (s < cs + hi), 0] -= shift
+        return {"x": pts[:, 0], "y": pts[:, 1], "section": section}
+
+    def by_turn(traj: dict) -> dict:
+        return {(t["lap"], t["turn"]): t for t in overshoot(traj, TRACK)["turns"]}
+
+    # swinging 0.8 units wide (outside) early on the straight after turn 1, then back on the centreline
+    wide = by_turn(route(1, 2.0, 5.0, -0.8))
+    assert wide[(1, 1)]["overshoot"] == pytest.approx(0.8) and wide[(1, 1)]["peak_lateral"] == pytest.approx(-0.8)
+    assert wide[(1, 1)]["settled"] == pytest.approx(0.0) and not wide[(1, 1)]["off_track"]
+    assert all(wide[(1, k)]["overshoot"] < 1e-9 for k in (2, 3, 4))
+    # cutting the corner on the infield side is not overshoot
+    assert by_turn(route(1, 2.0, 5.0, +0.8))[(1, 1)]["overshoot"] < 1e-9
+    # a steady line 0.5 outside the centreline over the whole straight is the settled line, not overshoot
+    steady = by_turn(route(1, 0.0, 11.0, -0.5))[(1, 1)]
+    assert steady["settled"] == pytest.approx(-0.5) and steady["overshoot"] < 1e-9
+    # swinging off the track: clipped at the edge (2 units from the centreline) and flagged
+    off = by_turn(route(1, 2.0, 5.0, -6.0))[(1, 1)]
+    assert off["overshoot"] == pytest.approx(TRACK.width / 2) and off["off_track"]
     # a car that never reached turn 2 is not measured after it
+    traj = route(1, 2.0, 5.0, -0.8)
     stuck = {k: v[s < TRACK.corner_s[1] - 2] for k, v in traj.items()}
     assert {t["turn"] for t in overshoot(stuck, TRACK)["turns"]} == {1}
 
@@ -369,6 +387,13 @@ def test_racecar_routes_are_recorded_and_read_back(tmp_path):
     assert {"/track/sections", "/car/route", "/car/position", "/car/speed", "/car/steering"} <= entities
     timed = {str(c.entity_path): c.timeline_names for c in chunks if not c.is_static}
     assert "time" in timed["/car/speed"] and "time" in timed["/car/route"]
+    assert all(names == ["time"] for names in timed.values())  # no wall-clock log_time beside the drive's time
+    names = [n for c in chunks if "RecordingInfo:name" in c.to_record_batch().schema.names
+             for n in c.to_record_batch().column("RecordingInfo:name").to_pylist()]
+    assert names == [["complexity-best"]]  # told apart from the other files when several are open in one viewer
+    times = [t for c in chunks if str(c.entity_path) == "/car/speed" and not c.is_static
+             for t in c.to_record_batch().column("time").cast("int64").to_pylist()]
+    assert all(t % 40_000_000 == 0 for t in times)  # the 25 Hz control steps, exact to the nanosecond
     speed_rows = sum(c.num_rows for c in chunks if str(c.entity_path) == "/car/speed")
     assert speed_rows > 10
     curves = list(RrdReader(routes / "learning_curves.rrd").stream().to_chunks())
@@ -378,7 +403,7 @@ def test_racecar_routes_are_recorded_and_read_back(tmp_path):
     assert rows["/curves/complexity"] == 8  # 2 stages x 4 generations, continued across the growth step
     assert all("generation" in c.timeline_names for c in curves if not c.is_static)
     colours = {str(c.entity_path): c.to_record_batch().column("SeriesLines:colors").to_pylist()[0]
-               for c in curves if c.is_static}
+               for c in curves if c.is_static and "SeriesLines:colors" in c.to_record_batch().schema.names}
     assert colours["/curves/complexity"] == colours["/curves/complexity_plus_sd"] == colours["/population/complexity"]
     assert colours["/curves/complexity"] != colours["/curves/benchmark1"]
     reader = RrdReader(routes / "learning_curves.rrd")
@@ -407,6 +432,22 @@ def test_view_without_a_display_says_how_to_open_elsewhere(tmp_path, monkeypatch
     assert "no display" in result.output and "rerun x.rrd" in result.output and "rerun-sdk==0.41" in result.output
     missing = CliRunner().invoke(main, ["view", str(tmp_path / "nope.rrd")])
     assert missing.exit_code != 0 and "does not exist" in missing.output
+
+
+def test_view_with_an_unreachable_display_fails_instead_of_saying_opened(tmp_path, monkeypatch):
+    path = tmp_path / "x.rrd"
+    import rerun as rr
+
+    rec = rr.RecordingStream("t", send_properties=False)
+    rec.save(str(path))
+    rec.flush()
+    rec.disconnect()
+    monkeypatch.setenv("DISPLAY", ":97")  # set, but no X server answers there (tests run headless)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    result = CliRunner().invoke(main, ["view", str(path)])
+    assert result.exit_code == 1, result.output
+    assert "exited at once with status" in result.output and "opened" not in result.output
+    assert "rerun --serve-web" in result.output
 
 
 def test_route_drives_say_when_other_code_made_the_run():

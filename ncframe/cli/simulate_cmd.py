@@ -48,9 +48,11 @@ def command(network: str | None, reference: bool, seed: int, noise: float | None
     evaluation = sim.evaluate(policy, seeds=[np.random.SeedSequence(seed)], record=record_path is not None)
     row = {"controller": controller, "seed": seed, "noise": sim.settings()["noise"], **evaluation.row(0)}
     if record_path is not None:
-        from ..racecar.recording import write_route_recording
+        from ..racecar.recording import episode_summary, write_route_recording
 
-        write_route_recording(record_path, evaluation.trajectories[0], summary=row)
+        trajectory = evaluation.trajectories[0]
+        summary = {"controller": controller, "seed": seed, "noise": row["noise"], **episode_summary(row, trajectory)}
+        write_route_recording(record_path, trajectory, summary=summary)
         row["recording"] = record_path
     if as_json:
         click.echo(json.dumps(row, indent=2))

@@ -11,6 +11,9 @@ from pathlib import Path
 import click
 
 
+STARTUP_CHECK_S = 3.0  # how long `ncframe view` watches the viewer start before saying it opened
+
+
 def has_display() -> bool:
     """A GUI can open here: an X11 or Wayland display on Linux; macOS and Windows always have one."""
     if sys.platform in ("darwin", "win32"):
@@ -64,5 +67,14 @@ def command(path: Path, wait: bool) -> None:
         rc = process.wait()
         if rc != 0:
             raise click.ClickException(f"the Rerun viewer exited with status {rc}")
-    else:
+        return
+    try:  # a viewer that cannot open its window (a display set but not reachable) exits at once
+        rc = process.wait(timeout=STARTUP_CHECK_S)
+    except subprocess.TimeoutExpired:
         click.echo(f"opened {path} in the Rerun viewer (pid {process.pid})")
+        return
+    if rc != 0:
+        raise click.ClickException(f"the Rerun viewer exited at once with status {rc} (its message is above; a "
+                                   f"display that is set but cannot be reached says 'Failed to open connection "
+                                   f"to X server'); {elsewhere_hint(path)}")
+    click.echo(f"handed {path} to the Rerun viewer")

@@ -77,6 +77,31 @@ def _readable(value: Any) -> str:
     return str(value)
 
 
+def episode_summary(details: dict[str, Any], trajectory: dict[str, np.ndarray]) -> dict[str, str]:
+    """The episode's text beside its route, labelled for a person: the fitness and its parts, and the time in
+    the fitness (the limit for a car that did not finish) told apart from how long the drive lasted."""
+    t = np.asarray(trajectory.get("time", []), dtype=float)
+    return {"fitness (this drive)": f"{float(details['fitness']):.4g}",
+            "laps": _readable(details["laps"]), "sections beyond full laps": _readable(details["sections"]),
+            "time in the fitness (finish time, else the limit)": f"{float(details['time']):.2f} s",
+            "drive recorded": f"{float(t[-1]) if len(t) else 0.0:.2f} s, ended: {details['reason']}"}
+
+
+def named_stream(application_id: str, name: str) -> rr.RecordingStream:
+    """A recording stream named ``name`` in the viewer, with no ``log_time`` timeline: the wall clock of the
+    writing (a few milliseconds) would only be a second, confusing timeline beside the episode's ``time``."""
+    rec = rr.RecordingStream(application_id, send_properties=False)
+    rec.send_recording_name(name)
+    rec.set_log_time_enabled(False)
+    return rec
+
+
+def _nanoseconds(seconds) -> np.ndarray:
+    """Simulated seconds as whole nanoseconds, so 0.04 s is 40,000,000 ns exactly (a float time column is
+    converted with rounding errors of 1 ns)."""
+    return np.round(np.asarray(seconds, dtype=float) * 1e9).astype("timedelta64[ns]")
+
+
 def _flat(points) -> np.ndarray:
     points = np.asarray(points, dtype=float)
     return np.column_stack([points, np.full(len(points), 0.02)])
@@ -84,18 +109,19 @@ def _flat(points) -> np.ndarray:
 
 def write_route_recording(
     path: str | os.PathLike, trajectory: dict[str, np.ndarray], *, summary: dict[str, Any] | None = None,
-    track: Track = TRACK, blueprint: Any = None,
+    track: Track = TRACK, blueprint: Any = None, name: str | None = None,
 ) -> Path:
     """Write one episode's ``trajectory`` (from ``evaluate(..., record=True)``) to an .rrd file.
 
     Written to a temporary file in the same folder and moved into place, so a reader never
     sees half a recording. ``blueprint`` (a ``rerun.blueprint.Blueprint``) is the layout the
-    viewer opens on.
+    viewer opens on; ``name`` (default: the file name without ``.rrd``) is the recording's name in
+    the viewer, which tells several files opened together apart.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    rec = rr.RecordingStream(APPLICATION_ID, send_properties=False)
+    rec = named_stream(APPLICATION_ID, name or path.stem)
     rec.save(str(tmp), default_blueprint=route_blueprint(track) if blueprint is None else blueprint)
     rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     verts, tris, colours = _section_mesh(track)
@@ -111,7 +137,7 @@ def write_route_recording(
         text = "\n".join(f"{k}: {_readable(v)}" for k, v in summary.items())
         rec.log("episode", rr.TextDocument(text), static=True)
 
-    t = np.asarray(trajectory["time"], dtype=float)
+    t = _nanoseconds(trajectory["time"])
     xyz = np.column_stack([trajectory["x"], trajectory["y"], np.full(len(trajectory["x"]), 0.05)])
     n = len(t)
     if n:
@@ -123,7 +149,7 @@ def write_route_recording(
                          columns=rr.Scalars.columns(scalars=trajectory["steering"]))
         every = max(1, int(np.ceil(n / _MAX_ROUTE_UPDATES)))
         for i in range(n):
-            rec.set_time("time", duration=float(t[i]))
+            rec.set_time("time", duration=t[i])
             rec.log("car/position", rr.Points3D([xyz[i]], radii=0.4, colors=[(30, 90, 220)]))
             if i % every == 0 or i == n - 1:
                 rec.log("car/route", rr.LineStrips3D([xyz[: i + 1]], radii=0.08, colors=[(30, 90, 220)]))

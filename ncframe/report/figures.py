@@ -114,7 +114,8 @@ def route_section(run: RunData, drives: dict[str, Any], folder: Path) -> tuple[l
             blocks.append(Para(
                 f"Overshoot after a turn ({good['overshoot']['definition']}): the good controller "
                 f"{gm:.3f} on average over {good['overshoot']['n']} turns, the poor one {pm:.3f} over "
-                f"{poor['overshoot']['n']} turns: the poor controller overshoots {ratio:.2f} times as much, "
+                f"{poor['overshoot']['n']} turns{_off_track(good, poor)}: the poor controller overshoots "
+                f"{ratio:.2f} times as much, "
                 f"{verdict}. Their fitness on these drives differs by a factor {fit_ratio:.2f} "
                 "(the paper's pair: a factor 2, overshoot more than twice)."))
         else:
@@ -127,14 +128,20 @@ def route_section(run: RunData, drives: dict[str, Any], folder: Path) -> tuple[l
         d = drives["drives"][(c.arm, c.repeat, c.step)]
         o = d["overshoot"]
         rows.append([d["label"], c.role, str(c.repeat), f"{d['stored_fitness']:.3g}", f"{d['fitness']:.3g}",
-                     f"{d['laps']:.0f}", d["reason"], str(o["n"]), _ov({"overshoot": o["mean"]}),
+                     f"{d['laps']:.0f}", d["reason"], str(o["n"]), str(o["off_track"]), _ov({"overshoot": o["mean"]}),
                      _ov({"overshoot": o["max"]})])
     if rows:
         blocks.append(Para("Every arm's best and worst final controller, driven once on the same seed "
                            "(also recorded for Rerun below)" + _drive_caveat(run) + ":"))
         blocks.append(Table(["controller", "role", "repeat", "final fitness", "this drive", "laps", "end",
-                             "turns", "mean overshoot", "max overshoot"], rows))
+                             "turns", "off the track", "mean overshoot", "max overshoot"], rows))
     return blocks, data
+
+
+def _off_track(good: dict, poor: dict) -> str:
+    """' (swinging off the track after N and M of them)' when either car left the track after a turn."""
+    g, p = good["overshoot"]["off_track"], poor["overshoot"]["off_track"]
+    return f" (swinging off the track after {g} and {p} of them)" if g or p else ""
 
 
 def _drive_caveat(run: RunData) -> str:
@@ -371,9 +378,12 @@ def route_figure(path: Path, track, drive: dict[str, Any], title: str) -> Path:
                     zorder=7)
     ov = drive["overshoot"]
     mean = "n/a" if ov["mean"] is None else f"{ov['mean']:.2f}"
-    ax.set_title(f"{title}\n{drive['label']} (repeat {drive['repeat']}): fitness {drive['fitness']:.3g}, "
-                 f"{drive['laps']:.0f} laps + {drive['sections']:.0f} sections, {drive['time']:.1f} s "
-                 f"({drive['reason']}); mean overshoot {mean}", fontsize=9)
+    t = np.asarray(drive["trajectory"].get("time", []), dtype=float)
+    drove = float(t[-1]) if len(t) else 0.0
+    ax.set_title(f"{title}\n{drive['label']} (repeat {drive['repeat']}, final fitness {drive['stored_fitness']:.3g}): "
+                 f"this drive {drive['fitness']:.3g} = ({drive['laps']:.0f} x 32 + {drive['sections']:.0f} sections)"
+                 f" / {drive['time']:.1f} s;\ndrove {drove:.1f} s, {drive['reason']}; mean overshoot {mean}",
+                 fontsize=9)
     ax.set_xlabel("x (paper units)")
     ax.set_ylabel("y (paper units)")
     ax.legend(loc="center", fontsize=8)

@@ -1,13 +1,19 @@
-"""Overshoot after each turn: how far the car swings off the new straight before it settles.
+"""Overshoot after each turn: how far the car swings wide of the new straight before it settles.
 
 The paper compares a good and a poor controller by eye ("the overshoot of the poor controller
-is more than twice that of the good controller") without a definition, so we fix one: after
-turn k of a lap, over the first half of the following straight (from the corner square's exit
-to the straight's midpoint), the overshoot is the largest distance of the car from that
-straight's centreline, in paper units (the track is 4 units wide). Where the car is on the lap
+is more than twice that of the good controller", Fig. 8/9: "the degree of overshoot when turning
+and recovering to drive straight ahead") without a definition, so we fix one. After turn k of a
+lap the car settles on some line along the following straight: its *settled line* is its median
+lateral offset over the straight's second half (the centreline if it never got there). The
+overshoot is how far the car swung *outwards* (away from the infield; every turn of the lap is
+a left turn) beyond that line over the straight's first half (from the corner square's exit to
+the midpoint), in paper units, 0 if it never did. Cutting the corner on the infield side is not
+overshoot, nor is a steady line off the centre. Offsets are clipped at the track's edges (2 units
+either side of the centreline): a car that leaves the track over the outer edge has overshot by
+as much as the track allows, and the turn is flagged ``off_track``. Where the car is on the lap
 is read from the simulator's in-order section count (the ``section`` column of a recorded
 trajectory), so a car that never made the turn is not measured on the straight after it; the
-window itself is cut by the centreline arc length of the nearest track point.
+windows themselves are cut by the centreline arc length of the nearest track point.
 """
 
 from __future__ import annotations
@@ -47,7 +53,7 @@ def _next_straights(track) -> list[tuple[np.ndarray, np.ndarray, float]]:
 
 
 def overshoot(traj: dict[str, np.ndarray], track) -> dict[str, Any]:
-    """Per turn and lap: overshoot, its signed value (+ = towards the infield) and where it peaked."""
+    """Per turn and lap: overshoot beyond the settled line, the settled line, where the swing peaked."""
     p = progress(traj, track)
     xy = np.column_stack([traj["x"], traj["y"]]) if len(p) else np.zeros((0, 2))
     h = track.width / 2
@@ -59,19 +65,24 @@ def overshoot(traj: dict[str, np.ndarray], track) -> dict[str, Any]:
         for lap in range(laps):
             for k, ((corner, u, length), cs) in enumerate(zip(_next_straights(track), track.corner_s)):
                 lo = lap * n + int(np.floor((cs + h) / L))  # the section holding the corner square's exit
-                hi = lap * n + int(np.floor((cs + length / 2) / L))  # ... the straight's midpoint
+                mid = lap * n + int(np.floor((cs + length / 2) / L))  # ... the straight's midpoint
+                end = lap * n + int(np.floor((cs + length - h) / L))  # ... the next corner square's entry
                 ahead = (arc - cs) % track.length  # distance past the corner along the lap
-                inside = (p >= lo) & (p <= hi) & (ahead >= h) & (ahead <= length / 2)
-                if inside.sum() < 3:
+                first = (p >= lo) & (p <= mid) & (ahead >= h) & (ahead <= length / 2)
+                if first.sum() < 3:
                     continue
-                rel = xy[inside] - corner
-                lateral = u[0] * rel[:, 1] - u[1] * rel[:, 0]  # left of travel (+) = the infield, lap is CCW
-                i = int(np.argmax(np.abs(lateral)))
+                second = (p >= mid) & (p <= end) & (ahead > length / 2) & (ahead <= length - h)
+                lateral = _lateral(xy, corner, u)  # left of travel (+) = the infield, the lap is CCW
+                settled = float(np.median(np.clip(lateral[second], -h, h))) if second.sum() >= 3 else 0.0
+                outward = settled - np.clip(lateral[first], -h, h)  # how far outside the settled line
+                i = int(np.argmax(outward))
                 turns.append({
                     "lap": lap + 1, "turn": k + 1, "corner": [float(corner[0]), float(corner[1])],
-                    "overshoot": float(abs(lateral[i])), "signed": float(lateral[i]),
-                    "where": [float(xy[inside][i, 0]), float(xy[inside][i, 1])],
-                    "complete": bool(p.max() > hi),
+                    "overshoot": float(max(outward[i], 0.0)), "settled": settled,
+                    "peak_lateral": float(lateral[first][i]),
+                    "where": [float(xy[first][i, 0]), float(xy[first][i, 1])],
+                    "off_track": bool(np.any(lateral[first] < -h)),
+                    "complete": bool(p.max() > mid),
                 })
     values = [t["overshoot"] for t in turns]
     return {
@@ -79,6 +90,13 @@ def overshoot(traj: dict[str, np.ndarray], track) -> dict[str, Any]:
         "n": len(values),
         "mean": float(np.mean(values)) if values else None,
         "max": float(np.max(values)) if values else None,
-        "definition": "largest distance (paper units) from the next straight's centreline over its first half, "
-                      "after each turn",
+        "off_track": sum(t["off_track"] for t in turns),
+        "definition": "how far (paper units) the car swung outwards beyond its settled line over the first half of "
+                      "the next straight, after each turn; clipped at the track's edge",
     }
+
+
+def _lateral(xy: np.ndarray, corner: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Signed distance of each point from the straight through ``corner`` along ``u`` (+ = left of travel)."""
+    rel = xy - corner
+    return u[0] * rel[:, 1] - u[1] * rel[:, 0]

@@ -73,7 +73,7 @@ def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
     if drives.get("note") and not drives.get("drives"):
         blocks.append(Para(drives["note"] + "."))
     else:
-        from ..racecar.recording import route_blueprint, write_route_recording
+        from ..racecar.recording import episode_summary, route_blueprint, write_route_recording
 
         bp = route_blueprint()
         for c in drives["choices"]:
@@ -82,11 +82,8 @@ def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
             d = drives["drives"][(c.arm, c.repeat, c.step)]
             path = folder / f"{c.arm}-{c.role}.rrd"
             summary = {"controller": f"{d['label']}, repeat {c.repeat} ({c.role} final controller of its arm)",
-                       "fitness (this drive)": f"{d['fitness']:.4g}",
+                       **episode_summary(d, d["trajectory"]),
                        "final fitness (training's final evaluation)": f"{d['stored_fitness']:.4g}",
-                       "laps": d["laps"], "sections beyond full laps": d["sections"],
-                       "time in the fitness (finish time, else the limit)": f"{d['time']:.2f} s",
-                       "drive recorded": f"{_last_time(d['trajectory']):.2f} s, ended: {d['reason']}",
                        "mean overshoot": "n/a" if d["overshoot"]["mean"] is None else f"{d['overshoot']['mean']:.3f}"}
             write_route_recording(path, d["trajectory"], summary=summary, blueprint=bp)
             data["files"].append(str(path))
@@ -102,11 +99,6 @@ def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
     return {"blocks": blocks, "data": data}
 
 
-def _last_time(trajectory: dict[str, Any]) -> float:
-    t = np.asarray(trajectory.get("time", []), dtype=float)
-    return float(t[-1]) if len(t) else 0.0
-
-
 def learning_curve_recording(run: RunData, path: Path) -> Path | None:
     """Mean best fitness (and +/- sd) and mean population fitness per lineage generation, per arm."""
     gens = run.generations
@@ -114,7 +106,9 @@ def learning_curve_recording(run: RunData, path: Path) -> Path | None:
         return None
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    rec = rr.RecordingStream(CURVES_APP, send_properties=False)
+    from ..racecar.recording import named_stream
+
+    rec = named_stream(CURVES_APP, f"learning curves ({path.parent.parent.name})")
     names = []
     try:
         rec.save(str(tmp), default_blueprint=curves_blueprint([a.name for a in run.arms]))
@@ -125,6 +119,7 @@ def learning_curve_recording(run: RunData, path: Path) -> Path | None:
                 continue
             names.append(arm.name)
             curve = g.groupby("lineage_generation").agg(best=("best", "mean"), sd=("best", "std"),
+                                                        lo=("best", "min"), hi=("best", "max"),
                                                         mean=("mean", "mean"), step=("step", "max")).reset_index()
             sd = curve["sd"].fillna(0.0).to_numpy()
             times = [rr.TimeColumn("generation", sequence=curve["lineage_generation"].to_numpy(np.int64))]
@@ -132,7 +127,9 @@ def learning_curve_recording(run: RunData, path: Path) -> Path | None:
             rec.log(f"curves/{arm.name}", rr.SeriesLines(names=arm.label, widths=2.0, colors=[colour]),
                     static=True)
             rec.send_columns(f"curves/{arm.name}", indexes=times, columns=rr.Scalars.columns(scalars=best))
-            for suffix, values in (("plus_sd", best + sd), ("minus_sd", best - sd)):
+            # one sd either side, but never beyond what the repeats reached (as Fig. 7's band)
+            for suffix, values in (("plus_sd", np.minimum(best + sd, curve["hi"].to_numpy(float))),
+                                   ("minus_sd", np.maximum(best - sd, curve["lo"].to_numpy(float)))):
                 name = f"{arm.label} {'+' if suffix == 'plus_sd' else '-'} one sd"
                 rec.log(f"curves/{arm.name}_{suffix}", rr.SeriesLines(names=name, widths=0.75, colors=[colour]),
                         static=True)
