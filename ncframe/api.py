@@ -142,7 +142,17 @@ class GenerationRecord:
 
 @dataclass
 class TrainingResult:
-    """A trained network, its history and its final (re-evaluated) fitness."""
+    """A trained network, its history and its final (re-evaluated) fitness.
+
+    ``network``: the trained :class:`Network` (a trainer keeps the topology; an evolver returns its own).
+    ``history``: one :class:`GenerationRecord` per generation, at least one (Fig. 7 and the ``generations``
+    table are drawn from it), ``evaluations`` cumulative. ``training_best_fitness``: the best fitness seen
+    while training; ``final_fitness``: the trained network's fitness on fresh episodes (the number Table 1
+    reports), ``final_evaluation`` those episodes (their details, e.g. the racecar's laps, are stored).
+    ``evaluations``: episodes spent, a positive int. ``extra``: anything else, as JSON-compatible values
+    (numpy scalars and arrays are converted); it becomes the stage row's ``extra_json``.
+    Checked by :func:`check_training_result` wherever ncframe receives one.
+    """
 
     network: Network
     history: list[GenerationRecord]
@@ -156,8 +166,89 @@ class TrainingResult:
 ProgressCallback = Callable[[GenerationRecord], None]
 
 
+def check_training_result(result: Any, who: str) -> TrainingResult:
+    """Refuse a training result that would fail later, far from its cause; ``who`` names the plugin
+    (e.g. "trainer 'es'"). Raises :class:`ncframe.errors.PluginResultError` naming the field."""
+    import json
+    import math
+
+    from .errors import PluginResultError
+
+    def refuse(what: str) -> PluginResultError:
+        return PluginResultError(f"{who} returned {what}; see ncframe.api.TrainingResult for each field")
+
+    if not isinstance(result, TrainingResult):
+        raise refuse(f"a {type(result).__name__}, not an ncframe.api.TrainingResult")
+    if not isinstance(result.network, Network):
+        raise refuse(f"a network of type {type(result.network).__name__}, not an ncframe.Network")
+    history = result.history
+    if not isinstance(history, (list, tuple)) or not history:
+        raise refuse("an empty history: give one ncframe.api.GenerationRecord per generation, at least one")
+    wrong = [type(h).__name__ for h in history if not isinstance(h, GenerationRecord)]
+    if wrong:
+        raise refuse(f"a history holding {wrong[0]} items, not ncframe.api.GenerationRecord")
+    evaluations = result.evaluations
+    if isinstance(evaluations, bool) or not isinstance(evaluations, (int, np.integer)) or evaluations <= 0:
+        raise refuse(f"evaluations={evaluations!r}: the episodes spent, a positive int")
+    for name in ("final_fitness", "training_best_fitness"):
+        value = getattr(result, name)
+        try:
+            finite = math.isfinite(float(value))
+        except (TypeError, ValueError):
+            finite = False
+        if not finite:
+            raise refuse(f"{name}={value!r}: a finite number")
+    if not isinstance(result.final_evaluation, Evaluation):
+        raise refuse(f"a final_evaluation of type {type(result.final_evaluation).__name__}, not an "
+                     "ncframe.api.Evaluation")
+    if not isinstance(result.extra, dict):
+        raise refuse(f"extra of type {type(result.extra).__name__}, not a dict")
+    for key, value in result.extra.items():
+        try:
+            json.dumps(_json_compatible(value), allow_nan=True)
+        except (TypeError, ValueError) as exc:
+            raise refuse(f"extra[{key!r}] that is not JSON-compatible ({exc})") from None
+    return result
+
+
+def _json_compatible(value: Any) -> Any:
+    """numpy scalars and arrays as Python values, as the stage rows store ``extra``."""
+    if isinstance(value, dict):
+        return {str(k): _json_compatible(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_compatible(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
 class Trainer(ABC):
-    """Trains the weights and biases of one fixed topology on a simulator."""
+    """Trains the weights and biases of one fixed topology on a simulator.
+
+    How the built-in GA does it (``ncframe/ga.py``), and what any trainer needs:
+
+    - parameters: ``network.parameters()`` is the flat vector of weights and biases (docs/network-format.md
+      gives the order), ``network.with_parameters(vector)`` the network with new ones;
+    - a population of P parameter vectors is evaluated at once:
+      ``policy = ncframe.CompiledNetwork(network).bind(params)`` (params of shape (P, n)), then
+      ``evaluation = simulator.evaluate(policy, seeds=[...P SeedSequences...])`` and
+      ``fitness = ncframe.api.check_fitness(simulator, evaluation, P)`` (refuses NaN or a wrong length,
+      naming the simulator); higher fitness is better;
+    - every random draw from ``as_seed_sequence(seed)``: e.g. ``root.spawn(2)`` for a breeding stream
+      (``numpy.random.default_rng``) and a stream of per-episode seeds, so the same seed gives the same
+      result on any executor;
+    - ``warm_start=True``: start from ``network``'s own parameters (a growth step's retraining) instead of
+      random ones;
+    - ``progress(record)`` after each generation, if given;
+    - return a :class:`TrainingResult` (see there for each field).
+
+    Constructor keyword arguments are the settings (``[trainer]`` in a pipeline file,
+    ``--generations``/``--population``/``--trainer-setting`` on ``ncframe run``); refuse unknown or bad ones
+    with :class:`ncframe.errors.ConfigError` naming the key. ``ncframe.testing.check_trainer`` checks a
+    trainer class.
+    """
 
     name: ClassVar[str]
     description: ClassVar[str] = ""

@@ -64,3 +64,17 @@ class UnknownPluginError(PluginError, KeyError):
 
 class PluginTypeError(PluginError, TypeError):
     """A plugin registered something that is not the expected kind of class."""
+
+
+class PluginResultError(PluginError):
+    """A plugin returned something that breaks its contract (a malformed TrainingResult, Evaluation, ...)."""
+
+
+def failure_text(exc: BaseException) -> str:
+    """How a failure inside a plugin is shown: ncframe's own errors as their message, anything else (a bug in
+    the plugin) with its type, message and last three frames, which point at the plugin's code."""
+    import traceback
+
+    if isinstance(exc, NcframeError):
+        return f"{type(exc).__name__}: {exc}"
+    return "".join(traceback.format_exception(exc, limit=-3)).rstrip()

@@ -23,6 +23,7 @@ from .api import (
     Trainer,
     TrainingResult,
     as_seed_sequence,
+    check_training_result,
 )
 from .errors import ConfigError, NcframeError
 from .ga import derive_seed
@@ -101,7 +102,8 @@ def run_lineage(
             current = growth.network
         warm = step > 0 or warm_start_first
         hook = None if progress is None else (lambda record, _step=step: progress(_step, record))
-        result = trainer.train(current, simulator, seed=train_seed, warm_start=warm, progress=hook)
+        result = check_training_result(
+            trainer.train(current, simulator, seed=train_seed, warm_start=warm, progress=hook), f"trainer {trainer.name!r}")
         stage = Stage(step=step, growth=growth, result=result)
         stages.append(stage)
         if on_stage is not None:

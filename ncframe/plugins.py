@@ -185,6 +185,28 @@ def _register(
         reg.broken.append(BrokenPlugin(source.plugin, source.distribution, source.version, _describe(exc)))
         return
     sources[id(obj)] = source
+    for problem in _unhooked(obj):
+        reg.broken.append(BrokenPlugin(source.plugin, source.distribution, source.version,
+                                       f"plugin {source.plugin} ({source.distribution}): {problem}"))
+
+
+HOOK_NAMES = tuple(hook for hook, _, _ in KINDS.values())
+
+
+def _unhooked(obj: object) -> list[str]:
+    """Functions that look like hooks but never run: a misspelt hook name, or a hook without the marker
+    (pluggy would skip both without a word, and the plugin's classes would just be missing)."""
+    marker = f"{hookspecs.PROJECT_NAME}_impl"
+    problems = []
+    for attr in sorted(dir(obj)):
+        function = getattr(obj, attr, None)
+        if not attr.startswith("register_") or not callable(function):
+            continue
+        if attr not in HOOK_NAMES:
+            problems.append(f"{attr} is not an ncframe hook, so it never runs; the hooks are {', '.join(HOOK_NAMES)}")
+        elif not hasattr(function, marker):
+            problems.append(f"{attr} is not marked @ncframe.hookimpl, so it never runs; add the decorator")
+    return problems
 
 
 def _make_register(kind: str, bases: tuple[type, ...], human: str, source: _Source, reg: Registry):
@@ -198,6 +220,13 @@ def _make_register(kind: str, bases: tuple[type, ...], human: str, source: _Sour
         name = getattr(cls, "name", None)
         if not isinstance(name, str) or not name:
             raise PluginTypeError(f"{where} registered {cls.__name__} without a non-empty string 'name'")
+        if kind == "simulator":
+            for attr in ("n_inputs", "n_outputs"):
+                value = getattr(cls, attr, None)
+                if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                    raise PluginTypeError(f"{where} registered the simulator {cls.__name__} whose class attribute "
+                                          f"{attr!r} is {value!r}; set it on the class to the task's number of "
+                                          f"network {attr[2:]} (a positive int)")
         if (entry := reg.entries[kind].get(name)) is not None and entry.cls is cls and entry.plugin == source.plugin:
             return  # the same class registered again by the same plugin: nothing is ambiguous
         existing = reg.entries[kind].pop(name, None)

@@ -32,6 +32,7 @@ from .api import (
     TopologyEvolver,
     Trainer,
     TrainingResult,
+    check_training_result,
 )
 from .compiled import CompiledNetwork
 from .errors import ConfigError, NcframeError, SimulationError
@@ -267,9 +268,12 @@ def _check_evaluation(cls: type, evaluation: Any, size: int) -> np.ndarray:
 def check_trainer(cls: type, *, simulator: Simulator | None = None, **settings: Any) -> None:
     """Check a :class:`ncframe.api.Trainer` class with ``settings`` (pass a tiny budget, e.g. generations=2).
 
-    Trains a 3-input network on ``simulator`` (default: the built-in XOR task) twice with
-    the same seed: results must be identical; the trained network keeps the topology;
-    ``final_fitness`` is finite; unknown setting -> ConfigError; settings() is JSON.
+    Trains a network on ``simulator`` (default: the built-in XOR task) twice with the same
+    seed: results must be identical; the result must pass :func:`ncframe.api.check_training_result`
+    (a non-empty history of GenerationRecords, positive evaluations, finite fitness, a JSON-compatible
+    ``extra``); the trained network keeps the topology; ``warm_start=True`` must start from the
+    network's own weights (two different starting weights, same seed: different results); unknown
+    setting -> ConfigError; settings() is JSON.
     """
     _check_class(cls, Trainer)
     trainer = _construct_checked(cls, settings)
@@ -281,23 +285,35 @@ def check_trainer(cls: type, *, simulator: Simulator | None = None, **settings: 
     outcomes = []
     for k in range(2):
         _disturb_global_rngs(k)
-        result = (_construct(cls, settings) if k else trainer).train(network, simulator, seed=11)
-        if not isinstance(result, TrainingResult):
-            raise _fail(cls, f"train must return ncframe.api.TrainingResult, got {type(result).__name__}")
-        trained = result.network
-        same_shape = (
-            isinstance(trained, Network)
-            and trained.neuron_ids == network.neuron_ids
-            and [(c.source, c.target, c.enabled) for c in trained.connections]
-            == [(c.source, c.target, c.enabled) for c in network.connections]
-        )
-        if not same_shape:
-            raise _fail(cls, "train must return a network with the same topology (only weights and biases change)")
-        if not math.isfinite(float(result.final_fitness)):
-            raise _fail(cls, f"final_fitness must be finite, got {result.final_fitness!r}")
-        outcomes.append((trained.to_json(), float(result.final_fitness), len(result.history)))
+        result = _checked_training(cls, (_construct(cls, settings) if k else trainer), network, simulator)
+        outcomes.append((result.network.to_json(), float(result.final_fitness), len(result.history)))
     if outcomes[0] != outcomes[1]:
         raise _fail(cls, "train is not deterministic: the same seed gave different networks or fitness")
+    starts = [network.with_parameters(np.full(len(network.parameters()), value)) for value in (0.5, -0.5)]
+    warm = [_checked_training(cls, _construct(cls, settings), start, simulator, warm_start=True).network.to_json()
+            for start in starts]
+    if warm[0] == warm[1]:
+        raise _fail(cls, "train(warm_start=True) gave the same network from two different starting weights: it must "
+                         "start from the network's own weights (a growth step's retraining relies on it)")
+
+
+def _checked_training(cls: type, trainer: Trainer, network: Network, simulator: Simulator, *,
+                      warm_start: bool = False) -> TrainingResult:
+    try:
+        result = trainer.train(network, simulator, seed=11, warm_start=warm_start)
+    except Exception as exc:
+        raise _fail(cls, f"train(seed=11, warm_start={warm_start}) raised {type(exc).__name__}: {exc}") from exc
+    try:
+        check_training_result(result, "train")
+    except NcframeError as exc:
+        raise _fail(cls, str(exc)) from None
+    trained = result.network
+    same_shape = (trained.neuron_ids == network.neuron_ids
+                  and [(c.source, c.target, c.enabled) for c in trained.connections]
+                  == [(c.source, c.target, c.enabled) for c in network.connections])
+    if not same_shape:
+        raise _fail(cls, "train must return a network with the same topology (only weights and biases change)")
+    return result
 
 
 # ------------------------------------------------------------- topology evolvers

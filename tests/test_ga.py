@@ -230,6 +230,53 @@ def test_passes_the_trainer_conformance_checker() -> None:
     check_trainer(GATrainer, simulator=LinearTarget(), generations=2, population=3)
 
 
+class _Breakable(GATrainer):
+    """The GA with one contract break, chosen by ``fault`` (a plugin author's plausible mistakes)."""
+
+    name: ClassVar[str] = "breakable"
+    fault: ClassVar[str] = ""
+
+    def train(self, network, simulator, *, seed, warm_start=False, progress=None):
+        if self.fault == "cold":  # ignores warm_start
+            warm_start = False
+        result = super().train(network, simulator, seed=seed, warm_start=warm_start, progress=progress)
+        if self.fault == "empty_history":
+            result.history = []
+        elif self.fault == "dict_history":
+            result.history = [vars(r) for r in result.history]
+        elif self.fault == "no_evaluations":
+            result.evaluations = 0
+        elif self.fault == "object_extra":
+            result.extra = {"model": object()}
+        return result
+
+
+@pytest.mark.parametrize(("fault", "message"), [
+    ("empty_history", "an empty history"), ("dict_history", "a history holding dict items"),
+    ("no_evaluations", "evaluations=0"), ("object_extra", "extra\\['model'\\] that is not JSON-compatible"),
+    ("cold", "warm_start=True.*same network from two different starting weights"),
+])
+def test_the_trainer_checker_refuses_broken_results_naming_the_field(fault: str, message: str, monkeypatch) -> None:
+    from ncframe.testing import check_trainer
+
+    monkeypatch.setattr(_Breakable, "fault", fault)
+    with pytest.raises(AssertionError, match=message):
+        check_trainer(_Breakable, generations=2, population=4, final_episodes=1)
+
+
+def test_a_broken_training_result_is_refused_where_it_arrives(monkeypatch) -> None:
+    """A lineage (the pipeline's growth arms, ncframe run --strategy) refuses it at once, naming the trainer and
+    the field, instead of failing later (a JSON TypeError while writing, an empty Fig. 7)."""
+    from ncframe.errors import PluginResultError
+    from ncframe.lineage import run_lineage
+
+    monkeypatch.setattr(_Breakable, "fault", "object_extra")
+    trainer = _Breakable(generations=1, population=3, final_episodes=1)
+    with pytest.raises(PluginResultError, match="trainer 'breakable' returned extra\\['model'\\]"):
+        run_lineage(layered_network(3, [2], 1), XorSimulator(), trainer, plugins.get_growth_strategy("random")(),
+                    steps=1, seed=0)
+
+
 class NoisyBias(Simulator):
     """Fitness = -(first parameter - 0.3)^2 hidden under noise of sd 1: one episode says little."""
 
@@ -284,3 +331,16 @@ def test_xor_fitness_is_bounded_whatever_the_output_activation() -> None:
     for weights in np.random.default_rng(0).normal(0, 30, (50, 4)):
         fitness = sim.evaluate(CompiledNetwork(net).bind(weights[None]), seeds=seeds).fitness[0]
         assert 0.0 <= fitness <= 16.0
+
+
+def test_stage_rows_keep_the_final_details_whatever_the_trainer() -> None:
+    """A task's own per-episode details (beyond the racecar's stage columns) reach extra_json even when the
+    trainer does not store them itself, as the GA does."""
+    from ncframe.pipeline.stage import _with_final_details
+
+    result = GATrainer(generations=1, population=3, final_episodes=2).train(
+        layered_network(3, [2], 1), XorSimulator(), seed=0)
+    assert _with_final_details(result) is result.extra  # the GA's own final_details are kept as they are
+    result.extra = {k: v for k, v in result.extra.items() if k != "final_details"}
+    details = _with_final_details(result)["final_details"]
+    assert len(details) == 2 and set(result.final_evaluation.details) <= set(details[0])

@@ -179,3 +179,30 @@ def test_one_plugin_registering_the_same_class_twice_is_no_clash():
     reg = plugins.reset(extra_plugins=((plugin_module("twice", register_simulators=twice), "twice"),))
     assert plugins.get_simulator("twice-xor") is TwiceXor
     assert not reg.clashes and not any(b.plugin == "twice" for b in reg.broken)
+
+
+def test_a_misspelt_hook_or_a_missing_marker_marks_the_plugin_broken():
+    """pluggy skips both silently; the plugin's classes would just be missing from `ncframe plugins`."""
+    misspelt = plugin_module("misspelt", register_simulator=lambda register: register(XorSimulator))
+    unmarked = types.ModuleType("unmarked")
+    unmarked.register_growth_strategies = lambda register: register(Grow)  # no @ncframe.hookimpl
+    reg = plugins.reset(extra_plugins=((misspelt, "misspelt"), (unmarked, "unmarked")))
+    problems = {b.plugin: b.error for b in reg.broken}
+    assert "register_simulator is not an ncframe hook" in problems["misspelt"]
+    assert "register_simulators" in problems["misspelt"]  # the hook names are listed
+    assert "register_growth_strategies is not marked @ncframe.hookimpl" in problems["unmarked"]
+    assert "noop" not in reg.entries["growth_strategy"]
+
+
+def test_a_simulator_without_its_input_and_output_counts_is_refused_when_it_registers():
+    class Shapeless(Simulator):
+        name = "shapeless"
+
+        def evaluate(self, policy, *, seeds, record=False):
+            raise AssertionError("never evaluated")
+
+    module = plugin_module("shapeless_plugin", register_simulators=lambda register: register(Shapeless))
+    reg = plugins.reset(extra_plugins=((module, "shapeless_plugin"),))
+    [broken] = [b for b in reg.broken if b.plugin == "shapeless_plugin"]
+    assert "class attribute 'n_inputs' is None" in broken.error and "positive int" in broken.error
+    assert "shapeless" not in reg.entries["simulator"]

@@ -28,8 +28,9 @@ from ..api import (
     TopologyEvolver,
     Trainer,
     TrainingResult,
+    check_training_result,
 )
-from ..errors import ConfigError, NcframeError
+from ..errors import ConfigError, NcframeError, PluginError, failure_text
 from . import terminate_unwinds
 from ..lineage import Stage, run_lineage
 from ..atomic import atomic_write_text, check_writable_folder
@@ -113,6 +114,15 @@ class Plan:
         if isinstance(self.strategy, TopologyEvolver):
             return "evolve"
         return "lineage" if self.strategy is not None else "train"
+
+    def describe(self) -> str:
+        """The plugins this run uses, for an error message."""
+        parts = [f"task {self.task!r}"]
+        if self.trainer is not None:
+            parts.append(f"trainer {self.trainer.name!r}")
+        if self.strategy_name is not None:
+            parts.append(f"strategy {self.strategy_name!r}")
+        return ", ".join(parts)
 
 
 def make_plan(
@@ -317,8 +327,9 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
             def on_generation(record: GenerationRecord) -> None:
                 bar.advance(record.evaluations - bar.done, f"gen {record.generation} best {record.best:.3f}")
 
-            result = plan.strategy.evolve(plan.simulator, seed=plan.seed, max_evaluations=plan.evaluations,
-                                          progress=on_generation)
+            result = check_training_result(
+                plan.strategy.evolve(plan.simulator, seed=plan.seed, max_evaluations=plan.evaluations,
+                                     progress=on_generation), f"strategy {plan.strategy_name!r}")
         constants["strategy"] = plan.strategy_name
         write_single(plan.out, result, constants)
         summary.update(
@@ -344,8 +355,9 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
                 def on_generation(record: GenerationRecord) -> None:
                     bar.advance(1, f"gen {record.generation} best {record.best:.3f} mean {record.mean:.3f}")
 
-                result = plan.trainer.train(plan.network, plan.simulator, seed=plan.seed,
-                                            warm_start=plan.warm_start, progress=on_generation)
+                result = check_training_result(
+                    plan.trainer.train(plan.network, plan.simulator, seed=plan.seed, warm_start=plan.warm_start,
+                                       progress=on_generation), f"trainer {plan.trainer.name!r}")
                 write_single(plan.out, result, constants)
                 summary.update(run_summary(result))
             else:
@@ -451,8 +463,11 @@ def command(
                          simulator_settings=parse_settings(sim_setting, "--sim-setting"))
         try:
             summary = execute(plan, quiet=quiet)
-        except BaseException:  # an error, Ctrl-C or a plain kill: nothing of the earlier run is lost
+        except BaseException as exc:  # an error, Ctrl-C or a plain kill: nothing of the earlier run is lost
             _finish_overwrite(plan, succeeded=False)
+            if isinstance(exc, (Exception, SystemExit)) and not isinstance(exc, NcframeError):
+                raise PluginError(f"the run failed inside a plugin ({plan.describe()}):\n{failure_text(exc)}") \
+                    from None  # a bug in a plugin (or in ncframe): its type, message and last frames, no traceback
             raise
         _finish_overwrite(plan, succeeded=True)
     if as_json:

@@ -12,15 +12,14 @@ import hashlib
 import json
 import math
 import time
-import traceback
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..api import GrowthResult, TrainingResult
-from ..errors import NcframeError, StageError
+from ..api import GrowthResult, TrainingResult, check_training_result
+from ..errors import StageError, failure_text
 from ..lineage import run_lineage
 from ..network import Network
 from ..plugins import get_growth_strategy, get_simulator, get_trainer
@@ -89,8 +88,7 @@ def run_stage(task: StageTask) -> StageOutput:
         arm = task.config.arm(task.arm)
         parts = [f"strategy {arm.strategy!r}" if arm.strategy else f"topology {arm.topology!r}",
                  f"trainer {task.config.trainer!r}", f"task {task.config.task!r}"]
-        where = "".join(traceback.format_exception(exc, limit=-3)).rstrip() if not isinstance(exc, NcframeError) \
-            else f"{type(exc).__name__}: {exc}"
+        where = failure_text(exc)
         raise StageError(
             f"stage {task.arm} repeat {task.repeat} step {task.step} ({', '.join(parts)}) failed; the stages "
             f"finished before it are kept, and the same command resumes once the cause is fixed.\n{where}"
@@ -106,7 +104,8 @@ def _run_stage(task: StageTask) -> StageOutput:
     growth: GrowthResult | None = None
     network: Network | None = None
     if arm.kind == "evolver":
-        result = strategy.evolve(simulator, seed=seed, max_evaluations=arm.evaluations)
+        result = check_training_result(strategy.evolve(simulator, seed=seed, max_evaluations=arm.evaluations),
+                                       f"strategy {arm.strategy!r}")
     else:
         from ..topologies import load_topology
 
@@ -116,7 +115,8 @@ def _run_stage(task: StageTask) -> StageOutput:
         else:
             network = Network.from_json(task.previous_network, source=f"stage {task.step - 1} of {task.key}")
         if arm.kind == "fixed":
-            result = trainer.train(network, simulator, seed=seed)
+            result = check_training_result(trainer.train(network, simulator, seed=seed),
+                                           f"trainer {config.trainer!r}")
         else:
             [stage] = run_lineage(
                 network, simulator, trainer, strategy, steps=task.step, start_step=task.step, seed=seed
@@ -161,7 +161,7 @@ def _rows(
         "generations": generations_per_stage,
         "wall_seconds": float(wall),
         "network_json": network.to_json(indent=None),
-        "extra_json": json.dumps(_jsonable(result.extra), sort_keys=True),
+        "extra_json": json.dumps(_jsonable(_with_final_details(result)), sort_keys=True),
         "config_hash": config.config_hash,
     }
     offset = task.step * (generations_per_stage if arm.kind == "growth" else 0)
@@ -196,6 +196,16 @@ def _rows(
             }
         )
     return StageOutput(task.key, [stage_row], generation_rows, growth_rows)
+
+
+def _with_final_details(result: TrainingResult) -> dict[str, Any]:
+    """The trainer's ``extra``, plus the final episodes' details (``final_details``, one dict per episode) when
+    the trainer did not store them itself (the GA and NEAT do): a task's own details, beyond the racecar columns
+    of the stage row, are kept whatever the trainer."""
+    if "final_details" in result.extra:
+        return result.extra
+    final = result.final_evaluation
+    return {**result.extra, "final_details": [final.row(i) for i in range(len(final.fitness))]}
 
 
 def _complexity(network: Network) -> float | None:
