@@ -292,6 +292,15 @@ def test_a_failed_overwrite_run_puts_the_earlier_outputs_back(tmp_path: Path) ->
     assert (out / "stages" / "stage-02.parquet").read_bytes() != before[Path("stages/stage-02.parquet")]
 
 
+def test_a_plugin_failing_mid_run_is_one_message_naming_the_plugins(tmp_path: Path) -> None:
+    SplitFirst.fail_at = 1
+    code, output = run("--task", "steer", "--strategy", "split-first", "--steps", "2", "--generations", "1",
+                       "--population", "2", "--out", str(tmp_path / "o"), "--quiet")
+    assert code == 1 and "Traceback" not in output.splitlines()[0]
+    assert "the run failed inside a plugin (task 'steer', trainer 'ga', strategy 'split-first')" in output
+    assert "RuntimeError: deliberate failure while growing" in output and "in grow" in output  # the plugin's frame
+
+
 def test_a_plain_kill_of_an_overwrite_run_puts_the_earlier_outputs_back(tmp_path: Path) -> None:
     import signal
     import subprocess
