@@ -81,6 +81,11 @@ def check_fitness(simulator: "Simulator", evaluation: Evaluation, size: int) -> 
     Trainers and evolvers call this on every batch: wrong length or non-finite values name
     the simulator and the individuals.
     """
+    if not isinstance(evaluation, Evaluation):
+        raise SimulationError(
+            f"simulator {simulator.name!r}: evaluate returned a {type(evaluation).__name__}; it must return "
+            "ncframe.api.Evaluation(fitness=array of one value per individual, details={...})"
+        )
     fitness = np.asarray(evaluation.fitness, dtype=float)
     if fitness.shape != (size,):
         raise SimulationError(

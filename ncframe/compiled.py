@@ -108,7 +108,9 @@ class PopulationPolicy:
         if squeeze:
             obs = obs[:, None, :]
         if obs.ndim != 3 or obs.shape[-1] != self.n_inputs:
-            raise NetworkError(f"observations have shape {observations.shape}; expected (k, {self.n_inputs})")
+            raise NetworkError(f"observations have shape {np.shape(observations)}; the network takes {self.n_inputs} "
+                               f"inputs: expected (k, {self.n_inputs}), or (k, batch, {self.n_inputs}) for several "
+                               "inputs per individual (the simulator's n_inputs must match what it passes)")
         k, batch, _ = obs.shape
         if rows is None:
             if k != self.size:

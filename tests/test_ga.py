@@ -344,3 +344,11 @@ def test_stage_rows_keep_the_final_details_whatever_the_trainer() -> None:
     result.extra = {k: v for k, v in result.extra.items() if k != "final_details"}
     details = _with_final_details(result)["final_details"]
     assert len(details) == 2 and set(result.final_evaluation.details) <= set(details[0])
+
+
+def test_an_evaluate_returning_the_wrong_type_is_named() -> None:
+    from ncframe.api import check_fitness
+
+    with pytest.raises(SimulationError, match="simulator 'xor': evaluate returned a ndarray; it must return "
+                                              "ncframe.api.Evaluation"):
+        check_fitness(XorSimulator(), np.zeros(3), 3)

@@ -271,3 +271,13 @@ def test_in_place_activations_match_the_copying_forms_exactly():
     assert np.allclose(get_activation("neat_sigmoid")(x), 1.0 / (1.0 + np.exp(-4.9 * x)))
     with pytest.raises(NetworkError, match="unknown activation 'swish'"):
         get_activation("swish", in_place=True)
+
+
+def test_observations_of_the_wrong_width_say_what_the_network_takes() -> None:
+    from ncframe.compiled import CompiledNetwork
+
+    net = layered_network(2, [], 1)
+    policy = CompiledNetwork(net).bind(np.zeros((4, len(net.parameters()))))
+    with pytest.raises(NetworkError, match=r"shape \(4, 16, 3\); the network takes 2 inputs: expected \(k, 2\), "
+                                           r"or \(k, batch, 2\)"):
+        policy.act(np.zeros((4, 16, 3)))
