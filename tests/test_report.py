@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -300,6 +301,63 @@ steps = 2
     assert t1["paper_mean"].isna().all() and "paper" not in (out / "table1.tex").read_text().split("\\midrule")[0]
     assert "paper Student p" not in md and "The paper used 15 repeats" not in md and "(the paper: 15)" not in md
     assert "made by ncframe commit" in md and "in 1 session" in md  # which code and machine made it
+
+
+def test_report_compare_names_the_growth_arms_tested_step_by_step(tmp_path):
+    """Arms not named complexity / random are compared when the pipeline (or ncframe report) says which."""
+    from ncframe.errors import ConfigError
+    from ncframe.executors import LocalExecutor
+    from ncframe.pipeline import load_pipeline, run_pipeline
+
+    layered_network(3, [], 1).save(tmp_path / "start.json")
+    text = """
+[pipeline]
+name = "mine"
+task = "xor"
+repeats = 2
+seed = 5
+[trainer]
+population = 4
+generations = 2
+final_episodes = 1
+[report]
+compare = {compare}
+[[arms]]
+name = "fixed"
+topology = "start.json"
+[[arms]]
+name = "mine"
+topology = "start.json"
+strategy = "complexity"
+steps = 1
+[[arms]]
+name = "base"
+topology = "start.json"
+strategy = "random"
+steps = 1
+"""
+    path = tmp_path / "p.toml"
+    for bad, message in (('["mine", "fixed"]', "'fixed' is not a growth arm of this pipeline; growth arms: mine, base"),
+                         ('["mine"]', "report.compare must be two different arm names")):
+        path.write_text(text.format(compare=bad))
+        with pytest.raises(ConfigError, match=re.escape(message)):
+            load_pipeline(str(path))
+    path.write_text(text.format(compare='["mine", "base"]'))
+    config = load_pipeline(str(path))
+    assert config.compare == ("mine", "base")
+    assert load_pipeline(str(path), arms=["fixed", "mine"]).compare is None  # --arms left the baseline out
+    path.write_text(text.replace("[report]\ncompare = {compare}\n", ""))
+    assert load_pipeline(str(path)).config_hash == config.config_hash  # what the report compares is not a result
+    out = tmp_path / "run"
+    run_pipeline(config, out, LocalExecutor(workers=1))
+    md = write_report(out, routes=False, figures=False).read_text()  # as ncframe pipeline does when a run ends
+    assert "## mine against base (two-sample t-tests" in md and "| mine step 1 vs base step 1 |" in md
+    assert "## The other arms against the best growth step" in md  # no NEAT or benchmark networks here
+    result = CliRunner().invoke(main, ["report", str(out), "--compare", "base:mine", "--no-routes", "--no-figures"])
+    assert result.exit_code == 0, result.output
+    assert "| base step 1 vs mine step 1 |" in (out / "report.md").read_text()
+    wrong = CliRunner().invoke(main, ["report", str(out), "--compare", "base:fixed"])
+    assert wrong.exit_code == 1 and "its growth arms: mine, base" in wrong.output
 
 
 # ---------------------------------------------------------- racecar routes

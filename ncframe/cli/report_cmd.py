@@ -16,14 +16,22 @@ import click
 @click.option("--figures/--no-figures", default=True, show_default=True, help="Draw the PNG figures.")
 @click.option("--routes/--no-routes", default=True, show_default=True,
               help="Re-simulate the best and worst controllers (racecar): route figures and Rerun recordings.")
-def command(run_dir: Path, fmt: str, as_json: bool, figures: bool, routes: bool) -> None:
+@click.option("--compare", metavar="TREATMENT:BASELINE", default=None,
+              help="The two growth arms tested step by step (default: the pipeline's [report] compare, else the "
+                   "arms named complexity and random).")
+def command(run_dir: Path, fmt: str, as_json: bool, figures: bool, routes: bool, compare: str | None) -> None:
     """Write DIR/report.md (and report.json, table1.csv, tests.csv, figures/, routes/) from a pipeline's DIR."""
     from ..atomic import atomic_write_text
     from ..report import make_report, report_json
     from ..report.render import to_html
     from ..report import write_files
 
-    report = make_report(run_dir, figures=figures, routes=routes)
+    pair = None
+    if compare is not None:
+        pair = tuple(compare.split(":"))
+        if len(pair) != 2:
+            raise click.BadParameter(f"{compare!r}: give two arm names as TREATMENT:BASELINE", param_hint="--compare")
+    report = make_report(run_dir, figures=figures, routes=routes, compare=pair)
     files = write_files(report, run_dir)
     if fmt == "html":
         files["html"] = str(atomic_write_text(run_dir / "report.html", to_html(report.doc)))

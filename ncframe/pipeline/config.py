@@ -27,7 +27,9 @@ PIPELINE_DIR = Path(__file__).resolve().parents[2] / "pipelines"
 
 PIPELINE_KEYS = {"name", "description", "task", "trainer", "repeats", "seed", "default_preset"}
 ARM_KEYS = {"name", "label", "topology", "strategy", "steps", "strategy_settings", "evaluations", "paper_label"}
-TOP_KEYS = {"pipeline", "simulator", "trainer", "arms", "presets"}
+TOP_KEYS = {"pipeline", "simulator", "trainer", "arms", "presets", "report"}
+REPORT_KEYS = {"compare"}
+DEFAULT_COMPARE = ("complexity", "random")  # the paper's: complexification against randomised evolution
 PRESET_KEYS = {"description", "pipeline", "simulator", "trainer", "arms"}
 ARM_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")  # arm names are part of the part files' names
 
@@ -68,6 +70,7 @@ class PipelineConfig:
     simulator_settings: dict[str, Any]
     trainer_settings: dict[str, Any]
     arms: tuple[Arm, ...]
+    compare: tuple[str, str] | None = None  # [report] compare: (treatment, baseline) growth arms, step by step
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -95,6 +98,7 @@ class PipelineConfig:
                 }
                 for a in self.arms
             ],
+            **({"report": {"compare": list(self.compare)}} if self.compare else {}),
         }
 
     @property
@@ -102,9 +106,11 @@ class PipelineConfig:
         """SHA-256 of the canonical JSON of the resolved config.
 
         Paths are not part of it: not the pipeline file's, and a topology file counts by its content
-        (``topology_sha256``), so a project folder that moves keeps its runs resumable.
+        (``topology_sha256``), so a project folder that moves keeps its runs resumable. Nor is ``[report]``:
+        it changes what the report compares, not a single result.
         """
         doc = self.to_dict()
+        doc.pop("report", None)
         for arm in doc["arms"]:
             if arm.get("topology_sha256"):
                 arm["topology"] = None
@@ -181,9 +187,10 @@ def load_pipeline(
             continue
         section, _, field = key.partition(".")
         merged.setdefault(section, {})[field] = value
+    file_arms = [a.get("name") for a in merged.get("arms") or [] if isinstance(a, dict)]
     if arms:
         merged["arms"] = _select_arms(merged.get("arms"), arms, where)
-    return _validate(merged, where, preset or "default")
+    return _validate(merged, where, preset or "default", file_arms)
 
 
 def _select_arms(raw_arms: Any, wanted: Sequence[str], where: str) -> list[Any]:
@@ -232,7 +239,7 @@ def _apply_preset(merged: dict[str, Any], preset: Any, where: str, key: str) -> 
     return merged
 
 
-def _validate(doc: dict[str, Any], where: str, preset: str) -> PipelineConfig:
+def _validate(doc: dict[str, Any], where: str, preset: str, file_arms: Sequence[Any] = ()) -> PipelineConfig:
     pipeline = doc.get("pipeline", {})
     _check_keys(pipeline, PIPELINE_KEYS, where, "pipeline")
     name = _str(pipeline, "name", where, "pipeline", default=Path(where).stem)
@@ -268,6 +275,7 @@ def _validate(doc: dict[str, Any], where: str, preset: str) -> PipelineConfig:
         seen.add(arm_name)
         arms.append(_arm(raw, arm_name, where, key, trainer_obj, simulator_obj))
     return PipelineConfig(
+        compare=_compare(doc.get("report", {}), arms, where, file_arms),
         source=where,
         name=name,
         preset=preset,
@@ -280,6 +288,28 @@ def _validate(doc: dict[str, Any], where: str, preset: str) -> PipelineConfig:
         trainer_settings=dict(trainer_settings),
         arms=tuple(arms),
     )
+
+
+def _compare(report: Any, arms: list[Arm], where: str, file_arms: Sequence[Any]) -> tuple[str, str] | None:
+    """``[report] compare = ["TREATMENT", "BASELINE"]``: two growth arms the report tests step by step (None
+    when a run of selected arms (``--arms``) leaves one of them out)."""
+    _check_table(report, where, "report")
+    _check_keys(report, REPORT_KEYS, where, "report")
+    if "compare" not in report:
+        return None
+    value = report["compare"]
+    growth = [a.name for a in arms if a.kind == "growth"]
+    if (not isinstance(value, list) or len(value) != 2 or not all(isinstance(v, str) for v in value)
+            or value[0] == value[1]):
+        raise ConfigError(f"{where}: report.compare must be two different arm names, [\"TREATMENT\", \"BASELINE\"], "
+                          f"got {value!r}")
+    if any(name in file_arms and name not in {a.name for a in arms} for name in value):
+        return None  # --arms left one out: nothing to compare in this run
+    for name in value:
+        if name not in growth:
+            raise ConfigError(f"{where}: report.compare: {name!r} is not a growth arm of this pipeline; growth arms: "
+                              f"{', '.join(growth) or '(none)'}")
+    return (value[0], value[1])
 
 
 def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any, simulator_obj: Any) -> Arm:
@@ -368,7 +398,9 @@ def _evaluations(raw: dict[str, Any], where: str, key: str, trainer_obj: Any) ->
         generations = getattr(trainer_obj, "generations", None)
         if not isinstance(population, int) or not isinstance(generations, int):
             raise ConfigError(
-                f"{where}: {key}.evaluations: 'match_lineage' needs a trainer with population and generations"
+                f"{where}: {key}.evaluations: 'match_lineage' counts a GA stage's episodes (population x "
+                "generations), and this trainer has no such settings; give the budget as an integer number of "
+                "episodes instead (e.g. evaluations = 50000)"
             )
         if stages * generations * population < 1:
             raise ConfigError(f"{where}: {key}.evaluations: '{value}' is {stages} x generations ({generations}) x "

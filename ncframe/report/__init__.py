@@ -30,9 +30,20 @@ __all__ = ["Report", "ReportError", "RunData", "load_run", "make_report", "repor
 FORMATS = ("md", "html")
 
 
-def make_report(out_dir: str | Path, *, figures: bool = True, routes: bool = True) -> Report:
-    """Load DIR, make the figures and recordings (unless switched off), build the report."""
+def make_report(out_dir: str | Path, *, figures: bool = True, routes: bool = True,
+                compare: tuple[str, str] | None = None) -> Report:
+    """Load DIR, make the figures and recordings (unless switched off), build the report.
+
+    ``compare`` (treatment, baseline): the two growth arms tested step by step, instead of the pipeline's
+    ``[report] compare`` (or the arms named complexity and random)."""
     run = load_run(out_dir)
+    if compare is not None:
+        growth = [a.name for a in run.arms if a.kind == "growth"]
+        wrong = [name for name in compare if name not in growth]
+        if wrong or len(compare) != 2 or compare[0] == compare[1]:
+            raise ReportError(f"compare {':'.join(compare)}: give two different growth arms of this run as "
+                              f"TREATMENT:BASELINE; its growth arms: {', '.join(growth) or '(none)'}")
+        run.compare = (compare[0], compare[1])
     fig = rec = drives = None
     if routes:
         from .drive import drive_choices

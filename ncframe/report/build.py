@@ -46,7 +46,7 @@ def build_report(run: RunData, *, figures: dict[str, Any] | None = None,
     problems = _problems(run)
     _intro(doc, run)
     _table1_section(doc, run, t1)
-    _tests_section(doc, tests, paper=run.is_paper_task)
+    _tests_section(doc, run, tests, paper=run.is_paper_task)
     _power_section(doc, tests, paper=run.is_paper_task)
     _complexity_section(doc, cx, paper=run.is_paper_task)
     if figures is not None:
@@ -174,8 +174,10 @@ def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[d
     return checks
 
 
-def _tests_section(doc: Document, tests: Tests, *, paper: bool = True) -> None:
-    doc.add(Heading(1, "Complexification against randomised evolution (two-sample t-tests, 5 % level)"))
+def _tests_section(doc: Document, run: RunData, tests: Tests, *, paper: bool = True) -> None:
+    treatment, baseline = (run.arm(name) for name in (tests.treatment, tests.baseline))
+    names = [a.label if a else name for a, name in ((treatment, tests.treatment), (baseline, tests.baseline))]
+    doc.add(Heading(1, f"{names[0]} against {names[1][:1].lower() + names[1][1:]} (two-sample t-tests, 5 % level)"))
     if tests.steps:
         doc.add(_comparison_table(tests.steps, paper=paper))
         doc.add(Bullets([significance_sentence(c) for c in tests.steps]))
@@ -191,10 +193,12 @@ def _tests_section(doc: Document, tests: Tests, *, paper: bool = True) -> None:
                          "share of the complexified mean; the table gives ours both ways."))
     for note in tests.notes:
         doc.add(Para(note))
-    doc.add(Heading(1, "NEAT and the benchmark networks against the best growth step"))
+    doc.add(Heading(1, "NEAT and the benchmark networks against the best growth step" if paper else
+                    "The other arms against the best growth step"))
     if tests.best is not None and tests.versus_best:
         best = tests.versus_best[0].b_label
-        doc.add(Para(f"The best growth step of this run (highest mean final fitness, steps 1-3) is **{best}**."),
+        doc.add(Para(f"The best growth step of this run (highest mean final fitness of any growth step after the "
+                     f"first training, step 0) is **{best}**."),
                 _comparison_table(tests.versus_best, paper=paper),
                 Bullets([significance_sentence(c) for c in tests.versus_best]))
     else:

@@ -52,6 +52,7 @@ class RunData:
     missing_stages: list[tuple[str, int, int]] = field(default_factory=list)  # (arm, repeat, step)
     missing_arms: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    compare: tuple[str, str] | None = None  # the pipeline's [report] compare (treatment, baseline), if it set one
 
     def arm(self, name: str) -> ArmInfo | None:
         return next((a for a in self.arms if a.name == name), None)
@@ -131,7 +132,15 @@ def load_run(root: str | Path) -> RunData:
         missing_stages=missing_stages,
         missing_arms=missing_arms,
         notes=notes,
+        compare=_compare(manifest),
     )
+
+
+def _compare(manifest: dict[str, Any] | None) -> tuple[str, str] | None:
+    value = (((manifest or {}).get("config") or {}).get("report") or {}).get("compare")
+    if isinstance(value, list) and len(value) == 2 and all(isinstance(v, str) for v in value):
+        return (value[0], value[1])
+    return None
 
 
 def _manifest(root: Path) -> tuple[dict[str, Any] | None, list[str]]:

@@ -186,6 +186,9 @@ def paper_test(a_key: tuple[str, int], b_key: tuple[str, int]) -> dict[str, Any]
     return out
 
 
+DEFAULT_COMPARE = ("complexity", "random")  # the paper's: complexification against randomised evolution
+
+
 @dataclass
 class Tests:
     """Every comparison of the report, by family."""
@@ -194,6 +197,8 @@ class Tests:
     versus_best: list[Comparison] = field(default_factory=list)  # NEAT, benchmarks vs the best growth step
     best: tuple[str, int] | None = None
     notes: list[str] = field(default_factory=list)
+    treatment: str = DEFAULT_COMPARE[0]  # the arms compared step by step
+    baseline: str = DEFAULT_COMPARE[1]
 
     def all(self) -> list[Comparison]:
         return self.steps + self.versus_best
@@ -203,15 +208,23 @@ class Tests:
                 "best_growth_step": list(self.best) if self.best else None, "notes": self.notes}
 
 
-def run_tests(run: RunData, *, treatment: str = "complexity", baseline: str = "random") -> Tests:
-    """The paper's comparisons on this run's final fitness."""
+def run_tests(run: RunData) -> Tests:
+    """The paper's comparisons on this run's final fitness: ``run.compare`` (treatment, baseline) step by step
+    (the pipeline's ``[report] compare``, else arms named complexity and random), and every fixed arm and
+    evolver against the best growth step."""
     out = Tests()
     fitness = {k: g["final_fitness"].to_numpy(float) for k, g in run.stages.groupby(["arm", "step"])}
     fitness = {(str(a), int(s)): v[np.isfinite(v)] for (a, s), v in fitness.items()}  # non-finite: noted by load
+    treatment, baseline = run.compare or DEFAULT_COMPARE
+    out.treatment, out.baseline = treatment, baseline
     t_arm, b_arm = run.arm(treatment), run.arm(baseline)
     if t_arm is None or b_arm is None:
         missing = [n for n, a in ((treatment, t_arm), (baseline, b_arm)) if a is None]
-        out.notes.append(f"no step-by-step comparison: the run has no arm {' or '.join(map(repr, missing))}")
+        note = f"no step-by-step comparison: the run has no arm {' or '.join(map(repr, missing))}"
+        if run.compare is None:
+            note += ("; to compare two growth arms of other names, set `[report] compare = [\"TREATMENT\", "
+                     "\"BASELINE\"]` in the pipeline file or run `ncframe report DIR --compare TREATMENT:BASELINE`")
+        out.notes.append(note)
     else:
         for step in range(1, max(t_arm.steps, b_arm.steps) + 1):
             a, b = fitness.get((treatment, step)), fitness.get((baseline, step))
