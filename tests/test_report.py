@@ -132,6 +132,15 @@ def test_equal_means_are_worded_as_equal():
     assert "equal than" not in text and "not significant" in text
 
 
+def test_a_negative_fitness_gets_no_percentage_that_reads_backwards():
+    from ncframe.report.stats import significance_sentence
+    c = compare(np.array([-1.0, -1.1, -0.9]), np.array([-1.5, -1.4, -1.6]), family="steps", a_key=("a", 1),
+                b_key=("b", 1), a_label="A", b_label="B")
+    assert math.isnan(c.pct_of_b) and math.isnan(c.pct_of_a)
+    text = significance_sentence(c)
+    assert text.startswith("A has a mean final fitness 0.5 higher than B (95 % CI") and "%  of" not in text
+
+
 def test_holm_is_the_step_down_adjustment():
     rng = np.random.default_rng(2)
     comps = [compare(rng.normal(m, 1, 8), rng.normal(0, 1, 8), family="steps", a_key=("a", i), b_key=("b", i),
@@ -301,6 +310,7 @@ steps = 2
     assert t1["paper_mean"].isna().all() and "paper" not in (out / "table1.tex").read_text().split("\\midrule")[0]
     assert "paper Student p" not in md and "The paper used 15 repeats" not in md and "(the paper: 15)" not in md
     assert "made by ncframe commit" in md and "in 1 session" in md  # which code and machine made it
+    assert "steps 1-2" in md and "steps 1-3" not in md and "Route recordings:" not in md  # 2 steps, no track
 
 
 def test_report_compare_names_the_growth_arms_tested_step_by_step(tmp_path):
@@ -353,6 +363,7 @@ steps = 1
     md = write_report(out, routes=False, figures=False).read_text()  # as ncframe pipeline does when a run ends
     assert "## mine against base (two-sample t-tests" in md and "| mine step 1 vs base step 1 |" in md
     assert "## The other arms against the best growth step" in md  # no NEAT or benchmark networks here
+    assert "trainer `ga` (final_episodes 1, generations 2, population 4)" in md  # whatever the trainer's keys
     result = CliRunner().invoke(main, ["report", str(out), "--compare", "base:mine", "--no-routes", "--no-figures"])
     assert result.exit_code == 0, result.output
     assert "| base step 1 vs mine step 1 |" in (out / "report.md").read_text()

@@ -417,8 +417,8 @@ def _print_human(summary: dict[str, Any]) -> None:
 @click.option("--topology", default=None,
               help="start | benchmark1 | benchmark2 | path of a network JSON file (default: start).")
 @click.option("--trainer", "trainer_name", default="ga", show_default=True, help="Weight trainer name.")
-@click.option("--generations", type=int, default=None, help="GA generations per stage (default 500).")
-@click.option("--population", type=int, default=None, help="GA population size (default 25).")
+@click.option("--generations", type=int, default=None, help="Generations per stage, for the trainer (the GA's default: 500).")
+@click.option("--population", type=int, default=None, help="Population size, for the trainer (the GA's default: 25).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the whole run.")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Output folder (default: runs/<task>-<topology>[-<strategy>]-seed<N>).")

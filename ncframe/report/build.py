@@ -98,10 +98,15 @@ def _made_by(manifest: dict) -> str | None:
 def _intro(doc: Document, run: RunData) -> None:
     m = run.manifest or {}
     config = m.get("config") or {}
-    trainer = config.get("trainer_settings") or {}
-    ga = ", ".join(f"{k} {trainer[k]}" for k in ("population", "generations", "crossover", "mutation") if k in trainer)
+    given = config.get("trainer_settings") or {}
+    if not isinstance(given, dict):
+        given = {}
+    resolved = ((m.get("resolved_settings") or {}).get("trainer")) if isinstance(m.get("resolved_settings"), dict) else None
+    settings = ", ".join(f"{k} {v}" for k, v in given.items()) or (
+        "its defaults: " + ", ".join(f"{k} {v}" for k, v in resolved.items()) if isinstance(resolved, dict) and resolved
+        else "its default settings")
     facts = [
-        f"task `{run.task or '?'}`, trainer `{config.get('trainer', '?')}` ({ga or 'default settings'}), "
+        f"task `{run.task or '?'}`, trainer `{config.get('trainer', '?')}` ({settings}), "
         f"{run.repeats if run.repeats is not None else '?'} repeats per arm"
         + (f" (the paper: {PAPER_REPEATS}), " if run.is_paper_task else ", ") +
         f"root seed {m.get('root_seed', '?')}",
@@ -117,7 +122,7 @@ def _intro(doc: Document, run: RunData) -> None:
                      "Norlund, Table 1) whichever way they fall: the protocol must match, the decimals will not."))
     else:
         doc.add(Para(f"A run of task `{run.task}`: the paper's figures are for its racecar, so none are set beside "
-                     "these; arms are compared by their names (`complexity` against `random`, step by step)."))
+                     "these."))
     doc.add(Bullets(facts))
     if not run.finished or run.missing_stages or run.missing_arms or run.corrupted:
         doc.add(Para("**This is a partial dataset**: see *What this report could not use* at the end."))

@@ -61,8 +61,8 @@ def make_figures(run: RunData, drives: dict[str, Any] | None = None) -> dict[str
         data["fig6"] = {"path": str(path), "lineages": chosen}
         blocks.append(Image(path, "Fig. 6: grown networks",
                             "Fig. 6 (ours): a typical lineage (final fitness nearest the median of its arm's last "
-                            "step) of each growth strategy after steps 1-3. Blue connections are positive, red "
-                            "negative, width proportional to |weight|."))
+                            f"step) of each growth strategy after {_steps_text(run)}. Blue connections are positive, "
+                            "red negative, width proportional to |weight|."))
     if drives is not None:
         route_blocks, route_data = route_section(run, drives, folder)
         blocks += route_blocks
@@ -234,6 +234,12 @@ def typical_lineage(run: RunData, arm: str, last_step: int) -> int | None:
     return int(at.iloc[int(np.argmin(np.abs(at["final_fitness"].to_numpy() - median)))]["repeat"])
 
 
+def _steps_text(run: RunData) -> str:
+    """'steps 1-3' (or 'step 1', 'steps 1-2') for the growth arms of this run."""
+    steps = max((a.steps for a in run.arms if a.kind == "growth"), default=1)
+    return "step 1" if steps <= 1 else f"steps 1-{steps}"
+
+
 def network_drawings(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any]]] | None:
     growth_arms = [a for a in run.arms if a.kind == "growth" and a.steps >= 1]
     if not growth_arms:
@@ -265,8 +271,9 @@ def network_drawings(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any
                          fontsize=9)
             chosen.append({"arm": arm.name, "repeat": repeat, "step": step, "hidden": len(net.hidden),
                            "connections": len(net.enabled_connections), "fitness": float(r["final_fitness"])})
-    fig.suptitle("Fig. 6: randomly evolved networks (top) and complexified networks (bottom), steps 1-3"
-                 if [a.strategy for a in growth_arms] == ["random", "complexity"] else "Fig. 6: grown networks")
+    fig.suptitle(f"Fig. 6: randomly evolved networks (top) and complexified networks (bottom), {_steps_text(run)}"
+                 if [a.strategy for a in growth_arms] == ["random", "complexity"]
+                 else f"Fig. 6: grown networks, {_steps_text(run)}")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -92,9 +92,10 @@ def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
         if drives.get("note"):
             blocks.append(Para(drives["note"] + "."))
     if written:
-        blocks.append(Para("Open one with `ncframe view FILE.rrd` (or `rerun FILE.rrd`). Route recordings: the "
-                           "track's sections in alternating kerb colours, the route growing along the `time` "
-                           "timeline, speed and steering as scalar series."))
+        routes_written = len(written) > (1 if curves is not None else 0)
+        blocks.append(Para("Open one with `ncframe view FILE.rrd` (or `rerun FILE.rrd`)." + (
+            " Route recordings: the track's sections in alternating kerb colours, the route growing along the "
+            "`time` timeline, speed and steering as scalar series." if routes_written else "")))
         blocks.append(Bullets(written))
     return {"blocks": blocks, "data": data}
 

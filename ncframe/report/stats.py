@@ -266,8 +266,8 @@ def significance_sentence(c: Comparison) -> str:
         lead = f"{c.a_label} has the same mean final fitness as {c.b_label} ("
     else:
         direction = "higher" if c.diff > 0 else "lower"
-        lead = (f"{c.a_label} has a mean final fitness {abs(c.diff):.3g} {direction} than {c.b_label} "
-                f"({_pct_text(c.pct_of_b)} of {c.b_label}'s mean; ")
+        share = f"{_pct_text(c.pct_of_b)} of {c.b_label}'s mean; " if math.isfinite(c.pct_of_b) else ""
+        lead = f"{c.a_label} has a mean final fitness {abs(c.diff):.3g} {direction} than {c.b_label} ({share}"
     text = (f"{lead}95 % CI of the difference {w.ci_low:.3g} to {w.ci_high:.3g}, "
             f"Cohen's d {_num(c.cohen_d)}). ")
     if sig_w and sig_s:
@@ -289,7 +289,9 @@ def significance_sentence(c: Comparison) -> str:
 
 
 def _pct(diff: float, base: float) -> float:
-    return 100.0 * diff / base if base and math.isfinite(base) and base != 0 else math.nan
+    """``diff`` as a percentage of ``base``; only for a positive base (a share of a negative or zero mean
+    reads backwards: "0.05 higher (-32 %)")."""
+    return 100.0 * diff / base if math.isfinite(base) and base > 0 else math.nan
 
 
 def _pct_text(pct: float) -> str:
