@@ -195,7 +195,8 @@ def learning_curves(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any]
             # one sd either side, but never outside what the repeats reached (fitness is not negative)
             low = np.maximum(curve["m"] - s, curve["lo"])
             high = np.minimum(curve["m"] + s, curve["hi"])
-            ax.plot(curve["x"], curve["m"], color=colours[arm.name], lw=1.6, label=label)
+            ax.plot(curve["x"], curve["m"], color=colours[arm.name], lw=1.6, label=label,
+                    marker="o" if len(curve) == 1 else None)  # one generation: a point, not an invisible line
             ax.fill_between(curve["x"], low, high, color=colours[arm.name], alpha=0.15, lw=0)
             if arm.kind == "growth":
                 for step in sorted(curve["step"].unique())[1:]:
