@@ -155,6 +155,48 @@ def _chained(submit: Callable[[Any], Any], any_done: Callable[[set], set], slots
         raise_failure(failure)
 
 
+FINGERPRINT_PACKAGES = ("numpy", "scipy", "mujoco", "numba", "pyarrow")  # what decides results besides ncframe
+
+
+def environment_fingerprint() -> dict[str, Any]:
+    """What decides a stage's results in this process: Python, ncframe's own source (its files' digest, so two
+    checkouts with one version number differ), every plugin distribution and the numerical libraries."""
+    import hashlib
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+    from pathlib import Path
+
+    from . import __version__
+    from .plugins import plugin_versions
+
+    digest = hashlib.sha256()
+    root = Path(__file__).resolve().parent
+    for path in sorted(root.rglob("*.py")):
+        digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    packages = dict(plugin_versions())
+    for name in FINGERPRINT_PACKAGES:
+        try:
+            packages[name] = version(name)
+        except PackageNotFoundError:
+            packages[name] = None
+    return {"python": platform.python_version(), "ncframe": __version__, "ncframe_source": digest.hexdigest()[:16],
+            "packages": packages}
+
+
+def _differences(here: dict[str, Any], there: dict[str, Any]) -> list[str]:
+    """What differs between two fingerprints, in words ('mujoco 3.3.0 there, 3.3.1 here')."""
+    out = []
+    for key in ("python", "ncframe", "ncframe_source"):
+        if here.get(key) != there.get(key):
+            what = "ncframe's source files" if key == "ncframe_source" else key
+            out.append(f"{what} {there.get(key)} there, {here.get(key)} here")
+    mine, theirs = here.get("packages") or {}, there.get("packages") or {}
+    for name in sorted(set(mine) | set(theirs)):
+        if mine.get(name) != theirs.get(name):
+            out.append(f"{name} {theirs.get(name) or 'missing'} there, {mine.get(name) or 'missing'} here")
+    return out
+
+
 _DASK_RECOUNT_S = 5.0  # how often a waiting dask executor counts the cluster's worker threads again
 
 
@@ -184,9 +226,44 @@ class DaskExecutor(Executor):
         self.workers = workers or (None if scheduler else os.cpu_count() or 1)
         self._client = None
         self._cluster = None
+        self._checked: set[str] = set()  # worker addresses whose environment matched this one
 
     def start(self) -> None:
         self._connect()
+        self._check_new_workers()
+
+    def _slots(self) -> int:
+        """Worker threads of the cluster now (at least 1: an item waits for a worker), after checking the
+        environment of workers that joined since the last count."""
+        self._check_new_workers()
+        return max(1, sum(self._client.nthreads().values()))
+
+    def _check_new_workers(self, expected: dict[str, Any] | None = None) -> None:
+        """Refuse workers whose ncframe, plugins or numerical libraries differ from this process's: their
+        stages would silently differ from a local run's (or fail far from the cause)."""
+        client = self._client
+        new = [w for w in client.nthreads() if w not in self._checked]
+        if not new:
+            return
+        expected = expected or environment_fingerprint()
+        try:
+            found = client.run(environment_fingerprint, workers=new)
+        except Exception as exc:  # e.g. ncframe not importable there: the function cannot even be unpickled
+            raise ExecutorError(
+                f"executor 'dask': cannot run ncframe on worker(s) {', '.join(new)} ({type(exc).__name__}: {exc}); "
+                "install the same ncframe and plugins there as here (e.g. the same virtual environment) and "
+                "start the workers again"
+            ) from None
+        for worker, fingerprint in found.items():
+            differences = _differences(expected, fingerprint)
+            if differences:
+                raise ExecutorError(
+                    f"executor 'dask': worker {worker} runs another environment than this process "
+                    f"({'; '.join(differences)}); its stages could differ from a local run's, so the run stops "
+                    "before it starts any: install the same versions there (e.g. the same virtual environment) and "
+                    "start the workers again"
+                )
+            self._checked.add(worker)
 
     def _connect(self):
         from distributed import Client, LocalCluster
@@ -216,6 +293,7 @@ class DaskExecutor(Executor):
         from distributed import as_completed
 
         client = self._connect()
+        self._check_new_workers()
         futures = client.map(fn, list(items), pure=False)
         for future in as_completed(futures):
             yield future.result()
@@ -242,10 +320,10 @@ class DaskExecutor(Executor):
             raise failure
 
         yield from _chained(lambda item: client.submit(fn, item, pure=False), any_done,
-                            lambda: max(1, sum(client.nthreads().values())),  # no worker yet: one item waits
-                            deque(items), follow, set(), raise_failure)
+                            self._slots, deque(items), follow, set(), raise_failure)
 
     def close(self) -> None:
+        self._checked = set()
         if self._client is not None:
             self._client.close()
             self._client = None

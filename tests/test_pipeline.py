@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import os
 import signal
 import subprocess
@@ -711,3 +712,25 @@ def _state(pid: int) -> str:
         return next(line for line in Path(f"/proc/{pid}/status").read_text().splitlines() if line.startswith("State"))
     except (OSError, StopIteration):
         return "zombie"
+
+
+def test_dask_workers_of_another_environment_are_refused_before_any_stage():
+    """A worker with other ncframe code, plugins or numerical libraries would give other results silently."""
+    from ncframe.errors import ExecutorError
+    from ncframe.executors import _differences, environment_fingerprint
+
+    here = environment_fingerprint()
+    assert here["ncframe_source"] and here["packages"]["mujoco"] and "ncframe-growth-neat" in here["packages"]
+    executor = DaskExecutor(workers=1)
+    try:
+        executor.start()  # a LocalCluster from this very environment: accepted
+        assert len(executor._checked) == 1
+        executor._checked.clear()
+        other = {**here, "packages": {**here["packages"], "mujoco": "0.0.1"}}
+        with pytest.raises(ExecutorError, match=r"runs another environment than this process \(mujoco "
+                                                rf"{re.escape(here['packages']['mujoco'])} there, 0.0.1 here\)"):
+            executor._check_new_workers(expected=other)
+    finally:
+        executor.close()
+    assert _differences(here, {**here, "ncframe_source": "x"}) == [f"ncframe's source files x there, "
+                                                                   f"{here['ncframe_source']} here"]
