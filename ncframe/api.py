@@ -8,6 +8,7 @@ Randomness comes only from the ``seed``/``rng`` arguments: no global RNG anywher
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -175,7 +176,6 @@ def check_training_result(result: Any, who: str) -> TrainingResult:
     """Refuse a training result that would fail later, far from its cause; ``who`` names the plugin
     (e.g. "trainer 'es'"). Raises :class:`ncframe.errors.PluginResultError` naming the field."""
     import json
-    import math
 
     from .errors import PluginResultError
 
@@ -210,22 +210,25 @@ def check_training_result(result: Any, who: str) -> TrainingResult:
         raise refuse(f"extra of type {type(result.extra).__name__}, not a dict")
     for key, value in result.extra.items():
         try:
-            json.dumps(_json_compatible(value), allow_nan=True)
+            json.dumps(json_compatible(value), allow_nan=True)
         except (TypeError, ValueError) as exc:
             raise refuse(f"extra[{key!r}] that is not JSON-compatible ({exc})") from None
     return result
 
 
-def _json_compatible(value: Any) -> Any:
-    """numpy scalars and arrays as Python values, as the stage rows store ``extra``."""
+def json_compatible(value: Any, *, non_finite_as_none: bool = False) -> Any:
+    """numpy scalars and arrays as Python values, dict keys as strings (how ncframe stores ``extra`` and growth
+    records); ``non_finite_as_none``: NaN and infinities become None (JSON has no such numbers)."""
     if isinstance(value, dict):
-        return {str(k): _json_compatible(v) for k, v in value.items()}
+        return {str(k): json_compatible(v, non_finite_as_none=non_finite_as_none) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_json_compatible(v) for v in value]
+        return [json_compatible(v, non_finite_as_none=non_finite_as_none) for v in value]
     if isinstance(value, np.ndarray):
-        return value.tolist()
+        return json_compatible(value.tolist(), non_finite_as_none=non_finite_as_none)
     if isinstance(value, np.generic):
-        return value.item()
+        value = value.item()
+    if non_finite_as_none and isinstance(value, float) and not math.isfinite(value):
+        return None
     return value
 
 

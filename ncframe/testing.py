@@ -33,6 +33,7 @@ from .api import (
     Trainer,
     TrainingResult,
     check_training_result,
+    json_compatible,
 )
 from .compiled import CompiledNetwork
 from .errors import ConfigError, NcframeError, SimulationError
@@ -369,23 +370,10 @@ def check_topology_evolver(
         counts = [h.evaluations for h in history]
         if counts != sorted(counts):
             raise _fail(cls, f"history evaluations must be cumulative (non-decreasing), got {counts}")
-        extra = _json(cls, _plain(result.extra), "TrainingResult.extra")
+        extra = _json(cls, json_compatible(result.extra), "TrainingResult.extra")
         outcomes.append((network.to_json(), float(result.final_fitness), int(result.evaluations), extra))
     if outcomes[0] != outcomes[1]:
         raise _fail(cls, "evolve is not deterministic: the same seed gave different results")
-
-
-def _plain(value: Any) -> Any:
-    """numpy scalars/arrays to Python values (ncframe run converts them the same way)."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 # --------------------------------------------------------------------- executors

@@ -18,7 +18,6 @@ from click.testing import CliRunner
 from ncframe import hookimpl, plugins
 from ncframe.api import (
     Evaluation,
-    GenerationRecord,
     GrowthResult,
     GrowthStrategy,
     Policy,
@@ -31,7 +30,6 @@ from ncframe.ga import GATrainer
 from ncframe.lineage import run_lineage, stage_seeds
 from ncframe.network import Connection, Network, Neuron, layered_network
 from ncframe.topologies import load_topology
-from ncframe.xor import XorSimulator
 
 
 class Steer(Simulator):

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -18,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..api import GrowthResult, TrainingResult, check_training_result
+from ..api import GrowthResult, TrainingResult, check_training_result, json_compatible
 from ..errors import StageError, failure_text
 from ..lineage import run_lineage
 from ..network import Network
@@ -234,14 +233,4 @@ def _int_or_none(value: Any) -> int | None:
 
 
 def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+    return json_compatible(value, non_finite_as_none=True)
