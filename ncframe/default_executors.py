@@ -7,7 +7,8 @@ from .hookspecs import Register, hookimpl
 
 @hookimpl
 def register_executors(register: Register) -> None:
-    from .executors import DaskExecutor, LocalExecutor
+    from .dask_executor import DaskExecutor
+    from .executors import LocalExecutor
 
     register(LocalExecutor)
     register(DaskExecutor)

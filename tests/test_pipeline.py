@@ -22,7 +22,8 @@ from ncframe import hookimpl, layered_network, plugins
 from ncframe.api import GrowthResult, GrowthStrategy
 from ncframe.cli import main
 from ncframe.errors import ConfigError
-from ncframe.executors import DaskExecutor, LocalExecutor
+from ncframe.dask_executor import DaskExecutor
+from ncframe.executors import LocalExecutor
 from ncframe.pipeline import load_pipeline, run_pipeline
 from ncframe.pipeline.schema import NONDETERMINISTIC_COLUMNS, TABLES
 
@@ -717,20 +718,76 @@ def _state(pid: int) -> str:
 def test_dask_workers_of_another_environment_are_refused_before_any_stage():
     """A worker with other ncframe code, plugins or numerical libraries would give other results silently."""
     from ncframe.errors import ExecutorError
-    from ncframe.executors import _differences, environment_fingerprint
+    from ncframe.fingerprint import differences, environment_fingerprint
 
     here = environment_fingerprint()
-    assert here["ncframe_source"] and here["packages"]["mujoco"] and "ncframe-growth-neat" in here["packages"]
+    assert here["ncframe_source"] and here["packages"]["mujoco"]
+    assert here["plugins"]["ncframe-growth-neat"]["source"]  # a plugin counts by version and by its source files
     executor = DaskExecutor(workers=1)
     try:
         executor.start()  # a LocalCluster from this very environment: accepted
-        assert len(executor._checked) == 1
-        executor._checked.clear()
-        other = {**here, "packages": {**here["packages"], "mujoco": "0.0.1"}}
+        assert len(executor._good) == 1
+        executor._good.clear()
+        executor._expected = {**here, "packages": {**here["packages"], "mujoco": "0.0.1"}}
         with pytest.raises(ExecutorError, match=r"runs another environment than this process \(mujoco "
                                                 rf"{re.escape(here['packages']['mujoco'])} there, 0.0.1 here\)"):
-            executor._check_new_workers(expected=other)
+            executor._check_new_workers()
     finally:
         executor.close()
-    assert _differences(here, {**here, "ncframe_source": "x"}) == [f"ncframe's source files x there, "
-                                                                   f"{here['ncframe_source']} here"]
+    assert differences(here, {**here, "ncframe_source": "x"}) == [f"ncframe's source files x there, "
+                                                                  f"{here['ncframe_source']} here"]
+    edited = {**here, "plugins": {**here["plugins"], "ncframe-growth-neat": {
+        **here["plugins"]["ncframe-growth-neat"], "source": "y"}}}
+    assert differences(here, edited) == [f"plugin ncframe-growth-neat's source files y there, "
+                                         f"{here['plugins']['ncframe-growth-neat']['source']} here"]
+
+
+def _slow_once_two_workers(item: float) -> float:
+    """Waits until a second worker has joined the cluster, then ``item`` seconds (longer than a recount)."""
+    from distributed import get_client
+
+    client, deadline = get_client(), time.monotonic() + 60
+    while len(client.nthreads()) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(item)
+    return item
+
+
+def test_a_dask_worker_of_another_environment_joining_mid_run_stops_the_run_after_the_running_stages():
+    from ncframe.errors import ExecutorError
+    from ncframe.fingerprint import environment_fingerprint
+
+    executor = DaskExecutor(workers=1)
+    got = []
+    try:
+        executor.start()
+        here = environment_fingerprint()
+        executor._expected = {**here, "python": "2.7"}  # what the next worker to join will not match
+        executor._cluster.scale(2)
+        with pytest.raises(ExecutorError, match=r"worker tcp://127.0.0.1:\d+ runs another environment.*Python "
+                                                r".* there, 2.7 here.*run the same command again to resume"):
+            for result in executor.run_chained(_slow_once_two_workers, [6.0, 0.1, 0.1], lambda r: []):
+                got.append(result)
+    finally:
+        executor.close()
+    assert got == [6.0]  # the stage running when the worker joined finished and was delivered; nothing more ran
+
+
+def _die_always(item: float) -> float:
+    os.kill(os.getpid(), signal.SIGKILL)  # a stage that takes its worker down (out of memory, say)
+    return item
+
+
+def test_a_stage_that_keeps_killing_dask_workers_is_an_executor_error_naming_it():
+    import dask
+
+    from ncframe.errors import ExecutorError
+
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        executor = DaskExecutor(workers=1)
+        try:
+            with pytest.raises(ExecutorError, match=r"executor 'dask': 1.5 ended the worker processes that ran it.*"
+                                                    r"run the same command again to resume"):
+                list(executor.run_chained(_die_always, [1.5], lambda r: []))
+        finally:
+            executor.close()

@@ -1,0 +1,221 @@
+"""The ``dask`` executor: pipeline stages on a Dask cluster (an existing scheduler, or a local cluster).
+
+Results never depend on the executor (every task derives its seed from its own identity), so the
+only ways a cluster could change them are workers running other code or libraries: each worker's
+:func:`ncframe.fingerprint.environment_fingerprint` is compared with this process's before it gets a
+stage: the run stops (its running stages finish first) rather than use one that differs.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any, ClassVar, TextIO
+
+from .api import Executor
+from .errors import ConfigError, ExecutorError
+from .executors import _chained, _refuse_unknown, describe_item
+from .fingerprint import differences, environment_fingerprint
+
+RECOUNT_S = 5.0  # how often a waiting executor counts the cluster's workers again
+NO_WORKER_NOTICE_S = 60.0  # how often it says so while no usable worker is there
+CONNECT_TIMEOUT_S = 10  # dask's default is 30 s of silence before "cannot connect"
+RESUME = "the finished stages are kept: run the same command again to resume"
+
+
+class DaskExecutor(Executor):
+    """A Dask cluster: ``scheduler`` is an existing scheduler's address; without one a local cluster starts.
+
+    Installed with the ``dask`` extra (``pip install 'ncframe[dask]'``). The local cluster
+    uses one single-threaded worker process per core (``workers``), bound to 127.0.0.1.
+    """
+
+    name: ClassVar[str] = "dask"
+    description: ClassVar[str] = "a Dask cluster (an existing scheduler, or a local cluster on 127.0.0.1)"
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None, **unknown: Any):
+        _refuse_unknown("dask", unknown, ["scheduler", "workers"])
+        if scheduler is not None and not isinstance(scheduler, str):
+            raise ConfigError(f"executor 'dask': scheduler must be an address string, got {scheduler!r}")
+        if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool) or workers < 1):
+            raise ConfigError(f"executor 'dask': workers must be a positive integer, got {workers!r}")
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise ConfigError(
+                "executor 'dask' needs dask.distributed: pip install 'ncframe[dask]'"
+            ) from None
+        self.scheduler = scheduler
+        self.workers = workers or (None if scheduler else os.cpu_count() or 1)
+        self.notices: TextIO = sys.stderr  # where waiting for workers and refused workers are reported
+        self._client = None
+        self._cluster = None
+        self._good: set[str] = set()  # worker addresses whose environment matched this process's
+        self._expected: dict[str, Any] | None = None  # the environment workers must have (None: this process's)
+        self._last_notice = 0.0
+
+    def start(self) -> None:
+        """Connect, and refuse a cluster with a worker of another environment before any stage runs."""
+        self._connect()
+        self._check_new_workers()
+
+    def _connect(self):
+        from distributed import Client, LocalCluster
+
+        if self._client is None:
+            if self.scheduler:
+                try:
+                    self._client = Client(self.scheduler, timeout=CONNECT_TIMEOUT_S)
+                except (OSError, ValueError, TypeError) as exc:  # unreachable, or not an address
+                    raise ExecutorError(
+                        f"executor 'dask': cannot connect to the scheduler at {self.scheduler!r} ({exc}); start one "
+                        "there (`dask scheduler` and `dask worker ADDRESS`), check --scheduler (e.g. "
+                        "tcp://HOST:8786), or leave it out for a local cluster"
+                    ) from None
+            else:
+                self._cluster = LocalCluster(
+                    n_workers=self.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address=None,
+                )
+                self._client = Client(self._cluster)
+        return self._client
+
+    # ------------------------------------------------------------------ workers
+    def _check_new_workers(self) -> None:
+        """Compare the environment of workers not seen before with this process's; a mismatch is an
+        ExecutorError naming only the workers that differ (at start: before any stage runs; later: the
+        pipeline submits nothing more, lets the running stages finish, then raises it)."""
+        client = self._client
+        new = [w for w in client.nthreads() if w not in self._good]
+        if not new:
+            return
+        expected = self._expected or environment_fingerprint()
+        found = client.run(environment_fingerprint, workers=new, on_error="return")
+        refused = []
+        for worker in new:
+            there = found.get(worker)
+            if isinstance(there, dict):
+                problems = differences(expected, there)
+            else:  # e.g. ncframe not importable there: the function cannot even be unpickled
+                problems = [f"it cannot run this ncframe ({type(there).__name__}: {there})"]
+            if problems:
+                refused.append(f"worker {worker} runs another environment than this process ({'; '.join(problems)})")
+            else:
+                self._good.add(worker)
+        if refused:
+            raise ExecutorError(
+                f"executor 'dask': {'; '.join(refused)}. Its stages could differ from a local run's, so no stage "
+                "goes to the cluster while it is there: install the same ncframe, plugins and libraries there as "
+                f"here (e.g. the same virtual environment and checkout), or stop that worker; {RESUME}")
+
+    def _slots(self) -> int:
+        """Threads of the workers now (0 while there is none: the pipeline waits), after checking those that
+        joined since the last count."""
+        self._check_new_workers()
+        threads = sum(self._client.nthreads().values())
+        if not threads and time.monotonic() - self._last_notice > NO_WORKER_NOTICE_S:
+            self._last_notice = time.monotonic()
+            self._notice(f"no worker at {self.scheduler or 'the local cluster'}; waiting (start one with "
+                         f"`dask worker {self.scheduler or 'ADDRESS'}`)")
+        return threads
+
+    def _notice(self, text: str) -> None:
+        self.notices.write(f"executor 'dask': {text}\n")
+        self.notices.flush()
+
+    def _submit(self, fn: Callable[[Any], Any], item: Any):
+        return self._client.submit(fn, item, pure=False)
+
+    # ---------------------------------------------------------------- running
+    def run(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Any]:
+        from distributed import as_completed
+
+        self._connect()
+        self._check_new_workers()
+        futures = [self._submit(fn, item) for item in items]
+        try:
+            for future in as_completed(futures):
+                yield future.result()
+        except Exception as exc:
+            self._raise(exc, None)
+
+    def run_chained(
+        self, fn: Callable[[Any], Any], items: Iterable[Any], follow: Callable[[Any], Iterable[Any]]
+    ) -> Iterator[Any]:
+        """As the local executor: follow-up items go ahead of items still waiting, and at most as many items
+        are in flight as the workers have threads (counted again every few seconds, so that workers
+        joining later get work). After a failure nothing more is submitted, the items running finish and are
+        yielded, then it raises: only those, not every first stage of the pipeline, run on after an error."""
+        from distributed import TimeoutError as DaskTimeout
+        from distributed import wait as dask_wait
+
+        self._connect()
+
+        def any_done(running: set) -> set:
+            if not running:  # no worker to give a stage to yet
+                time.sleep(RECOUNT_S)
+                return set()
+            try:
+                return set(dask_wait(list(running), timeout=RECOUNT_S, return_when="FIRST_COMPLETED")[0])
+            except DaskTimeout:  # nothing finished: count the workers again
+                return set()
+
+        try:
+            yield from _chained(lambda item: self._submit(fn, item), any_done, self._slots, deque(items), follow,
+                                set(), self._raise)
+        except ExecutorError:
+            raise
+        except Exception as exc:  # the connection to the scheduler lost while waiting
+            if not _is_cluster_failure(exc):
+                raise
+            self._raise(exc, None)
+
+    def _raise(self, failure: BaseException, item: Any) -> None:
+        """Raise ``failure``; the cluster's own failures as an ExecutorError that says what to do."""
+        from distributed.scheduler import KilledWorker
+
+        what = describe_item(item) if item is not None else "a stage"
+        if isinstance(failure, KilledWorker):
+            raise ExecutorError(
+                f"executor 'dask': {what} ended the worker processes that ran it, again and again (dask gave up: "
+                f"{failure}); out of memory, or a crash in compiled code? {RESUME}"
+            ) from None
+        if _is_cluster_failure(failure):
+            raise ExecutorError(
+                f"executor 'dask': the connection to the scheduler at {self.scheduler or 'the local cluster'} was "
+                f"lost ({type(failure).__name__}: {failure}); {RESUME} once the scheduler and workers are up"
+            ) from None
+        raise failure
+
+    def close(self) -> None:
+        """Disconnect. A stage a worker is computing cannot be interrupted: after Ctrl-C it runs to its end on
+        the cluster for nobody, and a resume started at once queues behind it."""
+        self._good = set()
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None
+
+    def settings(self) -> dict[str, Any]:
+        return {"scheduler": self.scheduler, "workers": self.workers}
+
+
+def _is_cluster_failure(exc: BaseException) -> bool:
+    """A failure of the cluster rather than of a stage: cancelled futures, a lost scheduler connection."""
+    from concurrent.futures import CancelledError
+
+    from distributed.client import FuturesCancelledError
+
+    try:
+        from distributed.comm.core import CommClosedError
+    except ImportError:  # pragma: no cover - moved in some distributed versions
+        CommClosedError = OSError  # noqa: N806
+    return isinstance(exc, (CancelledError, FuturesCancelledError, CommClosedError))
