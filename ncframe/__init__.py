@@ -20,6 +20,7 @@ from .api import (
     TrainingResult,
     as_seed_sequence,
 )
+from . import fingerprint  # noqa: F401  (digests ncframe's files as this process imports them)
 from .compiled import CompiledNetwork, PopulationPolicy
 from .hookspecs import hookimpl
 from .network import Connection, Network, Neuron, layered_network

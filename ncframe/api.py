@@ -124,6 +124,17 @@ class Simulator(ABC):
         """The resolved settings (recorded in manifests); override to expose them."""
         return {}
 
+    def check_counts(self) -> None:
+        """Refuse a simulator without usable ``n_inputs`` / ``n_outputs`` (class attributes, or set in
+        ``__init__``), naming them: every network, topology and policy check relies on them."""
+        for attr in ("n_inputs", "n_outputs"):
+            value = getattr(self, attr, None)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ConfigError(
+                    f"simulator {getattr(self, 'name', type(self).__name__)!r} has {attr} = {value!r}; set it (a class "
+                    f"attribute, or in __init__) to the task's number of network {attr[2:]}, a positive int"
+                )
+
     def check_network(self, network: Network) -> None:
         """Refuse a network whose inputs/outputs do not fit this task, naming the expected numbers."""
         if network.n_inputs != self.n_inputs or network.n_outputs != self.n_outputs:
@@ -193,19 +204,26 @@ def check_training_result(result: Any, who: str) -> TrainingResult:
     if wrong:
         raise refuse(f"a history holding {wrong[0]} items, not ncframe.api.GenerationRecord")
     evaluations = result.evaluations
-    if isinstance(evaluations, bool) or not isinstance(evaluations, (int, np.integer)) or evaluations <= 0:
-        raise refuse(f"evaluations={evaluations!r}: the episodes spent, a positive int")
-    for name in ("final_fitness", "training_best_fitness"):
+    whole = (not isinstance(evaluations, bool) and isinstance(evaluations, (int, float, np.integer, np.floating))
+             and math.isfinite(evaluations) and float(evaluations).is_integer() and evaluations > 0)
+    if not whole:
+        raise refuse(f"evaluations={evaluations!r}: the episodes spent, a positive whole number")
+    for name, finite_only in (("final_fitness", True), ("training_best_fitness", False)):
         value = getattr(result, name)
         try:
-            finite = math.isfinite(float(value))
+            ok = math.isfinite(float(value)) or not finite_only
         except (TypeError, ValueError):
-            finite = False
-        if not finite:
-            raise refuse(f"{name}={value!r}: a finite number")
+            ok = False
+        if not ok:
+            raise refuse(f"{name}={value!r}: {'a finite number' if finite_only else 'a number'}")
     if not isinstance(result.final_evaluation, Evaluation):
         raise refuse(f"a final_evaluation of type {type(result.final_evaluation).__name__}, not an "
                      "ncframe.api.Evaluation")
+    for key, values in result.final_evaluation.details.items():  # stored with the stage (final_details)
+        try:
+            json.dumps(json_compatible(values), allow_nan=True)
+        except (TypeError, ValueError) as exc:
+            raise refuse(f"final_evaluation.details[{key!r}] that is not JSON-compatible ({exc})") from None
     if not isinstance(result.extra, dict):
         raise refuse(f"extra of type {type(result.extra).__name__}, not a dict")
     for key, value in result.extra.items():

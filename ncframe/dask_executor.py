@@ -8,6 +8,7 @@ stage: the run stops (its running stages finish first) rather than use one that 
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import time
@@ -54,7 +55,7 @@ class DaskExecutor(Executor):
         self._client = None
         self._cluster = None
         self._good: set[str] = set()  # worker addresses whose environment matched this process's
-        self._expected: dict[str, Any] | None = None  # the environment workers must have (None: this process's)
+        self._expected: dict[str, Any] | None = None  # what the check of new workers expects (None: this process)
         self._last_notice = 0.0
 
     def start(self) -> None:
@@ -97,9 +98,12 @@ class DaskExecutor(Executor):
             return
         expected = self._expected or environment_fingerprint()
         found = client.run(environment_fingerprint, workers=new, on_error="return")
+        still_there = set(client.nthreads())
         refused = []
         for worker in new:
             there = found.get(worker)
+            if worker not in still_there or _is_connection_failure(there):
+                continue  # it left, or could not be reached this time: checked when it is counted again
             if isinstance(there, dict):
                 problems = differences(expected, there)
             else:  # e.g. ncframe not importable there: the function cannot even be unpickled
@@ -130,7 +134,10 @@ class DaskExecutor(Executor):
         self.notices.flush()
 
     def _submit(self, fn: Callable[[Any], Any], item: Any):
-        return self._client.submit(fn, item, pure=False)
+        """Every stage checks, on the worker that runs it, that the worker's environment is this process's
+        (the check above only sees workers before they get work; a restarted one, or a stage moved after a
+        worker died, could land elsewhere)."""
+        return self._client.submit(functools.partial(_run_checked, fn, environment_fingerprint()), item, pure=False)
 
     # ---------------------------------------------------------------- running
     def run(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Any]:
@@ -206,6 +213,27 @@ class DaskExecutor(Executor):
 
     def settings(self) -> dict[str, Any]:
         return {"scheduler": self.scheduler, "workers": self.workers}
+
+
+def _run_checked(fn: Callable[[Any], Any], expected: dict[str, Any], item: Any) -> Any:
+    """Run ``fn(item)`` on a worker, unless the worker's environment differs from ``expected``."""
+    problems = differences(expected, environment_fingerprint())
+    if problems:
+        from distributed import get_worker
+
+        raise ExecutorError(f"executor 'dask': worker {get_worker().address} runs another environment than the "
+                            f"pipeline's process ({'; '.join(problems)}), so it did not run {describe_item(item)}: "
+                            f"install the same ncframe, plugins and libraries there, or stop that worker; {RESUME}")
+    return fn(item)
+
+
+def _is_connection_failure(value: Any) -> bool:
+    """``client.run``'s answer for a worker it could not reach (left, or a dropped connection)."""
+    try:
+        from distributed.comm.core import CommClosedError
+    except ImportError:  # pragma: no cover - moved in some distributed versions
+        CommClosedError = OSError  # noqa: N806
+    return isinstance(value, (OSError, CommClosedError, TimeoutError))
 
 
 def _is_cluster_failure(exc: BaseException) -> bool:

@@ -1,10 +1,11 @@
 """What decides a stage's results in one process: the code it runs and the numerical libraries under it.
 
-A Dask worker is compared with the process that starts a pipeline before it gets a stage: a worker
-with other ncframe or plugin code would give other results without a word. The source digests are
-taken once per process, at the first call, so a long-running worker that loaded its code before
-the files changed (a ``git pull`` with the workers left up) reports the code it loaded, not the
-files now on disk.
+A Dask worker is compared with the process that starts a pipeline before its stages count: a worker
+with other ncframe or plugin code would give other results without a word. The digests describe the
+code the process loaded, not the files on disk now: ncframe's is taken when ``ncframe`` is imported
+(this module is imported by ``ncframe/__init__``), a plugin's when the plugin registry loads it, so a
+worker left running across a ``git pull`` still reports its old code. Every file of a package counts
+(the shipped topologies and pipelines too), compiled caches aside.
 """
 
 from __future__ import annotations
@@ -26,23 +27,24 @@ PACKAGES = ("numpy", "scipy", "mujoco", "numba", "pyarrow")
 @functools.lru_cache(maxsize=1)
 def environment_fingerprint() -> dict[str, Any]:
     """Python, ncframe's version and source digest, every plugin distribution's version and source digest,
-    and :data:`PACKAGES`' versions; computed once per process (see the module docstring)."""
+    and :data:`PACKAGES`' versions (computed once per process)."""
     from . import __version__
     from .plugins import registry
 
+    reg = registry()
     plugins: dict[str, dict[str, str]] = {}
-    for entry in registry().all_entries():
+    for entry in reg.all_entries():
         if entry.distribution in plugins or entry.distribution in ("ncframe", IN_PROCESS):
             continue
-        plugins[entry.distribution] = {"version": entry.version, "source": _package_digest(entry.cls.__module__)}
+        plugins[entry.distribution] = {"version": entry.version, "source": reg.digests.get(entry.plugin, "unknown")}
     packages = {}
     for name in PACKAGES:
         try:
             packages[name] = version(name)
         except PackageNotFoundError:
             packages[name] = None
-    return {"python": platform.python_version(), "ncframe": __version__,
-            "ncframe_source": _digest(Path(__file__).resolve().parent), "plugins": plugins, "packages": packages}
+    return {"python": platform.python_version(), "ncframe": __version__, "ncframe_source": NCFRAME_SOURCE,
+            "plugins": plugins, "packages": packages}
 
 
 def differences(here: dict[str, Any], there: dict[str, Any]) -> list[str]:
@@ -68,9 +70,9 @@ def differences(here: dict[str, Any], there: dict[str, Any]) -> list[str]:
     return out
 
 
-def _package_digest(module_name: str) -> str:
-    """Digest of the source files of the top-level package that holds ``module_name`` (one file for a
-    single-module plugin)."""
+def package_digest(module_name: str) -> str:
+    """Digest of every file of the top-level package that holds ``module_name`` (one file for a single-module
+    plugin), taken now."""
     top = sys.modules.get(module_name.partition(".")[0])
     where = getattr(top, "__file__", None)
     if where is None:
@@ -80,9 +82,17 @@ def _package_digest(module_name: str) -> str:
 
 
 def _digest(root: Path) -> str:
-    files = sorted(root.rglob("*.py")) if root.is_dir() else [root]
+    if root.is_dir():
+        files = sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts
+                       and p.suffix not in (".pyc", ".nbi", ".nbc"))
+    else:
+        files = [root]
     digest = hashlib.sha256()
     for path in files:
         name = path.relative_to(root) if root.is_dir() else path.name
         digest.update(str(name).encode() + b"\0" + path.read_bytes() + b"\0")
     return digest.hexdigest()[:16]
+
+
+#: ncframe's own files as this process imported them.
+NCFRAME_SOURCE = _digest(Path(__file__).resolve().parent)

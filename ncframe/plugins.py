@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import traceback
+import types
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Any
@@ -18,7 +19,8 @@ import pluggy
 
 from . import hookspecs
 from .api import Executor, GrowthStrategy, Simulator, TopologyEvolver, Trainer
-from .errors import DuplicatePluginError, PluginTypeError, UnknownPluginError
+from .errors import DuplicatePluginError, UnknownPluginError
+from .fingerprint import package_digest
 
 ENTRY_POINT_GROUP = "ncframe"
 
@@ -66,6 +68,7 @@ class Registry:
     entries: dict[str, dict[str, PluginEntry]] = field(default_factory=lambda: {k: {} for k in KINDS})
     broken: list[BrokenPlugin] = field(default_factory=list)
     clashes: dict[tuple[str, str], list[str]] = field(default_factory=dict)  # (kind, name) -> the plugins claiming it
+    digests: dict[str, str] = field(default_factory=dict)  # plugin -> its package's files when it was loaded
 
     def clash_message(self, kind: str, name: str) -> str:
         human = KINDS[kind][2]
@@ -157,8 +160,6 @@ def load_plugins(
             register = _make_register(kind, bases, human, source, reg)
             try:
                 impl.function(register=register)
-            except PluginTypeError as exc:
-                reg.broken.append(BrokenPlugin(source.plugin, source.distribution, source.version, str(exc)))
             except (Exception, SystemExit) as exc:
                 reg.broken.append(
                     BrokenPlugin(
@@ -185,6 +186,8 @@ def _register(
         reg.broken.append(BrokenPlugin(source.plugin, source.distribution, source.version, _describe(exc)))
         return
     sources[id(obj)] = source
+    reg.digests[source.plugin] = package_digest(obj.__name__ if isinstance(obj, types.ModuleType)
+                                                else type(obj).__module__)
     for problem in _unhooked(obj):
         reg.broken.append(BrokenPlugin(source.plugin, source.distribution, source.version,
                                        f"plugin {source.plugin} ({source.distribution}): {problem}"))
@@ -194,39 +197,50 @@ HOOK_NAMES = tuple(hook for hook, _, _ in KINDS.values())
 
 
 def _unhooked(obj: object) -> list[str]:
-    """Functions that look like hooks but never run: a misspelt hook name, or a hook without the marker
-    (pluggy would skip both without a word, and the plugin's classes would just be missing)."""
+    """Hook functions that would never run, which pluggy skips without a word (the plugin's classes would just
+    be missing): a marked function whose hook name (its name, or ``specname``) is not an ncframe hook, and an
+    unmarked function named like one (exactly, or a near miss such as ``register_simulator``)."""
+    import difflib
+
     marker = f"{hookspecs.PROJECT_NAME}_impl"
     problems = []
     for attr in sorted(dir(obj)):
         function = getattr(obj, attr, None)
-        if not attr.startswith("register_") or not callable(function):
+        if not callable(function) or isinstance(function, type):
             continue
-        if attr not in HOOK_NAMES:
-            problems.append(f"{attr} is not an ncframe hook, so it never runs; the hooks are {', '.join(HOOK_NAMES)}")
-        elif not hasattr(function, marker):
+        options = getattr(function, marker, None)
+        if isinstance(options, dict):
+            hook = options.get("specname") or attr
+            if hook not in HOOK_NAMES:
+                problems.append(f"{attr} is marked @ncframe.hookimpl but {hook!r} is not an ncframe hook, so it "
+                                f"never runs; the hooks are {', '.join(HOOK_NAMES)}")
+        elif attr in HOOK_NAMES:
             problems.append(f"{attr} is not marked @ncframe.hookimpl, so it never runs; add the decorator")
+        elif attr.startswith("register") and difflib.get_close_matches(attr, HOOK_NAMES, n=1, cutoff=0.85):
+            near = difflib.get_close_matches(attr, HOOK_NAMES, n=1, cutoff=0.85)[0]
+            problems.append(f"{attr} is not an ncframe hook (did you mean {near}, marked @ncframe.hookimpl?), so "
+                            "it never runs")
     return problems
 
 
 def _make_register(kind: str, bases: tuple[type, ...], human: str, source: _Source, reg: Registry):
+    def refuse(problem: str) -> None:  # recorded, not raised: the hook's other classes still register
+        reg.broken.append(BrokenPlugin(source.plugin, source.distribution, source.version, problem))
+
     def register(cls: Any) -> None:
         where = f"plugin {source.plugin} ({source.distribution})"
         if not isinstance(cls, type) or not issubclass(cls, bases):
             expected = " or ".join(f"ncframe.api.{b.__name__}" for b in bases)
-            raise PluginTypeError(
-                f"{where} registered {cls!r} as a {human}; expected a subclass of {expected}"
-            )
+            return refuse(f"{where} registered {cls!r} as a {human}; expected a subclass of {expected}")
         name = getattr(cls, "name", None)
         if not isinstance(name, str) or not name:
-            raise PluginTypeError(f"{where} registered {cls.__name__} without a non-empty string 'name'")
-        if kind == "simulator":
+            return refuse(f"{where} registered {cls.__name__} without a non-empty string 'name'")
+        if kind == "simulator":  # counts set per instance are checked when the simulator is built
             for attr in ("n_inputs", "n_outputs"):
                 value = getattr(cls, attr, None)
-                if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                    raise PluginTypeError(f"{where} registered the simulator {cls.__name__} whose class attribute "
-                                          f"{attr!r} is {value!r}; set it on the class to the task's number of "
-                                          f"network {attr[2:]} (a positive int)")
+                if value is not None and not _positive_int(value):
+                    return refuse(f"{where} registered the simulator {cls.__name__} whose {attr!r} is {value!r}; "
+                                  f"it must be the task's number of network {attr[2:]} (a positive int)")
         if (entry := reg.entries[kind].get(name)) is not None and entry.cls is cls and entry.plugin == source.plugin:
             return  # the same class registered again by the same plugin: nothing is ambiguous
         existing = reg.entries[kind].pop(name, None)
@@ -245,6 +259,10 @@ def _make_register(kind: str, bases: tuple[type, ...], human: str, source: _Sour
         )
 
     return register
+
+
+def _positive_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
 
 
 def _describe(exc: BaseException) -> str:

@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .api import Evaluation, GenerationRecord
+from .api import Evaluation, GenerationRecord, json_compatible
 from .atomic import atomic_path
 
 
@@ -85,7 +85,8 @@ def detail_means(evaluation: Evaluation) -> dict[str, float]:
 
 def json_text(value: Any) -> str:
     """Compact JSON for a nested record stored in one string column (growth records, settings)."""
-    return json.dumps(value, sort_keys=True, default=_json_default)
+    # json_compatible: dict keys as strings (numpy or mixed keys would fail to sort or dump)
+    return json.dumps(json_compatible(value), sort_keys=True, default=_json_default)
 
 
 def _json_default(value: Any) -> Any:

@@ -214,16 +214,17 @@ def check_simulator(cls: type, **settings: Any) -> None:
     batch; ``check_network`` refuses a network of the wrong shape with SimulationError.
     """
     _check_class(cls, Simulator)
-    for attr in ("n_inputs", "n_outputs"):
-        value = getattr(cls, attr, None)
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            raise _fail(cls, f"class attribute {attr!r} must be a positive int, got {value!r}")
-    for attr, size in (("input_labels", cls.n_inputs), ("output_labels", cls.n_outputs)):
-        labels = getattr(cls, attr, ())
+    simulator = _construct_checked(cls, settings)
+    try:
+        simulator.check_counts()  # class attributes, or set in __init__
+    except ConfigError as exc:
+        raise _fail(cls, str(exc)) from None
+    n_in, n_out = int(simulator.n_inputs), int(simulator.n_outputs)
+    for attr, size in (("input_labels", n_in), ("output_labels", n_out)):
+        labels = getattr(simulator, attr, ())
         if labels and len(labels) != size:
             raise _fail(cls, f"{attr} has {len(labels)} entries; expected {size} (or none)")
-    simulator = _construct_checked(cls, settings)
-    network = layered_network(cls.n_inputs, [2], cls.n_outputs)
+    network = layered_network(n_in, [2], n_out)
     compiled = CompiledNetwork(network)
     params = np.random.default_rng(7).normal(0.0, 1.0, size=(3, compiled.n_params))
     seeds = [np.random.SeedSequence(99, spawn_key=(i,)) for i in range(3)]
@@ -242,7 +243,7 @@ def check_simulator(cls: type, **settings: Any) -> None:
             f"individual 1 scored {results[0][1]} in a batch of 3 but {single_fitness[0]} alone with the same "
             f"seed; an individual's episode must depend only on its own seed",
         )
-    wrong = layered_network(cls.n_inputs + 1, [], cls.n_outputs)
+    wrong = layered_network(n_in + 1, [], n_out)
     try:
         simulator.check_network(wrong)
     except SimulationError:

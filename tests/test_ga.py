@@ -352,3 +352,21 @@ def test_an_evaluate_returning_the_wrong_type_is_named() -> None:
     with pytest.raises(SimulationError, match="simulator 'xor': evaluate returned a ndarray; it must return "
                                               "ncframe.api.Evaluation"):
         check_fitness(XorSimulator(), np.zeros(3), 3)
+
+
+def test_the_training_result_check_accepts_what_is_storable_and_names_what_is_not() -> None:
+    from dataclasses import replace
+
+    from ncframe.api import Evaluation, check_training_result
+    from ncframe.errors import PluginResultError
+
+    result = GATrainer(generations=1, population=3, final_episodes=1).train(
+        layered_network(3, [2], 1), XorSimulator(), seed=0)
+    check_training_result(replace(result, evaluations=float(result.evaluations)), "trainer 'x'")  # a whole float
+    check_training_result(replace(result, training_best_fitness=float("nan")), "trainer 'x'")  # stored as null
+    check_training_result(replace(result, extra={np.int64(1): np.arange(2), "a": {"b": np.float32(0.5)}}), "t")
+    with pytest.raises(PluginResultError, match=r"evaluations=10.5: the episodes spent, a positive whole number"):
+        check_training_result(replace(result, evaluations=10.5), "trainer 'x'")
+    odd = Evaluation(np.zeros(1), details={"thing": np.array([object()], dtype=object)})
+    with pytest.raises(PluginResultError, match=r"final_evaluation.details\['thing'\] that is not JSON-compatible"):
+        check_training_result(replace(result, final_evaluation=odd), "trainer 'x'")

@@ -791,3 +791,27 @@ def test_a_stage_that_keeps_killing_dask_workers_is_an_executor_error_naming_it(
                 list(executor.run_chained(_die_always, [1.5], lambda r: []))
         finally:
             executor.close()
+
+
+def test_a_dask_stage_refuses_to_run_on_a_worker_of_another_environment():
+    """The check inside every stage: a worker the executor never checked (restarted, or given a stage moved
+    from a dead worker) still cannot deliver a result of other code."""
+    import functools
+
+    from ncframe.dask_executor import _run_checked
+    from ncframe.errors import ExecutorError
+    from ncframe.fingerprint import environment_fingerprint
+
+    executor = DaskExecutor(workers=1)
+    try:
+        executor.start()
+        other = {**environment_fingerprint(), "ncframe_source": "0123456789abcdef"}
+        future = executor._client.submit(functools.partial(_run_checked, abs, other), -2.0, pure=False)
+        with pytest.raises(ExecutorError, match=r"worker tcp://127.0.0.1:\d+ runs another environment than the "
+                                                r"pipeline's process \(ncframe's source files .* there, "
+                                                r"0123456789abcdef here\), so it did not run -2.0"):
+            future.result()
+        same = executor._client.submit(functools.partial(_run_checked, abs, environment_fingerprint()), -2.0)
+        assert same.result() == 2.0
+    finally:
+        executor.close()

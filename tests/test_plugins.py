@@ -186,23 +186,58 @@ def test_a_misspelt_hook_or_a_missing_marker_marks_the_plugin_broken():
     misspelt = plugin_module("misspelt", register_simulator=lambda register: register(XorSimulator))
     unmarked = types.ModuleType("unmarked")
     unmarked.register_growth_strategies = lambda register: register(Grow)  # no @ncframe.hookimpl
-    reg = plugins.reset(extra_plugins=((misspelt, "misspelt"), (unmarked, "unmarked")))
+    near_miss = types.ModuleType("near_miss")
+    near_miss.register_simulator = lambda register: register(XorSimulator)  # singular, and unmarked
+    near_miss.register_helper = lambda thing: thing  # a helper of another name: fine
+    renamed = types.ModuleType("renamed")  # a marked hook under another name, via specname: fine
+    renamed.register_mine = ncframe.hookimpl(specname="register_growth_strategies")(lambda register: register(Grow))
+    reg = plugins.reset(extra_plugins=((misspelt, "misspelt"), (unmarked, "unmarked"), (near_miss, "near_miss"),
+                                       (renamed, "renamed")))
     problems = {b.plugin: b.error for b in reg.broken}
-    assert "register_simulator is not an ncframe hook" in problems["misspelt"]
-    assert "register_simulators" in problems["misspelt"]  # the hook names are listed
+    assert "register_simulator is marked @ncframe.hookimpl but 'register_simulator' is not an ncframe hook" \
+        in problems["misspelt"] and "register_simulators" in problems["misspelt"]  # the hook names are listed
     assert "register_growth_strategies is not marked @ncframe.hookimpl" in problems["unmarked"]
-    assert "noop" not in reg.entries["growth_strategy"]
+    assert "register_simulator is not an ncframe hook (did you mean register_simulators" in problems["near_miss"]
+    assert "register_helper" not in problems["near_miss"] and "renamed" not in problems
+    assert reg.entries["growth_strategy"]["noop"].plugin == "renamed"
 
 
-def test_a_simulator_without_its_input_and_output_counts_is_refused_when_it_registers():
-    class Shapeless(Simulator):
+class _Counted(Simulator):
+    name = "counted"
+    n_inputs = 3
+    n_outputs = 1
+
+    def evaluate(self, policy, *, seeds, record=False):
+        raise AssertionError("never evaluated")
+
+
+def test_simulator_counts_are_checked_on_the_class_when_given_and_on_the_instance_when_built():
+    from ncframe.errors import ConfigError
+
+    class Zero(_Counted):
+        name = "zero"
+        n_inputs = 0
+
+    class PerInstance(_Counted):  # counts set in __init__ (e.g. from a setting): allowed
+        name = "per-instance"
+        n_inputs = None
+
+        def __init__(self, width: int = 4):
+            self.n_inputs = width
+
+    class Shapeless(PerInstance):
         name = "shapeless"
 
-        def evaluate(self, policy, *, seeds, record=False):
-            raise AssertionError("never evaluated")
+        def __init__(self):
+            pass
 
-    module = plugin_module("shapeless_plugin", register_simulators=lambda register: register(Shapeless))
-    reg = plugins.reset(extra_plugins=((module, "shapeless_plugin"),))
-    [broken] = [b for b in reg.broken if b.plugin == "shapeless_plugin"]
-    assert "class attribute 'n_inputs' is None" in broken.error and "positive int" in broken.error
-    assert "shapeless" not in reg.entries["simulator"]
+    module = plugin_module("counts_plugin", register_simulators=lambda register: [
+        register(c) for c in (Zero, PerInstance, Shapeless, _Counted)])
+    reg = plugins.reset(extra_plugins=((module, "counts_plugin"),))
+    [broken] = [b for b in reg.broken if b.plugin == "counts_plugin"]
+    assert "simulator Zero whose 'n_inputs' is 0" in broken.error and "positive int" in broken.error
+    assert {"per-instance", "shapeless", "counted"} <= set(reg.entries["simulator"])  # the others still register
+    assert PerInstance(width=6).n_inputs == 6
+    PerInstance().check_counts()
+    with pytest.raises(ConfigError, match="simulator 'shapeless' has n_inputs = None; set it"):
+        Shapeless().check_counts()

@@ -512,6 +512,8 @@ def test_view_with_an_unreachable_display_fails_instead_of_saying_opened(tmp_pat
     rec.flush()
     rec.disconnect()
     monkeypatch.setenv("DISPLAY", ":97")  # set, but no X server answers there (tests run headless)
+    monkeypatch.setattr("ncframe.cli.view_cmd.STARTUP_CHECK_S", 60.0)  # the viewer exits at once; a loaded machine
+    # may take more than the usual 3 s to start it, and that must not make the test say "opened"
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     result = CliRunner().invoke(main, ["view", str(path)])
     assert result.exit_code == 1, result.output

@@ -295,7 +295,8 @@ def test_a_plugin_failing_mid_run_is_one_message_naming_the_plugins(tmp_path: Pa
     code, output = run("--task", "steer", "--strategy", "split-first", "--steps", "2", "--generations", "1",
                        "--population", "2", "--out", str(tmp_path / "o"), "--quiet")
     assert code == 1 and "Traceback" not in output.splitlines()[0]
-    assert "the run failed inside a plugin (task 'steer', trainer 'ga', strategy 'split-first')" in output
+    assert "the run failed inside a plugin or in ncframe (task 'steer', trainer 'ga', strategy 'split-first')" \
+        in output
     assert "RuntimeError: deliberate failure while growing" in output and "in grow" in output  # the plugin's frame
 
 

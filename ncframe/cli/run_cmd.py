@@ -144,6 +144,7 @@ def make_plan(
 ) -> Plan:
     """Resolve names, build every object and check the output folder; raise before any work."""
     simulator = get_simulator(task)(**(simulator_settings or {}))
+    simulator.check_counts()
     if not 0 <= seed <= MAX_SEED:
         raise ConfigError(f"--seed must be an integer from 0 to {MAX_SEED} (it is stored as a 64-bit integer), "
                           f"got {seed}")
@@ -466,7 +467,8 @@ def command(
         except BaseException as exc:  # an error, Ctrl-C or a plain kill: nothing of the earlier run is lost
             _finish_overwrite(plan, succeeded=False)
             if isinstance(exc, (Exception, SystemExit)) and not isinstance(exc, NcframeError):
-                raise PluginError(f"the run failed inside a plugin ({plan.describe()}):\n{failure_text(exc)}") \
+                raise PluginError(f"the run failed inside a plugin or in ncframe ({plan.describe()}):\n"
+                                  f"{failure_text(exc)}") \
                     from None  # a bug in a plugin (or in ncframe): its type, message and last frames, no traceback
             raise
         _finish_overwrite(plan, succeeded=True)

@@ -252,6 +252,10 @@ def _validate(doc: dict[str, Any], where: str, preset: str, file_arms: Sequence[
     _check_table(simulator_settings, where, "simulator")
     _check_table(trainer_settings, where, "trainer")
     simulator_obj = _construct(lambda: get_simulator(task), simulator_settings, where, "pipeline.task / [simulator]")
+    try:
+        simulator_obj.check_counts()
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: pipeline.task: {exc}") from None
     trainer_obj = _construct(lambda: get_trainer(trainer), trainer_settings, where, "pipeline.trainer / [trainer]")
 
     raw_arms = doc.get("arms")

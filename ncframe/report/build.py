@@ -182,7 +182,9 @@ def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[d
 def _tests_section(doc: Document, run: RunData, tests: Tests, *, paper: bool = True) -> None:
     treatment, baseline = (run.arm(name) for name in (tests.treatment, tests.baseline))
     names = [a.label if a else name for a, name in ((treatment, tests.treatment), (baseline, tests.baseline))]
-    doc.add(Heading(1, f"{names[0]} against {names[1][:1].lower() + names[1][1:]} (two-sample t-tests, 5 % level)"))
+    baseline_label = names[1] if run.arm(tests.baseline) is None or names[1][1:2].isupper() else \
+        names[1][:1].lower() + names[1][1:]  # "randomised evolution", but "NEAT" as it is
+    doc.add(Heading(1, f"{names[0]} against {baseline_label} (two-sample t-tests, 5 % level)"))
     if tests.steps:
         doc.add(_comparison_table(tests.steps, paper=paper))
         doc.add(Bullets([significance_sentence(c) for c in tests.steps]))
