@@ -293,7 +293,9 @@ def test_structural_mutation_is_undone_when_the_score_does_not_rise():
 
     tracker = InnovationTracker(3, 1)
     genomes = Genomes.initial(30, tracker, np.random.default_rng(0), 1.0)
-    config = NeatConfig.from_mapping({"add_node": 1.0, "add_connection": 1.0, "weight_mutation": 0.0})
+    # a uniform split choice: the older-link rule may fall off a small genome's last gene and split nothing
+    config = NeatConfig.from_mapping({"add_node": 1.0, "add_connection": 1.0, "weight_mutation": 0.0,
+                                      "add_node_older_below": 0})
     before = genomes.take(np.arange(30))
     stats = ReproductionStats()
     mutate(genomes, np.arange(30), config, tracker, np.random.default_rng(1), stats, score=lambda g, i: 0.0)
@@ -542,3 +544,21 @@ def test_refocusing_breeds_the_two_best_champions_as_super_champions():
         exact = (kids == genomes.weight[parent, :3]).all(axis=1)
         assert exact.sum() == 1 and exact[-1]  # the last one is an exact copy, the others mutants
         assert (children.present[block, :3] == genomes.present[parent, :3]).all()
+
+
+def test_a_small_genome_splits_its_oldest_links_most_as_neats_original_code():
+    """Genome::mutate_add_node of NEAT's original code: start at the oldest enabled non-bias gene, move on with
+    probability 0.3 (and past bias genes); landing on a disabled gene (or past the last) splits nothing."""
+    from ncframe_growth_neat.genome import _older_link
+
+    present = np.ones(5, dtype=bool)
+    enabled = np.array([False, True, True, False, True])
+    from_bias = np.array([False, False, True, False, False])
+    rng = np.random.default_rng(0)
+    picks = np.array([_older_link(present, enabled, from_bias, rng) for _ in range(20_000)])
+    freq = {c: float(np.mean(picks == c)) for c in (-1, 0, 1, 2, 3, 4)}
+    # gene 0 is disabled (never the start), gene 2 comes from the bias (always passed over), gene 3 is disabled
+    assert freq[0] == freq[2] == freq[3] == 0.0
+    assert freq[1] == pytest.approx(0.7, abs=0.01)
+    assert freq[4] == pytest.approx(0.3 * 0.3 * 0.7, abs=0.01)  # past 2 (bias, a draw spent) and 3 (moved on)
+    assert freq[-1] == pytest.approx(1 - 0.7 - 0.3 * 0.3 * 0.7, abs=0.01)  # landed on 3, or ran off the end

@@ -67,6 +67,9 @@ class NeatConfig:
     add_connection: float = 0.05
     add_connection_attempts: int = 20
     add_node_splits_bias: bool = False  # NEAT's code never splits a connection from a bias input
+    # NEAT's original code (Genome::mutate_add_node before its 7/2/01 change): a genome of fewer genes than
+    # this splits its oldest links most, "to avoid a chaining effect"; 0: always a uniform choice (NEAT 1.2.1)
+    add_node_older_below: int = 15
     structural_excludes_weights: bool = True  # NEAT's code: a structural mutation gets no weight mutation
     # node biases: NEAT uses a bias input instead; "auto": evolve them only when the task has no
     # input labelled "bias" (racecar), keep them 0 when it has one (xor)
@@ -233,6 +236,7 @@ _CHECKS: dict[str, Callable[[str, Any], None]] = {
     "refocus": _one_of("top_two", "super_champions"),
     "weight_mutation_scheme": _one_of("paper", "reference"),
     "population_stagnation": _at_least(0),
+    "add_node_older_below": _at_least(0),
     "interspecies_mating": _probability,
     "mutation_only": _probability,
     "disabled_stays_disabled": _probability,

@@ -292,19 +292,27 @@ def mutate_biases(
 
 
 def add_node(
-    genomes: Genomes, i: int, tracker: InnovationTracker, rng: np.random.Generator, *, split_bias: bool = False
+    genomes: Genomes, i: int, tracker: InnovationTracker, rng: np.random.Generator, *, split_bias: bool = False,
+    older_below: int = 0,
 ) -> bool:
     """Split a random enabled connection ``s -> t`` into ``s -> new`` (weight 1) and ``new -> t`` (old weight).
 
     Unless ``split_bias``, connections from a bias input are never split, as in NEAT's reference
     code: the new neuron would see only a constant, and on XOR a third of all splits would be wasted.
+    A genome of fewer than ``older_below`` genes chooses as :func:`_older_link` does.
     """
-    cols = np.flatnonzero(genomes.enabled[i, : tracker.count])
-    if not split_bias and tracker.bias_inputs.size:
-        cols = cols[~np.isin(tracker.source[cols], tracker.bias_inputs)]  # the rare, per-genome path
-    if cols.size == 0:
-        return False
-    old = int(cols[rng.integers(cols.size)])
+    n = tracker.count
+    from_bias = (np.isin(tracker.source[:n], tracker.bias_inputs) if not split_bias and tracker.bias_inputs.size
+                 else np.zeros(n, dtype=bool))
+    if older_below and genomes.present[i, :n].sum() < older_below:  # the rare, per-genome path
+        old = _older_link(genomes.present[i, :n], genomes.enabled[i, :n], from_bias, rng)
+        if old < 0:
+            return False
+    else:
+        cols = np.flatnonzero(genomes.enabled[i, :n] & ~from_bias)
+        if cols.size == 0:
+            return False
+        old = int(cols[rng.integers(cols.size)])
     node, into, out = tracker.split(int(tracker.source[old]), int(tracker.target[old]))
     genomes.ensure_capacity(tracker.count, tracker.next_node)
     if genomes.present[i, into] or genomes.present[i, out]:
@@ -321,25 +329,32 @@ def add_node(
 
 def add_nodes(
     genomes: Genomes, rows: np.ndarray, tracker: InnovationTracker, rng: np.random.Generator, *,
-    split_bias: bool = False,
+    split_bias: bool = False, older_below: int = 0,
 ) -> int:
     """:func:`add_node` for every genome in ``rows`` at once; returns how many were split.
 
     Each genome splits one uniformly chosen enabled connection (not from a bias input unless
-    ``split_bias``); the innovation registry still gives the same split the same numbers.
+    ``split_bias``); the innovation registry still gives the same split the same numbers. A genome
+    of fewer than ``older_below`` genes (0: none) chooses as NEAT's original code did instead
+    (:func:`_older_link`).
     """
     if rows.size == 0:
         return 0
     n = tracker.count
     allowed = genomes.enabled[rows, :n]
+    from_bias = np.zeros(n, dtype=bool)
     if not split_bias and tracker.bias_inputs.size:
-        from_bias = np.zeros(n, dtype=bool)
         for node in tracker.bias_inputs.tolist():  # usually one
             from_bias |= tracker.source == node
         allowed = allowed & ~from_bias
     keys = np.where(allowed, rng.random(allowed.shape), -1.0)  # argmax of uniform keys: a uniform choice
     old = keys.argmax(axis=1)
     ok = keys[np.arange(rows.size), old] >= 0.0
+    if older_below:
+        small = genomes.present[rows, :n].sum(axis=1) < older_below
+        for k in np.flatnonzero(small).tolist():
+            column = _older_link(genomes.present[rows[k], :n], genomes.enabled[rows[k], :n], from_bias, rng)
+            old[k], ok[k] = max(column, 0), column >= 0
     rows, old = rows[ok], old[ok]
     if rows.size == 0:
         return 0
@@ -358,6 +373,22 @@ def add_nodes(
     if genomes.bias.shape[1]:
         genomes.bias[rows, node] = 0.0
     return int(rows.size)
+
+
+def _older_link(present: np.ndarray, enabled: np.ndarray, from_bias: np.ndarray, rng: np.random.Generator) -> int:
+    """The link a small genome splits in NEAT's original code (Genome::mutate_add_node, before its 7/2/01
+    switch to a uniform choice): from the oldest enabled non-bias gene, move on to the next gene with
+    probability 0.3 (and past any bias gene), so the old links are split most; landing on a disabled gene
+    splits nothing. "This encourages splitting to distribute evenly" instead of chaining new neurons on
+    one link. Returns the column, or -1."""
+    genes = np.flatnonzero(present)
+    start = np.flatnonzero(enabled[genes] & ~from_bias[genes])
+    if start.size == 0:
+        return -1
+    p = int(start[0])
+    while p < genes.size and (rng.random() < 0.3 or from_bias[genes[p]]):
+        p += 1
+    return int(genes[p]) if p < genes.size and enabled[genes[p]] else -1
 
 
 def add_connection(

@@ -225,7 +225,8 @@ def mutate(
         biased = rows[rng.random(rows.size) < config.bias_mutation]
         _mutate_biases(genomes, biased, config, tracker, rng)
     if score is None:  # plain NEAT: every add-node at once, then the add-connections one by one
-        stats.added_nodes += add_nodes(genomes, rows[new_node], tracker, rng, split_bias=config.add_node_splits_bias)
+        stats.added_nodes += add_nodes(genomes, rows[new_node], tracker, rng, split_bias=config.add_node_splits_bias,
+                                       older_below=config.add_node_older_below)
         stats.added_connections += add_connections(
             genomes, rows[new_connection], tracker, rng,
             attempts=config.add_connection_attempts, weight_range=config.new_connection_range,
@@ -234,7 +235,8 @@ def mutate(
     for k in np.flatnonzero(new_node | new_connection):
         i = int(rows[k])
         if new_node[k] and _structural(
-            genomes, i, lambda: add_node(genomes, i, tracker, rng, split_bias=config.add_node_splits_bias),
+            genomes, i, lambda: add_node(genomes, i, tracker, rng, split_bias=config.add_node_splits_bias,
+                                         older_below=config.add_node_older_below),
             config, stats, score,
         ):
             stats.added_nodes += 1
