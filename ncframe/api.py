@@ -219,18 +219,15 @@ def check_training_result(result: Any, who: str) -> TrainingResult:
     if not isinstance(result.final_evaluation, Evaluation):
         raise refuse(f"a final_evaluation of type {type(result.final_evaluation).__name__}, not an "
                      "ncframe.api.Evaluation")
-    for key, values in result.final_evaluation.details.items():  # stored with the stage (final_details)
-        try:
-            json.dumps(json_compatible(values), allow_nan=True)
-        except (TypeError, ValueError) as exc:
-            raise refuse(f"final_evaluation.details[{key!r}] that is not JSON-compatible ({exc})") from None
     if not isinstance(result.extra, dict):
         raise refuse(f"extra of type {type(result.extra).__name__}, not a dict")
-    for key, value in result.extra.items():
-        try:
-            json.dumps(json_compatible(value), allow_nan=True)
-        except (TypeError, ValueError) as exc:
-            raise refuse(f"extra[{key!r}] that is not JSON-compatible ({exc})") from None
+    # both are stored with the stage (extra_json; the details as final_details)
+    for label, mapping in (("final_evaluation.details", result.final_evaluation.details), ("extra", result.extra)):
+        for key, value in mapping.items():
+            try:
+                json.dumps(json_compatible(value), allow_nan=True)
+            except (TypeError, ValueError) as exc:
+                raise refuse(f"{label}[{key!r}] that is not JSON-compatible ({exc})") from None
     return result
 
 

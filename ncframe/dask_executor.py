@@ -88,12 +88,12 @@ class DaskExecutor(Executor):
         return self._client
 
     # ------------------------------------------------------------------ workers
-    def _check_new_workers(self) -> None:
+    def _check_new_workers(self, threads: dict[str, int] | None = None) -> None:
         """Compare the environment of workers not seen before with this process's; a mismatch is an
         ExecutorError naming only the workers that differ (at start: before any stage runs; later: the
         pipeline submits nothing more, lets the running stages finish, then raises it)."""
         client = self._client
-        new = [w for w in client.nthreads() if w not in self._good]
+        new = [w for w in (client.nthreads() if threads is None else threads) if w not in self._good]
         if not new:
             return
         expected = self._expected or environment_fingerprint()
@@ -121,8 +121,9 @@ class DaskExecutor(Executor):
     def _slots(self) -> int:
         """Threads of the workers now (0 while there is none: the pipeline waits), after checking those that
         joined since the last count."""
-        self._check_new_workers()
-        threads = sum(self._client.nthreads().values())
+        counts = self._client.nthreads()
+        self._check_new_workers(counts)
+        threads = sum(counts.values())
         if not threads and time.monotonic() - self._last_notice > NO_WORKER_NOTICE_S:
             self._last_notice = time.monotonic()
             self._notice(f"no worker at {self.scheduler or 'the local cluster'}; waiting (start one with "
@@ -227,13 +228,17 @@ def _run_checked(fn: Callable[[Any], Any], expected: dict[str, Any], item: Any) 
     return fn(item)
 
 
-def _is_connection_failure(value: Any) -> bool:
-    """``client.run``'s answer for a worker it could not reach (left, or a dropped connection)."""
+def _comm_closed() -> type:
     try:
         from distributed.comm.core import CommClosedError
     except ImportError:  # pragma: no cover - moved in some distributed versions
-        CommClosedError = OSError  # noqa: N806
-    return isinstance(value, (OSError, CommClosedError, TimeoutError))
+        return OSError
+    return CommClosedError
+
+
+def _is_connection_failure(value: Any) -> bool:
+    """``client.run``'s answer for a worker it could not reach (left, or a dropped connection)."""
+    return isinstance(value, (OSError, _comm_closed(), TimeoutError))
 
 
 def _is_cluster_failure(exc: BaseException) -> bool:
@@ -242,8 +247,4 @@ def _is_cluster_failure(exc: BaseException) -> bool:
 
     from distributed.client import FuturesCancelledError
 
-    try:
-        from distributed.comm.core import CommClosedError
-    except ImportError:  # pragma: no cover - moved in some distributed versions
-        CommClosedError = OSError  # noqa: N806
-    return isinstance(exc, (CancelledError, FuturesCancelledError, CommClosedError))
+    return isinstance(exc, (CancelledError, FuturesCancelledError, _comm_closed()))

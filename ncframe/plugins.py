@@ -186,8 +186,9 @@ def _register(
         reg.broken.append(BrokenPlugin(source.plugin, source.distribution, source.version, _describe(exc)))
         return
     sources[id(obj)] = source
-    reg.digests[source.plugin] = package_digest(obj.__name__ if isinstance(obj, types.ModuleType)
-                                                else type(obj).__module__)
+    if source.distribution != "ncframe":  # ncframe's own files are digested once, at import (fingerprint)
+        reg.digests[source.plugin] = package_digest(obj.__name__ if isinstance(obj, types.ModuleType)
+                                                    else type(obj).__module__)
     for problem in _unhooked(obj):
         reg.broken.append(BrokenPlugin(source.plugin, source.distribution, source.version,
                                        f"plugin {source.plugin} ({source.distribution}): {problem}"))
@@ -216,10 +217,9 @@ def _unhooked(obj: object) -> list[str]:
                                 f"never runs; the hooks are {', '.join(HOOK_NAMES)}")
         elif attr in HOOK_NAMES:
             problems.append(f"{attr} is not marked @ncframe.hookimpl, so it never runs; add the decorator")
-        elif attr.startswith("register") and difflib.get_close_matches(attr, HOOK_NAMES, n=1, cutoff=0.85):
-            near = difflib.get_close_matches(attr, HOOK_NAMES, n=1, cutoff=0.85)[0]
-            problems.append(f"{attr} is not an ncframe hook (did you mean {near}, marked @ncframe.hookimpl?), so "
-                            "it never runs")
+        elif attr.startswith("register") and (near := difflib.get_close_matches(attr, HOOK_NAMES, n=1, cutoff=0.85)):
+            problems.append(f"{attr} is not an ncframe hook (did you mean {near[0]}, marked @ncframe.hookimpl?), "
+                            "so it never runs")
     return problems
 
 

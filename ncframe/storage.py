@@ -68,7 +68,7 @@ def evaluation_rows(evaluation: Evaluation, **constants: Any) -> list[dict[str, 
     rows = []
     for i in range(len(evaluation.fitness)):
         row: dict[str, Any] = {**constants, "episode": i, "fitness": float(evaluation.fitness[i])}
-        row.update({key: _plain(values[i]) for key, values in evaluation.details.items()})
+        row.update({key: json_compatible(values[i]) for key, values in evaluation.details.items()})
         rows.append(row)
     return rows
 
@@ -90,16 +90,6 @@ def json_text(value: Any) -> str:
 
 
 def _json_default(value: Any) -> Any:
-    """numpy scalars and arrays as plain values; anything else is named instead of json's circular-reference error."""
-    if isinstance(value, (np.generic, np.ndarray)):
-        return _plain(value)
+    """Name what cannot be stored (numpy values were converted by json_compatible already)."""
     raise TypeError(f"a {type(value).__name__} cannot be stored as JSON; records and settings must hold numbers, "
                     "strings, booleans, None, lists and dicts (numpy values are converted)")
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return value

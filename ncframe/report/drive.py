@@ -73,8 +73,9 @@ def _key(row: pd.Series) -> tuple[str, int, int]:
 
 def _finishing_pair(finals: pd.DataFrame, drives: dict) -> tuple[pd.Series, pd.Series] | None:
     """(good, poor) whose drives both finish, poor the drive fitness nearest half the good one's; else None."""
-    fitness = finals.apply(lambda r: drives[_key(r)]["fitness"] if _key(r) in drives else math.nan, axis=1)
-    finished = finals.apply(lambda r: _key(r) in drives and drives[_key(r)]["reason"] == "finished", axis=1)
+    found = [drives.get(_key(r)) for _, r in finals.iterrows()]
+    fitness = pd.Series([d["fitness"] if d else math.nan for d in found], index=finals.index)
+    finished = pd.Series([bool(d) and d["reason"] == "finished" for d in found], index=finals.index)
     if not finished.any():
         return None
     good_index = finals.loc[finished, "final_fitness"].idxmax()
