@@ -15,7 +15,9 @@ medians of per-repeat ratios, each repeat measuring every thread count back to b
 
 Controllers: the trained network (compiled forward pass), the same network through the numpy
 forward pass ncframe used before (``numpy_forward.py``, the baseline for the kernel's gain), and
-the hand-written reference controller.
+the hand-written reference controller. ``disabled_mujoco_features``: the same evaluations with MuJoCo's
+constraint islands and collision midphase back on (MuJoCo's defaults; ncframe's model disables both) against
+ncframe's model, one thread, checked to give identical results.
 """
 
 from __future__ import annotations
@@ -211,9 +213,42 @@ def main() -> None:
             rows[str(t)][f"{name}_generation_s"] = statistics.median(
                 evaluate(noisy[t], random_network_policy(hidden, P, 100 + r), P, r)[1] for r in range(R))
     out["threads"] = rows
+    out["disabled_mujoco_features"] = disabled_features_gain(controllers["trained_network"], P, R)
     out["load_average_1min"] = os.getloadavg()[0]
     out["settings"] = RacecarSimulator().settings()
     print(json.dumps(out, indent=2))
+
+
+def disabled_features_gain(make_trained, population: int, repeats: int) -> dict:
+    """One thread: generation time with MuJoCo's constraint islands and collision midphase back on (MuJoCo's
+    defaults, the baseline) over ncframe's model, which disables both; alternating order, and every pair of
+    evaluations must give identical fitness and details (the change is for speed only)."""
+    ours = RacecarSimulator(threads=1)
+    defaults = RacecarSimulator(threads=1)
+    defaults.model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_ISLAND | mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
+    controllers = {"trained_network": make_trained, "reference": lambda: ReferenceController(size=population)}
+    out: dict = {"disabled": ["island", "midphase"]}
+    for name, make in list(controllers.items()) + [("random_benchmark1", None)]:
+        ratios, times = [], {"defaults": [], "ncframe": []}
+        for r in range(repeats + 1):  # the first pair warms both batches up and is not counted
+            pair = {}
+            for label, sim in (("defaults", defaults), ("ncframe", ours))[:: 1 if r % 2 else -1]:
+                policy = make() if make else random_network_policy([3], population, 200 + r)()
+                seeds = [np.random.SeedSequence([r, i]) for i in range(population)]
+                started = time.thread_time()
+                evaluation = sim.evaluate(policy, seeds=seeds)
+                pair[label] = (time.thread_time() - started, evaluation)
+            (t_def, e_def), (t_ours, e_ours) = pair["defaults"], pair["ncframe"]
+            if not (np.array_equal(e_def.fitness, e_ours.fitness) and repr(e_def.details) == repr(e_ours.details)):
+                raise SystemExit(f"{name}, repeat {r}: disabling island/midphase changed the results")
+            if r:
+                ratios.append(t_def / t_ours)
+                times["defaults"].append(t_def)
+                times["ncframe"].append(t_ours)
+        out[name] = {"generation_s_mujoco_defaults": statistics.median(times["defaults"]),
+                     "generation_s_ncframe": statistics.median(times["ncframe"]),
+                     "speedup": statistics.median(ratios), "results_identical": True}
+    return out
 
 
 evaluate = evaluator_rate

@@ -84,10 +84,14 @@ def mjcf(spec: CarSpec = CarSpec(), track: Track = TRACK) -> str:
     sx, sy, sz = s.payload_size
     k = r / 0.025  # inertias of the small parts follow the robot's size (k^5)
     omega = s.max_speed / r
+    # island and midphase off: one kinematic tree and a handful of geoms gain nothing from either, and
+    # skipping them makes every step ~11 % cheaper with bit-identical results (docs/racecar.md, Speed).
     return f"""<mujoco model="racecar">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{s.timestep}" integrator="implicitfast" iterations="4" ls_iterations="4"
-          tolerance="1e-8" noslip_iterations="0"/>
+          tolerance="1e-8" noslip_iterations="0">
+    <flag island="disable" midphase="disable"/>
+  </option>
   <default>
     <default class="world"><geom contype="0" conaffinity="1" condim="3"/></default>
     <default class="car"><geom contype="1" conaffinity="0" condim="3" friction="{s.track_friction} 0.005 0.0001"/></default>
