@@ -9,7 +9,14 @@ Replays the measured cost of every stage (DIR/stages, wall_seconds) on N simulat
 Prints JSON: makespans, the workers' idle share, and chained / waves. A replay, not a timing: it
 assumes each stage costs what it cost in the run, whatever else runs beside it.
 
+``--shared-start ARM`` replays the run as if its growth arms had ``start_from = "ARM"`` (docs/pipelines.md):
+their step 0 is dropped and each of their lineages starts when ARM's stage of its repeat finishes (ARM's
+stages first in the queue, as the runner orders them). ``--speedup F`` divides every stage cost by F, a
+speed-up measured since the run was made (say which measurement it is when quoting the result).
+
     python benchmarks/schedule_pipeline.py data/runs/table1-paper --workers 2 4 8 16
+    python benchmarks/schedule_pipeline.py data/runs/table1-paper --workers 2 --shared-start start
+    python benchmarks/schedule_pipeline.py data/runs/table1-paper data/runs/table1-paper-neat --workers 2
 """
 
 from __future__ import annotations
@@ -23,20 +30,40 @@ from pathlib import Path
 import pandas as pd
 
 
-def load(run_dir: Path) -> tuple[dict[tuple[str, int], list[float]], dict[str, str]]:
-    """(arm, repeat) -> stage costs in step order; arm -> kind."""
-    stages = pd.read_parquet(run_dir / "stages", columns=["arm", "repeat", "step", "kind", "wall_seconds"])
+def load(run_dirs: list[Path]) -> tuple[dict[tuple[str, int], list[float]], dict[str, str]]:
+    """(arm, repeat) -> stage costs in step order; arm -> kind. An arm found in a later folder replaces the
+    earlier folders' stages of that arm (an arm rerun on its own)."""
+    frames: dict[str, pd.DataFrame] = {}
+    for run_dir in run_dirs:
+        stages = pd.read_parquet(run_dir / "stages", columns=["arm", "repeat", "step", "kind", "wall_seconds"])
+        frames.update({str(arm): group for arm, group in stages.groupby("arm")})
+    stages = pd.concat(frames.values(), ignore_index=True)
     stages = stages.sort_values(["arm", "repeat", "step"])
     lineages = {key: list(group["wall_seconds"]) for key, group in stages.groupby(["arm", "repeat"])}
     kinds = dict(zip(stages["arm"], stages["kind"]))
     return lineages, kinds
 
 
-def chained(lineages, kinds, workers: int) -> float:
-    def first_later(key):
-        return kinds[key[0]] != "evolver" and len(lineages[key]) == 1
+def share_start(lineages, kinds, source: str) -> dict[tuple[str, int], list[tuple[str, int]]]:
+    """Drop the growth lineages' step 0; returns source lineage -> the lineages that start after it."""
+    after: dict[tuple[str, int], list[tuple[str, int]]] = {}
+    for key in sorted(lineages):
+        if kinds[key[0]] == "growth":
+            lineages[key] = lineages[key][1:]
+            after.setdefault((source, key[1]), []).append(key)
+    return after
 
-    ready = deque((key, 0) for key in sorted(lineages, key=first_later))
+
+def chained(lineages, kinds, workers: int, after=None) -> float:
+    after = after or {}
+    waiting = {key for keys in after.values() for key in keys}
+
+    def order(key):  # the runner's order: sources of shared starts, evolvers and growth lineages, fixed arms
+        if key in after:
+            return 0
+        return 1 if kinds[key[0]] == "evolver" or len(lineages[key]) > 1 else 2
+
+    ready = deque((key, 0) for key in sorted((k for k in lineages if k not in waiting), key=order))
     running: list[tuple[float, tuple[str, int], int]] = []  # (finish time, lineage, step)
     clock = 0.0
     while ready or running:
@@ -44,8 +71,9 @@ def chained(lineages, kinds, workers: int) -> float:
             key, step = ready.popleft()
             heapq.heappush(running, (clock + lineages[key][step], key, step))
         clock, key, step = heapq.heappop(running)
-        if step + 1 < len(lineages[key]):
-            ready.appendleft((key, step + 1))
+        follow = [(key, step + 1)] if step + 1 < len(lineages[key]) else []
+        follow += [(child, 0) for child in after.get(key, [])] if step == 0 else []
+        ready.extendleft(reversed(follow))
     return clock
 
 
@@ -64,19 +92,27 @@ def waves(lineages, kinds, workers: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("run_dirs", type=Path, nargs="+", metavar="RUN_DIR")
     parser.add_argument("--workers", type=int, nargs="+", default=[2, 4, 8, 16])
+    parser.add_argument("--shared-start", metavar="ARM", help="replay as if the growth arms had start_from = ARM")
+    parser.add_argument("--speedup", type=float, default=1.0, help="divide every stage cost by this")
     args = parser.parse_args()
-    lineages, kinds = load(args.run_dir)
+    lineages, kinds = load(args.run_dirs)
+    lineages = {key: [c / args.speedup for c in costs] for key, costs in lineages.items()}
+    after = share_start(lineages, kinds, args.shared_start) if args.shared_start else {}
     work = sum(sum(costs) for costs in lineages.values())
     longest = max(sum(costs) for costs in lineages.values())
     rows = []
     for n in args.workers:
-        c, w = chained(lineages, kinds, n), waves(lineages, kinds, n)
-        rows.append({"workers": n, "chained_h": round(c / 3600, 3), "waves_h": round(w / 3600, 3),
-                     "chained_idle": round(1 - work / (n * c), 3), "waves_idle": round(1 - work / (n * w), 3),
-                     "chained_over_waves": round(c / w, 3)})
-    print(json.dumps({"run_dir": str(args.run_dir), "stages": sum(len(c) for c in lineages.values()),
+        c = chained(lineages, kinds, n, after)
+        row = {"workers": n, "chained_h": round(c / 3600, 3), "chained_idle": round(1 - work / (n * c), 3)}
+        if not after:  # the waves scheduler predates shared starts
+            w = waves(lineages, kinds, n)
+            row.update(waves_h=round(w / 3600, 3), waves_idle=round(1 - work / (n * w), 3),
+                       chained_over_waves=round(c / w, 3))
+        rows.append(row)
+    print(json.dumps({"run_dirs": [str(d) for d in args.run_dirs], "shared_start": args.shared_start, "speedup": args.speedup,
+                      "stages": sum(len(c) for c in lineages.values()),
                       "core_hours": round(work / 3600, 3), "longest_lineage_h": round(longest / 3600, 3),
                       "schedules": rows}, indent=2))
 

@@ -26,7 +26,8 @@ from ..plugins import get_growth_strategy, get_simulator, get_trainer
 PIPELINE_DIR = Path(__file__).resolve().parents[2] / "pipelines"
 
 PIPELINE_KEYS = {"name", "description", "task", "trainer", "repeats", "seed", "default_preset"}
-ARM_KEYS = {"name", "label", "topology", "strategy", "steps", "strategy_settings", "evaluations", "paper_label"}
+ARM_KEYS = {"name", "label", "topology", "strategy", "steps", "strategy_settings", "evaluations", "paper_label",
+            "start_from"}
 TOP_KEYS = {"pipeline", "simulator", "trainer", "arms", "presets", "report"}
 REPORT_KEYS = {"compare"}
 DEFAULT_COMPARE = ("complexity", "random")  # the paper's: complexification against randomised evolution
@@ -49,10 +50,19 @@ class Arm:
     paper_label: str | None
     topology_sha256: str | None = None  # of a JSON file's bytes: editing the file makes another config
     topology_json: str | None = None  # that file's text as read then: every stage starts from it, never re-reads
+    start_from: str | None = None  # a fixed arm whose trained network of the same repeat is this lineage's step 0
+
+    @property
+    def step_numbers(self) -> range:
+        """The steps this arm runs itself: 0..steps for a growth lineage (1..steps when its step 0 is another
+        arm's stage, ``start_from``), 0 for a fixed arm or an evolver."""
+        if self.kind != "growth":
+            return range(1)
+        return range(1 if self.start_from else 0, self.steps + 1)
 
     @property
     def stages(self) -> int:
-        return self.steps + 1 if self.kind == "growth" else 1
+        return len(self.step_numbers)
 
 
 @dataclass(frozen=True)
@@ -95,6 +105,7 @@ class PipelineConfig:
                     "evaluations": a.evaluations,
                     "paper_label": a.paper_label,
                     **({"topology_sha256": a.topology_sha256} if a.topology_sha256 else {}),
+                    **({"start_from": a.start_from} if a.start_from else {}),  # absent: earlier hashes stay valid
                 }
                 for a in self.arms
             ],
@@ -200,6 +211,11 @@ def _select_arms(raw_arms: Any, wanted: Sequence[str], where: str) -> list[Any]:
         raise ConfigError(f"{where}: no arm named {', '.join(map(repr, unknown))}; "
                           f"arms in this pipeline: {', '.join(map(str, available)) or '(none)'}")
     keep = set(wanted)
+    for arm in raw_arms:
+        source = arm.get("start_from") if isinstance(arm, dict) and arm.get("name") in keep else None
+        if isinstance(source, str) and source in available and source not in keep:
+            raise ConfigError(f"{where}: arm {arm['name']!r} continues from arm {source!r}'s trained networks "
+                              f"(start_from): select both, e.g. --arms {source},{arm['name']}")
     return [a for a in raw_arms if isinstance(a, dict) and a.get("name") in keep]
 
 
@@ -278,6 +294,7 @@ def _validate(doc: dict[str, Any], where: str, preset: str, file_arms: Sequence[
             raise ConfigError(f"{where}: {key}: duplicate arm name {arm_name!r}")
         seen.add(arm_name)
         arms.append(_arm(raw, arm_name, where, key, trainer_obj, simulator_obj))
+    _check_start_from(arms, where)
     return PipelineConfig(
         compare=_compare(doc.get("report", {}), arms, where, file_arms),
         source=where,
@@ -316,6 +333,24 @@ def _compare(report: Any, arms: list[Arm], where: str, file_arms: Sequence[Any])
     return (value[0], value[1])
 
 
+def _check_start_from(arms: list[Arm], where: str) -> None:
+    """``start_from`` names a fixed arm of the same topology: its stage of repeat r is step 0 of this lineage."""
+    by_name = {a.name: a for a in arms}
+    for i, arm in enumerate(arms):
+        if arm.start_from is None:
+            continue
+        key = f"{where}: arms[{i}] ({arm.name}).start_from"
+        source = by_name.get(arm.start_from)
+        if source is None:
+            raise ConfigError(f"{key}: no arm named {arm.start_from!r}; arms: {', '.join(by_name)}")
+        if source.kind != "fixed":
+            raise ConfigError(f"{key}: arm {source.name!r} is a {source.kind} arm; start_from needs an arm that only "
+                              "trains a topology (no 'strategy'), whose trained network becomes this lineage's step 0")
+        if (source.topology, source.topology_sha256) != (arm.topology, arm.topology_sha256):
+            raise ConfigError(f"{key}: arm {source.name!r} trains topology {source.topology!r}, this arm starts from "
+                              f"{arm.topology!r}; give both the same topology (or leave this arm's out)")
+
+
 def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any, simulator_obj: Any) -> Arm:
     label = _str(raw, "label", where, key, default=name)
     strategy = raw.get("strategy")
@@ -329,7 +364,7 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
         kind = "fixed"
         if topology is None:
             raise ConfigError(f"{where}: {key}: an arm without 'strategy' needs a 'topology'")
-        for field in ("steps", "evaluations", "strategy_settings"):
+        for field in ("steps", "evaluations", "strategy_settings", "start_from"):
             if field in raw:
                 raise ConfigError(f"{where}: {key}.{field}: only arms with a 'strategy' take {field!r}")
     else:
@@ -339,7 +374,8 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
         instance = _construct(lambda: cls, settings, where, f"{key}.strategy_settings")
         if issubclass(cls, TopologyEvolver):
             kind = "evolver"
-            for field, instead in (("steps", "use 'evaluations'"), ("topology", "remove it")):
+            for field, instead in (("steps", "use 'evaluations'"), ("topology", "remove it"),
+                                   ("start_from", "remove it")):
                 if field in raw:
                     raise ConfigError(f"{where}: {key}.{field}: strategy {strategy!r} evolves the topology itself; "
                                       f"{instead}")
@@ -354,7 +390,7 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
                 raise ConfigError(f"{where}: {key}.evaluations: strategy {strategy!r} grows a network that the "
                                   "trainer trains (its budget is the trainer's); 'evaluations' is for topology "
                                   "evolvers such as neat")
-            steps = _int(raw, "steps", where, key, minimum=0)
+            steps = _int(raw, "steps", where, key, minimum=1 if "start_from" in raw else 0)
             if topology is None:
                 raise ConfigError(f"{where}: {key}: a growth arm needs the 'topology' it starts from")
         else:  # pragma: no cover - the registry only holds these two kinds
@@ -386,7 +422,11 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
     paper_label = raw.get("paper_label")
     if paper_label is not None and not isinstance(paper_label, str):
         raise ConfigError(f"{where}: {key}.paper_label must be a string")
-    return Arm(name, label, kind, topology, strategy, steps, dict(settings), evaluations, paper_label, digest, text)
+    start_from = raw.get("start_from")
+    if start_from is not None and not isinstance(start_from, str):
+        raise ConfigError(f"{where}: {key}.start_from must be an arm name (a string)")
+    return Arm(name, label, kind, topology, strategy, steps, dict(settings), evaluations, paper_label, digest, text,
+               start_from)
 
 
 def _evaluations(raw: dict[str, Any], where: str, key: str, trainer_obj: Any) -> int:

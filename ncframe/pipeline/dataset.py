@@ -166,7 +166,7 @@ class RunFolder:
             except (OSError, KeyError, pa.ArrowException):
                 unknown.append(path.name)
         expected = {part_name(a.name, r, s) for a in config.arms for r in range(config.repeats)
-                    for s in range(a.stages)}
+                    for s in a.step_numbers}
         strays = sorted({p.name for t in TABLES for p in self._parts(t)} - expected)
         if unknown:
             problem = f"stages part(s) {', '.join(unknown[:3])} cannot be read, so which config made them is unknown"

@@ -154,11 +154,8 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
     in_flight = len(first)
 
     def follow(output: StageOutput) -> list[StageTask]:
-        """The lineage's next unfinished stage, now that this one is written (a stage rerun because its
-        parts were unreadable may have finished stages after it)."""
-        arm, repeat, step = output.task_key
-        nxt = _next_unfinished(config, finished, arm, repeat, step)
-        return [] if nxt is None else [StageTask(config, arm, repeat, nxt, finished[(arm, repeat, nxt - 1)])]
+        """The stages this one's network starts, now that it is written (see :func:`_follow_ups`)."""
+        return _follow_ups(config, finished, output.task_key)
 
     progress.update(running=min(in_flight, workers), force=True,
                     remaining_seconds=_remaining_seconds(config, finished, costs, workers))
@@ -171,8 +168,7 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
         stage_seconds.setdefault(arm, []).append(output.stages[0]["wall_seconds"])
         costs.setdefault((arm, step), []).append(output.stages[0]["wall_seconds"])
         ran += 1
-        if _next_unfinished(config, finished, arm, repeat, step) is None:  # else its next stage takes its place
-            in_flight -= 1
+        in_flight += len(_follow_ups(config, finished, output.task_key)) - 1  # what follow() submits next
         if on_stage is not None:
             on_stage(output)
         progress.update(done=len(finished), running=min(in_flight, workers),
@@ -235,33 +231,67 @@ def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: Text
         )
 
 
-def _next_unfinished(config: PipelineConfig, finished: dict, arm: str, repeat: int, step: int) -> int | None:
-    """The first step after ``step`` of this lineage that has not finished (None: the lineage is done)."""
-    for later in range(step + 1, config.arm(arm).stages):
-        if (arm, repeat, later) not in finished:
-            return later
-    return None
+def _follow_ups(config: PipelineConfig, finished: dict, key: tuple[str, int, int]) -> list[StageTask]:
+    """The stages that can start now that ``key`` is finished: its lineage's next unfinished step, and
+    the first unfinished step of every lineage that starts from this arm's network (``start_from``).
+    A stage rerun because its parts were unreadable may have finished stages after it: they are skipped."""
+    arm, repeat, step = key
+    out = []
+    for other in config.arms:
+        if other.name == arm:
+            later = [s for s in other.step_numbers if s > step]
+        elif other.start_from == arm:
+            later = list(other.step_numbers)
+        else:
+            continue
+        for nxt in later:
+            if (other.name, repeat, nxt) not in finished:
+                out.append(StageTask(config, other.name, repeat, nxt, _previous_network(config, finished,
+                                                                                       other.name, repeat, nxt)))
+                break
+    return out
+
+
+def _previous_network(config: PipelineConfig, finished: dict, arm: str, repeat: int, step: int) -> str | None:
+    """JSON of the network stage (arm, repeat, step) grows from; None when that stage has not finished (or at
+    step 0 of a lineage that trains its own start)."""
+    this = config.arm(arm)
+    if step == 0:
+        return None
+    if step == this.step_numbers[0]:  # step 1 of a lineage whose step 0 is another arm's stage
+        return finished.get((this.start_from, repeat, 0))
+    return finished.get((arm, repeat, step - 1))
 
 
 def _first_unfinished(config: PipelineConfig, finished: dict[tuple[str, int, int], str]) -> list[StageTask]:
     """The first unfinished stage of every lineage (its previous stage is done); long arms first.
 
     Each finished stage then brings its lineage's next one (``run_chained``), so no worker waits
-    for other lineages to catch up.
+    for other lineages to catch up; a lineage whose step 0 is another arm's stage (``start_from``)
+    starts when that stage finishes.
     """
     tasks = []
     for arm in config.arms:
         for repeat in range(config.repeats):
-            for step in range(arm.stages):
+            for step in arm.step_numbers:
                 if (arm.name, repeat, step) in finished:
                     continue
-                previous = finished.get((arm.name, repeat, step - 1)) if step > 0 else None
-                if step == 0 or previous is not None:
+                previous = _previous_network(config, finished, arm.name, repeat, step)
+                if step == 0 or previous is not None:  # else the stage it grows from brings it (follow-ups)
                     tasks.append(StageTask(config, arm.name, repeat, step, previous))
                 break
     # Evolvers spend a whole lineage's budget in one stage, and growth lineages have several stages
-    # in a row: start both before the single-stage fixed arms, which fill the gaps at the end.
-    tasks.sort(key=lambda t: (config.arm(t.arm).kind != "evolver") and config.arm(t.arm).stages == 1)
+    # in a row: start both before the single-stage fixed arms, which fill the gaps at the end; a fixed
+    # arm that growth lineages start from (start_from) goes first, since they wait for it.
+    sources = {arm.start_from for arm in config.arms if arm.start_from}
+
+    def order(task: StageTask) -> int:
+        arm = config.arm(task.arm)
+        if arm.name in sources:
+            return 0
+        return 1 if arm.kind == "evolver" or arm.stages > 1 else 2
+
+    tasks.sort(key=order)
     return tasks
 
 
@@ -272,7 +302,7 @@ def _remaining_seconds(config: PipelineConfig, finished: dict, costs: dict[tuple
     Each stage is priced at the median measured cost of its arm and step, else of its arm, else of
     all stages (costs differ tenfold between arms: a NEAT run is a whole lineage, so counting stages
     misleads). The total is spread over the workers, but never below the longest lineage still
-    to run, whose stages follow one another.
+    to run, whose stages follow one another (a ``start_from`` lineage counted with its source stage).
     """
     if not costs:
         return None
@@ -280,10 +310,15 @@ def _remaining_seconds(config: PipelineConfig, finished: dict, costs: dict[tuple
     work = longest = 0.0
     for arm in config.arms:
         of_arm = [c for (name, _), values in costs.items() if name == arm.name for c in values]
-        price = [statistics.median(costs.get((arm.name, step)) or of_arm or [overall]) for step in range(arm.stages)]
+        price = {step: statistics.median(costs.get((arm.name, step)) or of_arm or [overall])
+                 for step in arm.step_numbers}
         for repeat in range(config.repeats):
-            chain = sum(price[step] for step in range(arm.stages) if (arm.name, repeat, step) not in finished)
+            chain = sum(price[step] for step in arm.step_numbers if (arm.name, repeat, step) not in finished)
             work += chain
+            source = config.arm(arm.start_from) if arm.start_from else None
+            if source is not None and (source.name, repeat, 0) not in finished:
+                source_price = costs.get((source.name, 0)) or [overall]
+                chain += statistics.median(source_price)  # already in `work` through the source arm
             longest = max(longest, chain)
     return max(work / max(workers, 1), longest)
 

@@ -33,7 +33,7 @@ class StageTask:
     arm: str
     repeat: int
     step: int
-    previous_network: str | None = None  # JSON of stage step-1's trained network
+    previous_network: str | None = None  # JSON of the network this stage grows: step-1's, or start_from's stage
 
     @property
     def key(self) -> tuple[str, int, int]:
@@ -112,7 +112,9 @@ def _run_stage(task: StageTask) -> StageOutput:
             network = (Network.from_json(arm.topology_json, source=arm.topology) if arm.topology_json
                        else load_topology(arm.topology))
         else:
-            network = Network.from_json(task.previous_network, source=f"stage {task.step - 1} of {task.key}")
+            grown_from = (f"arm {arm.start_from} step 0" if task.step == arm.step_numbers[0] else f"step {task.step - 1}")
+            network = Network.from_json(task.previous_network,
+                                        source=f"{grown_from}, repeat {task.repeat} (the start of stage {task.key})")
         if arm.kind == "fixed":
             result = check_training_result(trainer.train(network, simulator, seed=seed),
                                            f"trainer {config.trainer!r}")

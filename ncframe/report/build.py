@@ -112,7 +112,7 @@ def _intro(doc: Document, run: RunData) -> None:
         f"root seed {m.get('root_seed', '?')}",
         f"config hash `{str(m.get('config_hash', '?'))[:12]}`, started {m.get('started', '?')}, "
         + (f"finished {m['finished']}" if m.get("finished") else "not finished"),
-        f"{len(run.stages)} finished stages read from `{run.root}`",
+        f"{run.stages_read} finished stages read from `{run.root}`",
     ]
     made_by = _made_by(m)
     if made_by:

@@ -31,6 +31,7 @@ class ArmInfo:
     steps: int
     paper_label: str | None = None
     strategy: str | None = None
+    start_from: str | None = None  # the fixed arm whose stage is this lineage's step 0 (not in the data twice)
 
     @property
     def stages(self) -> int:
@@ -53,6 +54,14 @@ class RunData:
     missing_arms: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     compare: tuple[str, str] | None = None  # the pipeline's [report] compare (treatment, baseline), if it set one
+    shared_starts: list[tuple[str, str]] = field(default_factory=list)  # (arm, start_from): step 0 rows copied
+
+    @property
+    def stages_read(self) -> int:
+        """Stages in the folder (``stages`` holds each ``start_from`` lineage's copied step 0 besides)."""
+        copied = sum(int(((self.stages["arm"] == arm) & (self.stages["step"] == 0)).sum())
+                     for arm, _ in self.shared_starts)
+        return len(self.stages) - copied
 
     def arm(self, name: str) -> ArmInfo | None:
         return next((a for a in self.arms if a.name == name), None)
@@ -114,6 +123,14 @@ def load_run(root: str | Path) -> RunData:
                      "they are left out of Table 1 and the tests")
         stages = stages.assign(final_fitness=stages["final_fitness"].astype(float).where(~bad_fitness))
     arms, repeats = _arms(manifest, stages)
+    stages, frames["generations"], shared = _with_shared_starts(arms, stages, frames["generations"])
+    if shared:
+        notes.append("; ".join(f"{name} continues from {source}'s trained networks (start_from): its step 0 is "
+                               f"{source}'s stage of the same repeat" for name, source in shared)
+                     + (": lineages of one repeat share their start, so their results are paired by repeat, which "
+                        "the Welch tests ignore (conservative when the shared start correlates them)"
+                        if len(shared) > len({source for _, source in shared}) else ""))
+        keys = set(zip(stages["arm"], stages["repeat"], stages["step"]))
     listed = {a.get("name") for a in ((manifest or {}).get("config") or {}).get("arms") or [] if isinstance(a, dict)}
     unlisted = sorted({str(a) for a in stages["arm"]} - listed) if listed else []
     if unlisted:
@@ -133,7 +150,29 @@ def load_run(root: str | Path) -> RunData:
         missing_arms=missing_arms,
         notes=notes,
         compare=_compare(manifest),
+        shared_starts=shared,
     )
+
+
+def _with_shared_starts(arms: list[ArmInfo], stages: pd.DataFrame,
+                        generations: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame, list[tuple[str, str]]]:
+    """Give every lineage whose step 0 is another arm's stage (``start_from``) that stage as its own step 0,
+    so that its learning curve, C_N increases and Table 1 rows read as any lineage's."""
+    shared = [(a.name, a.start_from) for a in arms if a.kind == "growth" and a.start_from]
+    new_stages, new_generations = [stages], [generations]
+    for name, source in shared:
+        rows = stages[(stages["arm"] == source) & (stages["step"] == 0)]
+        info = next(a for a in arms if a.name == name)
+        new_stages.append(rows.assign(arm=name, label=info.label, kind="growth", strategy=info.strategy))
+        if not generations.empty:
+            new_generations.append(generations[(generations["arm"] == source) & (generations["step"] == 0)]
+                                   .assign(arm=name))
+    if not shared:
+        return stages, generations, shared
+    order = ["arm", "step", "repeat"]
+    return (pd.concat(new_stages, ignore_index=True).sort_values(order, kind="stable").reset_index(drop=True),
+            pd.concat(new_generations, ignore_index=True).sort_values(order + ["generation"], kind="stable")
+            .reset_index(drop=True), shared)
 
 
 def _compare(manifest: dict[str, Any] | None) -> tuple[str, str] | None:
@@ -206,6 +245,7 @@ def _arms(manifest: dict[str, Any] | None, stages: pd.DataFrame) -> tuple[list[A
                 steps=_count(a.get("steps"), 0),
                 paper_label=a.get("paper_label"),
                 strategy=a.get("strategy"),
+                start_from=a.get("start_from") if isinstance(a.get("start_from"), str) else None,
             )
             for a in raw
             if isinstance(a, dict) and a.get("name")
