@@ -68,6 +68,14 @@ def read(out: Path, table: str) -> pd.DataFrame:
         .reset_index(drop=True)
 
 
+def run_with(executor, config, out: Path):
+    """Run ``config`` into ``out`` on ``executor``, closing it afterwards."""
+    try:
+        return run_pipeline(config, out, executor)
+    finally:
+        executor.close()
+
+
 def test_runs_write_every_stage_and_a_manifest(tmp_path):
     config = load_pipeline(str(write_pipeline(tmp_path)))
     summary = run_pipeline(config, tmp_path / "out", LocalExecutor(workers=1))
@@ -91,16 +99,8 @@ def test_runs_write_every_stage_and_a_manifest(tmp_path):
 def test_same_results_with_one_worker_two_workers_and_dask(tmp_path):
     config = load_pipeline(str(write_pipeline(tmp_path)))
     run_pipeline(config, tmp_path / "one", LocalExecutor(workers=1))
-    two = LocalExecutor(workers=2)
-    try:
-        run_pipeline(config, tmp_path / "two", two)
-    finally:
-        two.close()
-    dask = DaskExecutor(workers=2)
-    try:
-        run_pipeline(config, tmp_path / "dask", dask)
-    finally:
-        dask.close()
+    run_with(LocalExecutor(workers=2), config, tmp_path / "two")
+    run_with(DaskExecutor(workers=2), config, tmp_path / "dask")
     for table in ("stages", "generations"):
         one = read(tmp_path / "one", table)
         pd.testing.assert_frame_equal(one, read(tmp_path / "two", table))

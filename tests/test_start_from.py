@@ -18,7 +18,7 @@ from ncframe.pipeline.dataset import part_name
 from ncframe.report import load_run, make_report
 from ncframe.report.render import to_markdown
 
-from test_pipeline import read
+from test_pipeline import read, run_with
 
 PIPELINE = """
 [pipeline]
@@ -80,11 +80,7 @@ def test_lineages_continue_from_the_fixed_arms_trained_networks(tmp_path):
 def test_same_results_with_one_and_two_workers_and_after_a_resume(tmp_path):
     config = load_pipeline(str(pipeline(tmp_path)))
     run_pipeline(config, tmp_path / "one", LocalExecutor(workers=1))
-    two = LocalExecutor(workers=2)
-    try:
-        run_pipeline(config, tmp_path / "two", two)
-    finally:
-        two.close()
+    run_with(LocalExecutor(workers=2), config, tmp_path / "two")
     # an interrupted run: the start arm done, one shared lineage half done, the other not begun
     for part in (tmp_path / "two").glob("*/*.parquet"):
         if part.name.startswith("complexity-") or part.name in {part_name("random", 1, 2), part_name("own", 0, 0), part_name("own", 0, 1)}:
