@@ -3,6 +3,7 @@ their own step 0 (xor task, real pipeline runs, real Parquet)."""
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import pandas as pd
@@ -89,6 +90,19 @@ def test_same_results_with_one_and_two_workers_and_after_a_resume(tmp_path):
     assert again.resumed and again.ran == 4 + 1 + 2
     for table in ("stages", "generations", "growth"):
         pd.testing.assert_frame_equal(read(tmp_path / "one", table), read(tmp_path / "two", table))
+
+
+def test_a_rerun_start_stage_does_not_submit_stages_its_lineages_already_passed(tmp_path):
+    config = load_pipeline(str(pipeline(tmp_path)))
+    reference, out = tmp_path / "reference", tmp_path / "out"
+    run_pipeline(config, reference, LocalExecutor(workers=1))
+    run_pipeline(config, out, LocalExecutor(workers=1))
+    (out / "generations" / part_name("start", 0, 0)).write_bytes(b"PAR1 not parquet")  # start r0 runs again
+    (out / "stages" / part_name("random", 0, 2)).unlink()  # random r0 has step 1 and needs step 2
+    again = run_pipeline(config, out, LocalExecutor(workers=1), stream=io.StringIO())
+    assert again.ran == 2  # start r0 and random r0 step 2, each once
+    for table in ("stages", "generations", "growth"):
+        pd.testing.assert_frame_equal(read(reference, table), read(out, table))
 
 
 def test_the_report_shows_the_shared_start_as_each_lineages_step_0(tmp_path):

@@ -233,15 +233,16 @@ def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: Text
 
 def _follow_ups(config: PipelineConfig, finished: dict, key: tuple[str, int, int]) -> list[StageTask]:
     """The stages that can start now that ``key`` is finished: its lineage's next unfinished step, and
-    the first unfinished step of every lineage that starts from this arm's network (``start_from``).
-    A stage rerun because its parts were unreadable may have finished stages after it: they are skipped."""
+    the first step of every lineage that starts from this arm's network (``start_from``) if that step
+    has not finished. A stage rerun because its parts were unreadable may have finished stages after
+    it: they are skipped (and a start_from lineage past its first step never waited for this one)."""
     arm, repeat, step = key
     out = []
     for other in config.arms:
         if other.name == arm:
             later = [s for s in other.step_numbers if s > step]
         elif other.start_from == arm:
-            later = list(other.step_numbers)
+            later = [other.step_numbers[0]]
         else:
             continue
         for nxt in later:
