@@ -17,6 +17,7 @@ from ncframe.network import Network
 from ncframe.pipeline import load_pipeline, run_pipeline
 from ncframe.pipeline.dataset import part_name
 from ncframe.report import load_run, make_report
+from ncframe.report.drive import final_stages
 from ncframe.report.render import to_markdown
 
 from test_pipeline import read, run_with
@@ -120,6 +121,22 @@ def test_the_report_shows_the_shared_start_as_each_lineages_step_0(tmp_path):
     assert "14 finished stages read" in text
 
 
+def test_a_partial_shared_run_lists_each_missing_stage_once_and_drives_each_controller_once(tmp_path):
+    out = tmp_path / "out"
+    run_pipeline(load_pipeline(str(pipeline(tmp_path))), out, LocalExecutor(workers=1))
+    for arm, step in (("start", 0), ("random", 1), ("random", 2), ("complexity", 2)):
+        (out / "stages" / part_name(arm, 1, step)).unlink()  # repeat 1: complexity has step 1 only
+    run = load_run(out)
+    assert sorted(run.missing_stages) == [("complexity", 1, 2), ("random", 1, 1), ("random", 1, 2), ("start", 1, 0)]
+    finals = final_stages(run)
+    assert len(finals) == len(set(finals["network_json"]))  # no controller twice under two arms
+    assert sorted(zip(finals["arm"], finals["repeat"], finals["step"])) == [
+        ("complexity", 0, 2), ("complexity", 1, 1), ("own", 0, 1), ("own", 1, 1), ("random", 0, 2), ("start", 0, 0)]
+    (out / "manifest.json").unlink()
+    run = load_run(out)
+    assert any("growth arm(s) complexity, random have no step-0 stage" in note for note in run.notes)
+
+
 @pytest.mark.parametrize("change, message", [
     (('start_from = "start"\n[[arms]]\nname = "own"', 'start_from = "nope"\n[[arms]]\nname = "own"'),
      r"arms\[2\] \(complexity\)\.start_from: no arm named 'nope'"),
@@ -130,7 +147,9 @@ def test_the_report_shows_the_shared_start_as_each_lineages_step_0(tmp_path):
     (('name = "start"\ntopology = "start.json"', 'name = "start"\ntopology = "start.json"\nstart_from = "own"'),
      r"arms\[0\] \(start\)\.start_from: only arms with a 'strategy' take 'start_from'"),
     (('steps = 2\nstart_from = "start"\n[[arms]]\nname = "own"', 'steps = 0\nstart_from = "start"\n[[arms]]\nname = "own"'),
-     r"complexity\)\.steps must be >= 1"),
+     r"complexity\)\.steps must be >= 1 with start_from \(step 0 is the other arm's stage"),
+    (('start_from = "start"\n[[arms]]\nname = "own"', 'start_from = "complexity"\n[[arms]]\nname = "own"'),
+     r"complexity\)\.start_from: names this arm itself"),
 ])
 def test_bad_start_from_is_refused_with_the_key_named(tmp_path, change, message):
     old, new = change

@@ -341,6 +341,9 @@ def _check_start_from(arms: list[Arm], where: str) -> None:
             continue
         key = f"{where}: arms[{i}] ({arm.name}).start_from"
         source = by_name.get(arm.start_from)
+        if source is arm:
+            raise ConfigError(f"{key}: names this arm itself; start_from names the fixed arm (a topology, no "
+                              "strategy) whose trained network of each repeat becomes this lineage's step 0")
         if source is None:
             raise ConfigError(f"{key}: no arm named {arm.start_from!r}; arms: {', '.join(by_name)}")
         if source.kind != "fixed":
@@ -348,7 +351,7 @@ def _check_start_from(arms: list[Arm], where: str) -> None:
                               "trains a topology (no 'strategy'), whose trained network becomes this lineage's step 0")
         if (source.topology, source.topology_sha256) != (arm.topology, arm.topology_sha256):
             raise ConfigError(f"{key}: arm {source.name!r} trains topology {source.topology!r}, this arm starts from "
-                              f"{arm.topology!r}; give both the same topology (or leave this arm's out)")
+                              f"{arm.topology!r}; give both arms the same 'topology' value")
 
 
 def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any, simulator_obj: Any) -> Arm:
@@ -390,7 +393,10 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
                 raise ConfigError(f"{where}: {key}.evaluations: strategy {strategy!r} grows a network that the "
                                   "trainer trains (its budget is the trainer's); 'evaluations' is for topology "
                                   "evolvers such as neat")
-            steps = _int(raw, "steps", where, key, minimum=1 if "start_from" in raw else 0)
+            if "start_from" in raw and raw.get("steps") == 0:
+                raise ConfigError(f"{where}: {key}.steps must be >= 1 with start_from (step 0 is the other arm's "
+                                  "stage, so a lineage of 0 steps would run nothing)")
+            steps = _int(raw, "steps", where, key, minimum=0)
             if topology is None:
                 raise ConfigError(f"{where}: {key}: a growth arm needs the 'topology' it starts from")
         else:  # pragma: no cover - the registry only holds these two kinds

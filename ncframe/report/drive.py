@@ -32,8 +32,9 @@ class Choice:
 
 
 def final_stages(run: RunData) -> pd.DataFrame:
-    """Each lineage's last finished stage (step 3 of a growth lineage, stage 0 otherwise)."""
-    st = run.stages
+    """Each lineage's last finished stage (step 3 of a growth lineage, stage 0 otherwise); a start_from lineage
+    that has no stage of its own yet has none (its copied step 0 is its source arm's final stage)."""
+    st = run.own_stages
     last = st.groupby(["arm", "repeat"])["step"].transform("max")
     return st[st["step"] == last]
 

@@ -37,6 +37,11 @@ class ArmInfo:
     def stages(self) -> int:
         return self.steps + 1 if self.kind == "growth" else 1
 
+    @property
+    def own_steps(self) -> range:
+        """The steps whose stages this arm's own part files hold (step 0 of a start_from lineage is its source's)."""
+        return range(1 if self.kind == "growth" and self.start_from else 0, self.stages)
+
 
 @dataclass
 class RunData:
@@ -57,11 +62,14 @@ class RunData:
     shared_starts: list[tuple[str, str]] = field(default_factory=list)  # (arm, start_from): step 0 rows copied
 
     @property
+    def own_stages(self) -> pd.DataFrame:
+        """``stages`` without the copied step 0 rows of ``start_from`` lineages: each stage once."""
+        copied = self.stages["arm"].isin([arm for arm, _ in self.shared_starts]) & (self.stages["step"] == 0)
+        return self.stages[~copied]
+
+    @property
     def stages_read(self) -> int:
-        """Stages in the folder (``stages`` holds each ``start_from`` lineage's copied step 0 besides)."""
-        copied = sum(int(((self.stages["arm"] == arm) & (self.stages["step"] == 0)).sum())
-                     for arm, _ in self.shared_starts)
-        return len(self.stages) - copied
+        return len(self.own_stages)
 
     def arm(self, name: str) -> ArmInfo | None:
         return next((a for a in self.arms if a.name == name), None)
@@ -123,6 +131,14 @@ def load_run(root: str | Path) -> RunData:
                      "they are left out of Table 1 and the tests")
         stages = stages.assign(final_fitness=stages["final_fitness"].astype(float).where(~bad_fitness))
     arms, repeats = _arms(manifest, stages)
+    listed = {a.get("name") for a in ((manifest or {}).get("config") or {}).get("arms") or [] if isinstance(a, dict)}
+    if not listed:  # no manifest: nothing says which lineages start from a fixed arm's stage
+        startless = [a.name for a in arms if a.kind == "growth"
+                     and not ((stages["arm"] == a.name) & (stages["step"] == 0)).any()]
+        if startless:
+            notes.append(f"growth arm(s) {', '.join(startless)} have no step-0 stage: if the run gave them "
+                         "start_from, their step 0 is a fixed arm's stage, which only the missing manifest names, so "
+                         "their C_N increases and step-0 rows are left out")
     stages, frames["generations"], shared = _with_shared_starts(arms, stages, frames["generations"])
     if shared:
         notes.append("; ".join(f"{name} continues from {source}'s trained networks (start_from): its step 0 is "
@@ -131,7 +147,6 @@ def load_run(root: str | Path) -> RunData:
                         "the Welch tests ignore (conservative when the shared start correlates them)"
                         if len(shared) > len({source for _, source in shared}) else ""))
         keys = set(zip(stages["arm"], stages["repeat"], stages["step"]))
-    listed = {a.get("name") for a in ((manifest or {}).get("config") or {}).get("arms") or [] if isinstance(a, dict)}
     unlisted = sorted({str(a) for a in stages["arm"]} - listed) if listed else []
     if unlisted:
         notes.append(f"arm(s) {', '.join(unlisted)} are in the data but not in the manifest's config: shown with "
@@ -281,7 +296,7 @@ def _missing(arms: list[ArmInfo], repeats: int | None, keys: set[tuple[str, int,
     if repeats is not None:
         for arm in arms:
             for repeat in range(repeats):
-                for step in range(arm.stages):
+                for step in arm.own_steps:
                     if (arm.name, repeat, step) not in keys:
                         missing_stages.append((arm.name, repeat, step))
     return missing_stages, missing_arms
