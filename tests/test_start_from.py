@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from scipy import stats as sps
 
 from ncframe import layered_network
 from ncframe.complexity import network_complexity
@@ -116,9 +117,19 @@ def test_the_report_shows_the_shared_start_as_each_lineages_step_0(tmp_path):
         mine = run.stages[(run.stages.arm == arm) & (run.stages.step == 0)].set_index("repeat")["final_fitness"]
         pd.testing.assert_series_equal(mine, start)
         assert len(run.generations[(run.generations.arm == arm) & (run.generations.step == 0)]) == 2 * 3
-    text = to_markdown(make_report(out, figures=False, routes=False).doc, out)
+    report = make_report(out, figures=False, routes=False)
+    text = to_markdown(report.doc, out)
     assert "random continues from start's trained networks (start_from)" in text
     assert "14 finished stages read" in text
+    for c in report.tests.steps:  # complexity vs random at steps 1 and 2: paired by repeat, as scipy computes it
+        assert c.paired_by == "start" and c.n_pairs == 2
+        st = run.stages.set_index(["arm", "step", "repeat"])["final_fitness"]
+        a, b = st.loc[("complexity", c.a[1])].sort_index(), st.loc[("random", c.b[1])].sort_index()
+        if c.paired is not None:
+            assert c.paired.p == pytest.approx(sps.ttest_rel(a, b).pvalue, rel=1e-9)
+            assert "paired by repeat (both lineages of a repeat grow start's trained network; 2 pairs)" in text
+    assert any(c.paired is not None for c in report.tests.steps)
+    assert "paired p (Holm)" in text
 
 
 def test_a_partial_shared_run_lists_each_missing_stage_once_and_drives_each_controller_once(tmp_path):

@@ -214,8 +214,9 @@ def _tests_section(doc: Document, run: RunData, tests: Tests, *, paper: bool = T
 
 def _comparison_table(comparisons: list[Comparison], *, paper: bool = True) -> Table:
     rows = []
+    paired = any(c.paired is not None for c in comparisons)  # lineages sharing their start: paired by repeat
     for c in comparisons:
-        w, s = c.welch, c.student
+        w, s, d = c.welch, c.student, c.paired
         rows.append([
             f"{c.a_label} vs {c.b_label}", f"{c.n_a} / {c.n_b}", f"{_f(c.mean_a)} / {_f(c.mean_b)}", _f(c.diff),
             _pct(c.pct_of_b), _pct(c.pct_of_a),
@@ -224,10 +225,12 @@ def _comparison_table(comparisons: list[Comparison], *, paper: bool = True) -> T
             _p(w.p_holm) if w and w.p_holm is not None else "-",
             _p(s.p) if s else "-", _p(s.p_holm) if s and s.p_holm is not None else "-",
             _p(c.mann_whitney_p) if c.mann_whitney_p is not None else "-",
+        ] + ([f"{_p(d.p)} ({_p(d.p_holm)})" if d else "-"] if paired else []) + [
             _f(c.cohen_d), _sig(c),
         ] + ([_p(c.paper["student_p"]) if c.paper else "-"] if paper else []))
     return Table(["comparison (a vs b)", "n", "mean a / b", "a - b", "% of b", "% of a", "95 % CI (Welch)",
-                  "Welch t (df)", "Welch p", "Holm", "Student p", "Holm", "Mann-Whitney p", "Cohen's d",
+                  "Welch t (df)", "Welch p", "Holm", "Student p", "Holm", "Mann-Whitney p"]
+                 + (["paired p (Holm)"] if paired else []) + ["Cohen's d",
                   "significant at 5 %"] + (["paper Student p"] if paper else []), rows)
 
 

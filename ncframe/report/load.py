@@ -144,7 +144,7 @@ def load_run(root: str | Path) -> RunData:
         notes.append("; ".join(f"{name} continues from {source}'s trained networks (start_from): its step 0 is "
                                f"{source}'s stage of the same repeat" for name, source in shared)
                      + (": lineages of one repeat share their start, so their results are paired by repeat, which "
-                        "the Welch tests ignore (conservative when the shared start correlates them)"
+                        "the two-sample tests ignore (a paired test goes beside them)"
                         if len(shared) > len({source for _, source in shared}) else ""))
         keys = set(zip(stages["arm"], stages["repeat"], stages["step"]))
     unlisted = sorted({str(a) for a in stages["arm"]} - listed) if listed else []

@@ -5,7 +5,10 @@ Welch's test (unequal variances) is the default because the arms' spreads differ
 reported beside it because that is most likely what the paper used. Holm's step-down
 adjustment runs across each family of comparisons (steps 1-3; the others vs the best step).
 A Mann-Whitney U test (ranks) goes beside them: final fitness is bimodal here (a run learns the
-turns or stays at the first corner), far from the normal distributions a t-test assumes.
+turns or stays at the first corner), far from the normal distributions a t-test assumes. When the
+two growth arms compared step by step start each repeat from the same trained network (both
+``start_from`` the same fixed arm), their results are paired by repeat, and a paired t-test on the
+per-repeat differences goes beside the two-sample ones (which ignore the pairing).
 """
 
 from __future__ import annotations
@@ -65,6 +68,9 @@ class Comparison:
     n_for_power: int | None = None  # repeats per group to detect |d| at 80 % power, alpha 5 %
     achieved_power: float | None = None  # power of this design (n_a, n_b) for the observed |d|
     skipped: str | None = None  # why no test ran (fewer than two repeats, no variance)
+    paired: TTest | None = None  # paired t-test over the repeats both have, when both lineages share their start
+    n_pairs: int | None = None
+    paired_by: str | None = None  # the fixed arm whose trained network both lineages of a repeat grow
     paper: dict[str, Any] | None = None  # the same test on the paper's Table 1 summary numbers
 
     @property
@@ -113,6 +119,19 @@ def compare(a: np.ndarray, b: np.ndarray, *, family: str, a_key: tuple[str, int]
     return result
 
 
+def add_paired(c: Comparison, a: pd.Series, b: pd.Series, source: str) -> None:
+    """The paired t-test of ``c`` on the repeats both series hold (index: repeat), mean of a - b."""
+    both = pd.concat([a.rename("a"), b.rename("b")], axis=1, join="inner").dropna()
+    d = (both["a"] - both["b"]).to_numpy(float)
+    c.n_pairs, c.paired_by = int(d.size), source
+    if d.size < 2 or float(np.std(d)) == 0.0:
+        return
+    stats = DescrStatsW(d)
+    t, p, df = stats.ttest_mean(0.0, alternative="two-sided")
+    low, high = stats.tconfint_mean(alpha=ALPHA)
+    c.paired = TTest(float(t), float(df), float(p), float(low), float(high))
+
+
 def _ttest(a: np.ndarray, b: np.ndarray, usevar: str) -> TTest:
     t, p, df = ttest_ind(a, b, alternative="two-sided", usevar=usevar)
     low, high = CompareMeans(DescrStatsW(a), DescrStatsW(b)).tconfint_diff(alpha=ALPHA, usevar=usevar)
@@ -159,10 +178,12 @@ def holm(comparisons: list[Comparison]) -> None:
     tested = [c for c in comparisons if c.tested]
     if not tested:
         return
-    for attr in ("welch", "student"):
-        pvals = [getattr(c, attr).p for c in tested]
-        _, adjusted, _, _ = multipletests(pvals, alpha=ALPHA, method="holm")
-        for c, p in zip(tested, adjusted):
+    for attr in ("welch", "student", "paired"):
+        with_test = [c for c in tested if getattr(c, attr) is not None]
+        if not with_test:
+            continue
+        _, adjusted, _, _ = multipletests([getattr(c, attr).p for c in with_test], alpha=ALPHA, method="holm")
+        for c, p in zip(with_test, adjusted):
             getattr(c, attr).p_holm = float(p)
 
 
@@ -226,6 +247,8 @@ def run_tests(run: RunData) -> Tests:
                      "\"BASELINE\"]` in the pipeline file or run `ncframe report DIR --compare TREATMENT:BASELINE`")
         out.notes.append(note)
     else:
+        shared = t_arm.start_from if t_arm.start_from and t_arm.start_from == b_arm.start_from else None
+        by_repeat = run.stages.set_index(["arm", "step", "repeat"])["final_fitness"].astype(float)
         for step in range(1, max(t_arm.steps, b_arm.steps) + 1):
             a, b = fitness.get((treatment, step)), fitness.get((baseline, step))
             if a is None or b is None:
@@ -235,6 +258,8 @@ def run_tests(run: RunData) -> Tests:
             c = compare(a, b, family="steps", a_key=(treatment, step), b_key=(baseline, step),
                         a_label=run.label(treatment, step), b_label=run.label(baseline, step))
             c.paper = paper_test((treatment, step), (baseline, step)) if run.is_paper_task else None
+            if shared and c.tested:
+                add_paired(c, by_repeat.loc[(treatment, step)], by_repeat.loc[(baseline, step)], shared)
             out.steps.append(c)
         holm(out.steps)
     growth_keys = [k for k in fitness if (info := run.arm(k[0])) is not None and info.kind == "growth" and k[1] >= 1
@@ -280,6 +305,10 @@ def significance_sentence(c: Comparison) -> str:
                  f"(Welch p = {_p(w.p)}, Student p = {_p(s.p)})")
     if c.mann_whitney_p is not None:
         text += f"; by ranks (Mann-Whitney), p = {_p(c.mann_whitney_p)}"
+    if c.paired is not None:
+        holm_text = f", Holm-adjusted {_p(c.paired.p_holm)}" if c.paired.p_holm is not None else ""
+        text += (f"; paired by repeat (both lineages of a repeat grow {c.paired_by}'s trained network; "
+                 f"{c.n_pairs} pairs), p = {_p(c.paired.p)}{holm_text}")
     if w.p_holm is not None and c.family == "steps":
         text += f"; Holm-adjusted across the steps, Welch p = {_p(w.p_holm)} ({'significant' if w.p_holm < ALPHA else 'not significant'})"
     elif w.p_holm is not None:
@@ -315,7 +344,8 @@ def frame(comparisons: list[Comparison]) -> pd.DataFrame:
                "cohen_d": c.cohen_d, "mann_whitney_p": c.mann_whitney_p, "n_for_power": c.n_for_power,
                "achieved_power": c.achieved_power,
                "skipped": c.skipped}
-        for name in ("welch", "student"):
+        row["n_pairs"] = c.n_pairs
+        for name in ("welch", "student", "paired"):
             test = getattr(c, name)
             for key in ("t", "df", "p", "ci_low", "ci_high", "p_holm"):
                 row[f"{name}_{key}"] = getattr(test, key) if test else math.nan
