@@ -146,7 +146,6 @@ def load_run(root: str | Path) -> RunData:
                      + (": lineages of one repeat share their start, so their results are paired by repeat, which "
                         "the two-sample tests ignore (a paired test goes beside them)"
                         if len(shared) > len({source for _, source in shared}) else ""))
-        keys = set(zip(stages["arm"], stages["repeat"], stages["step"]))
     unlisted = sorted({str(a) for a in stages["arm"]} - listed) if listed else []
     if unlisted:
         notes.append(f"arm(s) {', '.join(unlisted)} are in the data but not in the manifest's config: shown with "
