@@ -177,6 +177,15 @@ def test_a_subset_of_arms_must_include_the_arm_a_lineage_starts_from(tmp_path):
     assert [a.name for a in subset.arms] == ["start", "random"]
 
 
+def test_a_preset_can_switch_start_from_off(tmp_path):
+    text = PIPELINE + '[presets.own]\narms.random = { start_from = false }\narms.complexity = { start_from = false }\n'
+    own = load_pipeline(str(pipeline(tmp_path, text)), preset="own")
+    assert [a.start_from for a in own.arms] == [None] * 4 and [a.stages for a in own.arms] == [1, 3, 3, 2]
+    table1 = {p: load_pipeline("table1", preset=p) for p in ("paper", "own-start")}
+    assert [a.name for a in table1["paper"].arms if a.start_from == "start"] == ["random", "complexity"]
+    assert sum(a.stages for a in table1["paper"].arms) == 10 and sum(a.stages for a in table1["own-start"].arms) == 12
+
+
 def test_start_from_is_part_of_the_config_hash_and_absent_from_configs_without_it(tmp_path):
     shared = load_pipeline(str(pipeline(tmp_path)))
     plain = load_pipeline(str(pipeline(tmp_path, PIPELINE.replace('start_from = "start"\n', ""))))

@@ -368,7 +368,7 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
         if topology is None:
             raise ConfigError(f"{where}: {key}: an arm without 'strategy' needs a 'topology'")
         for field in ("steps", "evaluations", "strategy_settings", "start_from"):
-            if field in raw:
+            if field in raw and raw[field] is not False:
                 raise ConfigError(f"{where}: {key}.{field}: only arms with a 'strategy' take {field!r}")
     else:
         if not isinstance(strategy, str):
@@ -379,7 +379,7 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
             kind = "evolver"
             for field, instead in (("steps", "use 'evaluations'"), ("topology", "remove it"),
                                    ("start_from", "remove it")):
-                if field in raw:
+                if field in raw and raw[field] is not False:
                     raise ConfigError(f"{where}: {key}.{field}: strategy {strategy!r} evolves the topology itself; "
                                       f"{instead}")
             evaluations = _evaluations(raw, where, key, trainer_obj)
@@ -393,7 +393,7 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
                 raise ConfigError(f"{where}: {key}.evaluations: strategy {strategy!r} grows a network that the "
                                   "trainer trains (its budget is the trainer's); 'evaluations' is for topology "
                                   "evolvers such as neat")
-            if "start_from" in raw and raw.get("steps") == 0:
+            if raw.get("start_from") and raw.get("steps") == 0:
                 raise ConfigError(f"{where}: {key}.steps must be >= 1 with start_from (step 0 is the other arm's "
                                   "stage, so a lineage of 0 steps would run nothing)")
             steps = _int(raw, "steps", where, key, minimum=0)
@@ -429,8 +429,10 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
     if paper_label is not None and not isinstance(paper_label, str):
         raise ConfigError(f"{where}: {key}.paper_label must be a string")
     start_from = raw.get("start_from")
+    if start_from is False:  # a preset switching off the file's start_from: this lineage trains its own step 0
+        start_from = None
     if start_from is not None and not isinstance(start_from, str):
-        raise ConfigError(f"{where}: {key}.start_from must be an arm name (a string)")
+        raise ConfigError(f"{where}: {key}.start_from must be an arm name (a string), or false for none")
     return Arm(name, label, kind, topology, strategy, steps, dict(settings), evaluations, paper_label, digest, text,
                start_from)
 

@@ -248,7 +248,7 @@ def run_tests(run: RunData) -> Tests:
         out.notes.append(note)
     else:
         shared = t_arm.start_from if t_arm.start_from and t_arm.start_from == b_arm.start_from else None
-        by_repeat = run.stages.set_index(["arm", "step", "repeat"])["final_fitness"].astype(float)
+        by_repeat = run.stages.set_index(["arm", "step", "repeat"])["final_fitness"].astype(float).sort_index()
         for step in range(1, max(t_arm.steps, b_arm.steps) + 1):
             a, b = fitness.get((treatment, step)), fitness.get((baseline, step))
             if a is None or b is None:
