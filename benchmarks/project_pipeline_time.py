@@ -37,7 +37,7 @@ def main() -> None:
     total = 0.0
     for arm in target.arms:
         measured = stages[stages["arm"] == arm.name]
-        for step in range(arm.stages):
+        for step in arm.step_numbers:  # a start_from lineage has no step 0 of its own
             at_step = measured[measured["step"] == step]
             if at_step.empty:
                 rows.append({"arm": arm.name, "step": step, "measured": 0, "projected_s_per_stage": None})
