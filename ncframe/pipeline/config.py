@@ -30,7 +30,6 @@ ARM_KEYS = {"name", "label", "topology", "strategy", "steps", "strategy_settings
             "start_from"}
 TOP_KEYS = {"pipeline", "simulator", "trainer", "arms", "presets", "report"}
 REPORT_KEYS = {"compare"}
-DEFAULT_COMPARE = ("complexity", "random")  # the paper's: complexification against randomised evolution
 PRESET_KEYS = {"description", "pipeline", "simulator", "trainer", "arms"}
 ARM_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")  # arm names are part of the part files' names
 
@@ -355,6 +354,8 @@ def _check_start_from(arms: list[Arm], where: str) -> None:
 
 
 def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any, simulator_obj: Any) -> Arm:
+    if raw.get("start_from") is False:  # a preset switching off the file's start_from: as if it were not there
+        raw = {k: v for k, v in raw.items() if k != "start_from"}
     label = _str(raw, "label", where, key, default=name)
     strategy = raw.get("strategy")
     settings = raw.get("strategy_settings", {})
@@ -368,7 +369,7 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
         if topology is None:
             raise ConfigError(f"{where}: {key}: an arm without 'strategy' needs a 'topology'")
         for field in ("steps", "evaluations", "strategy_settings", "start_from"):
-            if field in raw and raw[field] is not False:
+            if field in raw:
                 raise ConfigError(f"{where}: {key}.{field}: only arms with a 'strategy' take {field!r}")
     else:
         if not isinstance(strategy, str):
@@ -379,7 +380,7 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
             kind = "evolver"
             for field, instead in (("steps", "use 'evaluations'"), ("topology", "remove it"),
                                    ("start_from", "remove it")):
-                if field in raw and raw[field] is not False:
+                if field in raw:
                     raise ConfigError(f"{where}: {key}.{field}: strategy {strategy!r} evolves the topology itself; "
                                       f"{instead}")
             evaluations = _evaluations(raw, where, key, trainer_obj)
@@ -429,8 +430,6 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
     if paper_label is not None and not isinstance(paper_label, str):
         raise ConfigError(f"{where}: {key}.paper_label must be a string")
     start_from = raw.get("start_from")
-    if start_from is False:  # a preset switching off the file's start_from: this lineage trains its own step 0
-        start_from = None
     if start_from is not None and not isinstance(start_from, str):
         raise ConfigError(f"{where}: {key}.start_from must be an arm name (a string), or false for none")
     return Arm(name, label, kind, topology, strategy, steps, dict(settings), evaluations, paper_label, digest, text,

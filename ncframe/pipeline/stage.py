@@ -112,7 +112,8 @@ def _run_stage(task: StageTask) -> StageOutput:
             network = (Network.from_json(arm.topology_json, source=arm.topology) if arm.topology_json
                        else load_topology(arm.topology))
         else:
-            grown_from = (f"arm {arm.start_from} step 0" if task.step == arm.step_numbers[0] else f"step {task.step - 1}")
+            first = task.step == arm.step_numbers[0]  # of a start_from lineage: grows the other arm's stage
+            grown_from = f"arm {arm.start_from} step 0" if first else f"step {task.step - 1}"
             network = Network.from_json(task.previous_network,
                                         source=f"{grown_from}, repeat {task.repeat} (the start of stage {task.key})")
         if arm.kind == "fixed":
