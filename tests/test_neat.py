@@ -562,3 +562,42 @@ def test_a_small_genome_splits_its_oldest_links_most_as_neats_original_code():
     assert freq[1] == pytest.approx(0.7, abs=0.01)
     assert freq[4] == pytest.approx(0.3 * 0.3 * 0.7, abs=0.01)  # past 2 (bias, a draw spent) and 3 (moved on)
     assert freq[-1] == pytest.approx(1 - 0.7 - 0.3 * 0.3 * 0.7, abs=0.01)  # landed on 3, or ran off the end
+
+
+def test_dense_policy_refuses_a_genome_with_a_cycle():
+    from ncframe.errors import SimulationError
+    from ncframe_growth_neat.dense import DensePolicy
+
+    tracker = InnovationTracker(2, 1)
+    genomes = Genomes.initial(3, tracker, np.random.default_rng(0), 1.0)
+    add_node(genomes, 1, tracker, np.random.default_rng(1), split_bias=True)  # 0 or 1 -> 3 -> 2
+    hidden = tracker.next_node - 1
+    back = tracker.connection(2, hidden)  # output -> the new neuron: a cycle 3 -> 2 -> 3
+    genomes.ensure_capacity(tracker.count, tracker.next_node)
+    genomes.present[1, back] = genomes.enabled[1, back] = True
+    with pytest.raises(SimulationError, match="cycle"):
+        DensePolicy(genomes, tracker, "neat_sigmoid", "neat_sigmoid")
+    genomes.enabled[1, back] = False  # a disabled gene is not part of the network
+    assert DensePolicy(genomes, tracker, "neat_sigmoid", "neat_sigmoid").passes == 2
+
+
+def test_metered_draws_leave_the_generator_as_one_by_one_draws_would():
+    from ncframe_growth_neat.compiled_ops import metered
+
+    rng, reference = np.random.default_rng(5), np.random.default_rng(5)
+    rng.integers(7, size=3)  # a bounded draw first: its buffered 32 bits must survive the rewind
+    reference.integers(7, size=3)
+    taken = metered(rng, 10, lambda draws: (draws[:4].copy(), 4))
+    assert np.array_equal(taken, [reference.random() for _ in range(4)])
+    assert rng.integers(7, size=5).tolist() == reference.integers(7, size=5).tolist()
+    assert rng.random() == reference.random()
+
+
+def test_xor_runs_are_pinned_to_their_published_random_streams():
+    """Seeds 0-9 of the XOR benchmark, as every session since the benchmark's figures were first published
+    measured them. The compiled operators draw the same numbers in the same order as the numpy code did;
+    a change here changes every NEAT figure in docs/neat.md and must be deliberate."""
+    runs = [NeatEvolver().evolve(XorSimulator(), seed=s, max_evaluations=15001).extra for s in range(10)]
+    assert [(r["evaluations_to_solve"], r["hidden_neurons"]) for r in runs] == [
+        (4800, 4), (6750, 4), (3000, 3), (2250, 4), (4200, 3), (3900, 2), (3450, 4), (7650, 3), (2400, 1), (1950, 2),
+    ]

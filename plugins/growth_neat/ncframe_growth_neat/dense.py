@@ -19,6 +19,7 @@ import numpy as np
 
 from ncframe.activations import IN_PLACE_ACTIVATIONS
 from ncframe.errors import SimulationError
+from ncframe.jit import kernel
 
 from .genome import Genomes
 from .innovation import InnovationTracker
@@ -44,39 +45,16 @@ class DensePolicy:
         self.size = p = len(genomes)
         self.n_inputs = n_in
         self.n_outputs = n_out
-        count = tracker.count
-        on = genomes.enabled[:, :count]
-        rows, cols = np.nonzero(on)  # every enabled gene of every genome
-        # node ids in use, renumbered 0..u-1 (inputs and outputs first, then hidden by id)
-        used = np.flatnonzero(on.any(axis=0))
-        mark = np.zeros(tracker.next_node, dtype=bool)
-        mark[:fixed] = True
-        mark[tracker.source[used]] = True
-        mark[tracker.target[used]] = True
-        nodes = np.flatnonzero(mark)
-        lookup = np.zeros(tracker.next_node, dtype=np.intp)
-        lookup[nodes] = np.arange(nodes.size)
-        src, tgt = lookup[tracker.source[cols]], lookup[tracker.target[cols]]
-        # each genome's hidden neurons (endpoints of its enabled genes), numbered in id order
-        has = np.zeros((p, nodes.size), dtype=bool)
-        has[rows, src] = True
-        has[rows, tgt] = True
-        has[:, :fixed] = True
-        local = np.cumsum(has, axis=1) - 1  # column of node (renumbered) u in genome p (where has[p, u])
-        self.n_neurons = n = int(has.sum(axis=1).max())
-        m = n - n_in
-        flat = (rows * n + local[rows, src]) * m + (local[rows, tgt] - n_in)
-        weights = np.bincount(flat, weights=genomes.weight[rows, cols], minlength=p * n * m)
-        self._weights = weights.reshape(p, n, m)
-        # biases by (genome, column); only evolved biases are non-zero
-        self._has_bias = bool(genomes.bias[:, n_in:].any())
-        self._bias = np.zeros((p, m))
-        if self._has_bias:
-            r, u = np.nonzero(has[:, n_in:])
-            u += n_in
-            self._bias[r, local[r, u] - n_in] = genomes.bias[r, nodes[u]]
-        adjacency = np.bincount(flat, minlength=p * n * m).astype(float).reshape(p, n, m)
-        self.passes = _passes(adjacency, n_in)
+        has_bias = bool(genomes.bias.shape[1]) and bool(genomes.bias[:, n_in:].any())
+        self._weights, self._bias, passes = _layout(
+            genomes.enabled, genomes.weight, genomes.bias, tracker.source, tracker.target, tracker.count, n_in, fixed,
+            tracker.next_node, has_bias,
+        )
+        if passes < 0:
+            raise SimulationError("a NEAT genome has a cycle; the dense evaluation needs feed-forward genomes")
+        self.n_neurons = self._weights.shape[1]
+        self.passes = int(passes)
+        self._has_bias = has_bias
         self._hidden_fn = IN_PLACE_ACTIVATIONS[activation]
         self._output_fn = IN_PLACE_ACTIVATIONS[output_activation]
         self._same_fn = activation == output_activation
@@ -112,20 +90,104 @@ class DensePolicy:
         return out[:, 0, :] if squeeze else out
 
 
-def _passes(adjacency: np.ndarray, n_in: int) -> int:
-    """Forward passes needed: the depth of the deepest genome (inputs 0, other neurons 1 + sources').
+@kernel
+def _layout(enabled, weight, bias, source, target, count, n_in, fixed, next_node, has_bias):
+    """Every genome's enabled genes scattered into ``weights[p, source column, target column - n_in]`` (and its
+    evolved biases into ``biases[p, column - n_in]``); returns both and the forward passes needed (-1: a
+    genome has a cycle).
 
-    ``adjacency[p, s, t]`` > 0: genome ``p`` connects column ``s`` to computed column ``t``. The
-    neurons of depth >= k + 1 are those fed by a neuron of depth >= k: one batched product per
-    level, the same work as one forward pass.
+    A genome's columns are its inputs, outputs, then its hidden neurons (the endpoints of its enabled
+    genes) in id order, padded to the largest genome. The passes are the depth of the deepest genome
+    (inputs 0, a computed neuron 1 + its deepest source's, at least 1): that many Jacobi passes
+    ``values <- act(values @ W + b)`` reach the exact layer-by-layer values. In numpy the same took some
+    thirty array operations per generation, more than the forward passes themselves.
     """
-    p, n, m = adjacency.shape
-    deep = np.zeros((p, 1, n))
-    deep[:, :, n_in:] = 1.0  # every computed neuron has depth >= 1
-    for passes in range(1, n + 2):
-        deeper = np.matmul(deep, adjacency) > 0.0
-        if not deeper.any():
-            return passes
-        deep[:, :, :n_in] = 0.0
-        deep[:, :, n_in:] = deeper
-    raise SimulationError("a NEAT genome has a cycle; the dense evaluation needs feed-forward genomes")
+    p = enabled.shape[0]
+    genes = np.empty(p * count, dtype=np.int64)  # genome i's enabled gene columns: genes[starts[i]:starts[i + 1]]
+    starts = np.zeros(p + 1, dtype=np.int64)
+    hidden = np.empty(2 * p * count, dtype=np.int64)  # its hidden neuron ids, sorted: hidden[first[i]:first[i + 1]]
+    first = np.zeros(p + 1, dtype=np.int64)
+    stamp = np.zeros(next_node, dtype=np.int64)  # stamp[id] == i + 1: genome i's hidden neuron, already listed
+    g = h = 0
+    for i in range(p):
+        for c in range(count):
+            if enabled[i, c]:
+                genes[g] = c
+                g += 1
+                s, t = source[c], target[c]
+                if s >= fixed and stamp[s] != i + 1:
+                    stamp[s] = i + 1
+                    hidden[h] = s
+                    h += 1
+                if t >= fixed and stamp[t] != i + 1:
+                    stamp[t] = i + 1
+                    hidden[h] = t
+                    h += 1
+        for a in range(first[i] + 1, h):  # insertion sort: a genome has a handful of hidden neurons
+            x, b = hidden[a], a - 1
+            while b >= first[i] and hidden[b] > x:
+                hidden[b + 1] = hidden[b]
+                b -= 1
+            hidden[b + 1] = x
+        starts[i + 1], first[i + 1] = g, h
+    n = fixed + (np.max(first[1:] - first[:-1]) if p else 0)
+    weights = np.zeros((p, n, n - n_in))
+    biases = np.zeros((p, n - n_in))
+    local = np.arange(next_node)  # column of a node id in the genome at hand (inputs and outputs: their id)
+    frm = np.empty(count, dtype=np.int64)
+    to = np.empty(count, dtype=np.int64)
+    depth = np.zeros(n, dtype=np.int64)
+    waiting = np.zeros(n, dtype=np.int64)  # sources not yet placed, per column
+    out_start = np.zeros(n + 1, dtype=np.int64)
+    out_edges = np.empty(count, dtype=np.int64)
+    ready = np.empty(n, dtype=np.int64)
+    deepest = 1
+    for i in range(p):
+        m = fixed + first[i + 1] - first[i]
+        for q in range(first[i], first[i + 1]):
+            local[hidden[q]] = fixed + q - first[i]
+        k = starts[i + 1] - starts[i]
+        for e in range(k):
+            c = genes[starts[i] + e]
+            frm[e], to[e] = local[source[c]], local[target[c]]
+            weights[i, frm[e], to[e] - n_in] += weight[i, c]
+        if has_bias:
+            for u in range(n_in, m):
+                biases[i, u - n_in] = bias[i, u if u < fixed else hidden[first[i] + u - fixed]]
+        # longest paths in topological order (Kahn): out-edges grouped by source column
+        out_start[: m + 1] = 0
+        waiting[:m] = 0
+        for e in range(k):
+            out_start[frm[e] + 1] += 1
+            waiting[to[e]] += 1
+        for u in range(m):
+            out_start[u + 1] += out_start[u]
+        for e in range(k):
+            out_edges[out_start[frm[e]]] = e
+            out_start[frm[e]] += 1
+        for u in range(m - 1, -1, -1):  # back to each group's start
+            out_start[u + 1] = out_start[u]
+        out_start[0] = 0
+        depth[:n_in] = 0
+        depth[n_in:m] = 1
+        top = placed = 0
+        for u in range(m):
+            if waiting[u] == 0:
+                ready[top] = u
+                top += 1
+        while top:
+            top -= 1
+            u = ready[top]
+            placed += 1
+            for q in range(out_start[u], out_start[u + 1]):
+                v = to[out_edges[q]]
+                depth[v] = max(depth[v], depth[u] + 1)
+                waiting[v] -= 1
+                if waiting[v] == 0:
+                    ready[top] = v
+                    top += 1
+        if placed < m:
+            return weights, biases, -1
+        for u in range(n_in, m):
+            deepest = max(deepest, depth[u])
+    return weights, biases, deepest

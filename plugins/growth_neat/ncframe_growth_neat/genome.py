@@ -21,6 +21,17 @@ import numpy as np
 
 import ncframe
 
+from .compiled_ops import (
+    choose_connections,
+    choose_splits,
+    count_genes,
+    count_matching,
+    cross_genes,
+    disable_genes,
+    metered,
+    older_link,
+    perturb_weights,
+)
 from .innovation import InnovationTracker
 
 
@@ -169,27 +180,17 @@ def crossover(
     enabled flag from the parent its weight comes from, so a gene disabled there stays disabled;
     averaged genes follow the paper's rule.
     """
-    n_genes = tracker.count
     child = genomes.take(fitter)
-    # only the matching genes (few per genome) need random draws: (child, column) pairs
-    r, c = np.nonzero(child.present[:, :n_genes] & genomes.present[other, :n_genes])
-    mothers, fathers = fitter[r], other[r]
-    from_other = rng.random(r.size) < 0.5
-    child.weight[r[from_other], c[from_other]] = genomes.weight[fathers[from_other], c[from_other]]
-    if reference_disabling:
-        child.enabled[r[from_other], c[from_other]] = genomes.enabled[fathers[from_other], c[from_other]]
-    mean = np.zeros(r.size, dtype=bool)
-    if average is not None and average.any():
-        mean = average[r]
-        child.weight[r[mean], c[mean]] = 0.5 * (
-            genomes.weight[mothers[mean], c[mean]] + genomes.weight[fathers[mean], c[mean]]
-        )
-    either_disabled = ~(genomes.enabled[mothers, c] & genomes.enabled[fathers, c])
-    r, c, mean = r[either_disabled], c[either_disabled], mean[either_disabled]
-    enabled = ~(rng.random(r.size) < disabled_stays_disabled)
-    if reference_disabling:  # a copied gene keeps its parent's flag unless disabled now
-        enabled &= child.enabled[r, c] | mean
-    child.enabled[r, c] = enabled
+    if average is None:
+        average = np.zeros(len(fitter), dtype=bool)
+    fitter, other = np.asarray(fitter, dtype=np.int64), np.asarray(other, dtype=np.int64)
+    from_other = rng.random(count_matching(child.present, genomes.present, other, tracker.count))
+    rows, cols, mean = cross_genes(
+        child.present, child.weight, child.enabled, genomes.present, genomes.weight, genomes.enabled,
+        fitter, other, tracker.count, average, from_other, reference_disabling,
+    )
+    disable_genes(child.enabled, rows, cols, mean, rng.random(rows.size), disabled_stays_disabled,
+                  reference_disabling)
     if evolve_bias:
         pick = rng.random(child.bias.shape) < 0.5
         # a node the other parent lacks has bias 0 there; keep the fitter parent's value then
@@ -222,13 +223,10 @@ def mutate_weights(
     """In place, for genomes ``rows``: each gene perturbed uniformly with p ``perturb``, else replaced."""
     if len(rows) == 0:
         return
-    r, c = np.nonzero(genomes.present[rows, :n_genes])  # only the genes the genomes carry
-    r = rows[r]
-    w = genomes.weight[r, c]
-    perturbed = rng.random(r.size) < perturb
-    u = rng.uniform(-1.0, 1.0, r.size)
-    new = np.where(perturbed, w + power * u, replace_range * u)
-    genomes.weight[r, c] = np.clip(new, -bound, bound)
+    rows = np.asarray(rows, dtype=np.int64)
+    n = count_genes(genomes.present, rows, n_genes)
+    choice, u = rng.random(n), rng.uniform(-1.0, 1.0, n)
+    perturb_weights(genomes.present, genomes.weight, rows, n_genes, choice, u, perturb, power, replace_range, bound)
 
 
 def mutate_weights_reference(
@@ -302,8 +300,7 @@ def add_node(
     A genome of fewer than ``older_below`` genes chooses as :func:`_older_link` does.
     """
     n = tracker.count
-    from_bias = (np.isin(tracker.source[:n], tracker.bias_inputs) if not split_bias and tracker.bias_inputs.size
-                 else np.zeros(n, dtype=bool))
+    from_bias = _from_bias(tracker, split_bias)
     if older_below and genomes.present[i, :n].sum() < older_below:  # the rare, per-genome path
         old = _older_link(genomes.present[i, :n], genomes.enabled[i, :n], from_bias, rng)
         if old < 0:
@@ -341,20 +338,10 @@ def add_nodes(
     if rows.size == 0:
         return 0
     n = tracker.count
-    allowed = genomes.enabled[rows, :n]
-    from_bias = np.zeros(n, dtype=bool)
-    if not split_bias and tracker.bias_inputs.size:
-        for node in tracker.bias_inputs.tolist():  # usually one
-            from_bias |= tracker.source == node
-        allowed = allowed & ~from_bias
-    keys = np.where(allowed, rng.random(allowed.shape), -1.0)  # argmax of uniform keys: a uniform choice
-    old = keys.argmax(axis=1)
-    ok = keys[np.arange(rows.size), old] >= 0.0
-    if older_below:
-        small = genomes.present[rows, :n].sum(axis=1) < older_below
-        for k in np.flatnonzero(small).tolist():
-            column = _older_link(genomes.present[rows[k], :n], genomes.enabled[rows[k], :n], from_bias, rng)
-            old[k], ok[k] = max(column, 0), column >= 0
+    from_bias = _from_bias(tracker, split_bias)
+    rows = np.asarray(rows, dtype=np.int64)
+    old, ok = metered(rng, rows.size * n * (2 if older_below else 1),
+                      lambda draws: choose_splits(genomes.present, genomes.enabled, rows, n, from_bias, older_below, draws))
     rows, old = rows[ok], old[ok]
     if rows.size == 0:
         return 0
@@ -376,19 +363,18 @@ def add_nodes(
 
 
 def _older_link(present: np.ndarray, enabled: np.ndarray, from_bias: np.ndarray, rng: np.random.Generator) -> int:
-    """The link a small genome splits in NEAT's original code (Genome::mutate_add_node, before its 7/2/01
-    switch to a uniform choice): from the oldest enabled non-bias gene, move on to the next gene with
-    probability 0.3 (and past any bias gene), so the old links are split most; landing on a disabled gene
-    splits nothing. "This encourages splitting to distribute evenly" instead of chaining new neurons on
-    one link. Returns the column, or -1."""
-    genes = np.flatnonzero(present)
-    start = np.flatnonzero(enabled[genes] & ~from_bias[genes])
-    if start.size == 0:
-        return -1
-    p = int(start[0])
-    while p < genes.size and (rng.random() < 0.3 or from_bias[genes[p]]):
-        p += 1
-    return int(genes[p]) if p < genes.size and enabled[genes[p]] else -1
+    """The column a small genome (gene rows ``present``/``enabled``) splits as NEAT's original code chose
+    (:func:`.compiled_ops.older_link`), or -1."""
+    return int(metered(rng, present.size, lambda draws: older_link(present, enabled, from_bias, draws, 0)))
+
+
+def _from_bias(tracker: InnovationTracker, split_bias: bool) -> np.ndarray:
+    """Columns whose gene starts at a bias input (never split unless ``split_bias``)."""
+    from_bias = np.zeros(tracker.count, dtype=bool)
+    if not split_bias:
+        for node in tracker.bias_inputs.tolist():  # usually one (np.isin costs ten times more)
+            from_bias |= tracker.source == node
+    return from_bias
 
 
 def add_connection(
@@ -415,57 +401,21 @@ def add_connections(
 ) -> int:
     """:func:`add_connection` for the genomes ``rows`` (distinct) one after another; returns how many got one.
 
-    The genes of all of them are gathered with one ``nonzero`` (each genome only changes its own
-    row, so the gathered lists stay valid); the random draws are those of the one-genome loop.
+    The choices are compiled (:func:`.compiled_ops.choose_connections`); the innovation numbers are then
+    handed out in the same order. The kernel takes a generous supply of random numbers, after which the
+    generator is set back to have drawn only those used: the stream stays that of the genome-by-genome
+    loop, whatever is drawn next.
     """
     if rows.size == 0:
         return 0
-    r, c = np.nonzero(genomes.present[rows, : tracker.count])
-    all_sources = tracker.source[c].tolist()
-    all_targets = tracker.target[c].tolist()
-    bounds = np.searchsorted(r, np.arange(rows.size + 1)).tolist()
-    inputs = set(tracker.input_ids)
-    fixed = inputs | set(tracker.output_ids)
-    added = 0
-    for k, i in enumerate(rows.tolist()):
-        sources = all_sources[bounds[k] : bounds[k + 1]]
-        targets = all_targets[bounds[k] : bounds[k + 1]]
-        hidden = sorted(set(sources).union(targets) - fixed)
-        from_nodes = tracker.input_ids + hidden + tracker.output_ids
-        to_nodes = hidden + tracker.output_ids
-        existing = set(zip(sources, targets))
-        successors: dict[int, list[int]] | None = None  # built only if a pair needs the cycle test
-        n_from, n_to = len(from_nodes), len(to_nodes)
-        for a, b in rng.random((attempts, 2)).tolist():  # every attempt's pair at once: (source, target)
-            s, t = from_nodes[int(a * n_from)], to_nodes[int(b * n_to)]
-            if s == t or (s, t) in existing:
-                continue
-            if s not in inputs:  # nothing ever connects into an input, so from one no cycle can close
-                if successors is None:
-                    successors = {}
-                    for u, w in zip(sources, targets):
-                        successors.setdefault(u, []).append(w)
-                if _reaches(successors, t, s):
-                    continue
-            innovation = tracker.connection(s, t)
-            genomes.ensure_capacity(tracker.count, tracker.next_node)
-            genomes.present[i, innovation] = True
-            genomes.enabled[i, innovation] = True
-            genomes.weight[i, innovation] = rng.uniform(-weight_range, weight_range)
-            added += 1
-            break
-    return added
-
-
-def _reaches(successors: dict[int, list[int]], start: int, goal: int) -> bool:
-    """True when a directed path runs ``start -> ... -> goal`` (adding ``goal -> start`` would close a cycle)."""
-    stack, seen = [start], {start}
-    while stack:
-        node = stack.pop()
-        if node == goal:
-            return True
-        for nxt in successors.get(node, ()):
-            if nxt not in seen:
-                seen.add(nxt)
-                stack.append(nxt)
-    return False
+    rows = np.asarray(rows, dtype=np.int64)
+    got, sources, targets, weights = metered(rng, rows.size * (2 * attempts + 1), lambda draws: choose_connections(
+        genomes.present, rows, tracker.count, tracker.source, tracker.target, tracker.n_inputs,
+        tracker.n_inputs + tracker.n_outputs, tracker.next_node, attempts, weight_range, draws))
+    for i, s, t, w in zip(rows[got].tolist(), sources.tolist(), targets.tolist(), weights.tolist()):
+        innovation = tracker.connection(s, t)
+        genomes.ensure_capacity(tracker.count, tracker.next_node)
+        genomes.present[i, innovation] = True
+        genomes.enabled[i, innovation] = True
+        genomes.weight[i, innovation] = w
+    return int(got.size)
