@@ -254,3 +254,19 @@ def choose_splits(present, enabled, rows, count, from_bias, older_below, draws):
                 column, used = older_link(present[rows[k], :count], enabled[rows[k], :count], from_bias, draws, used)
                 old[k], ok[k] = max(column, 0), column >= 0
     return old, ok, used
+
+
+@kernel
+def identical_pairs(present, weight, a, b, count):
+    """``same[k]``: genomes ``a[k]`` and ``b[k]`` carry the same genes with the same weights."""
+    same = np.empty(a.size, dtype=np.bool_)
+    for k in range(a.size):
+        i, j = a[k], b[k]
+        same[k] = True
+        if i == j:
+            continue
+        for c in range(count):
+            if present[i, c] != present[j, c] or (present[i, c] and weight[i, c] != weight[j, c]):
+                same[k] = False
+                break
+    return same

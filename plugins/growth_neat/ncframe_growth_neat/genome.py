@@ -168,6 +168,8 @@ def crossover(
     evolve_bias: bool,
     average: np.ndarray | None = None,
     reference_disabling: bool = False,
+    into: Genomes | None = None,
+    start: int = 0,
 ) -> Genomes:
     """Children of pairs ``(fitter[k], other[k])`` aligned by innovation number, all at once.
 
@@ -179,24 +181,29 @@ def crossover(
     With ``reference_disabling`` (NEAT 1.2.1's ``mate_multipoint``) a matching gene also takes its
     enabled flag from the parent its weight comes from, so a gene disabled there stays disabled;
     averaged genes follow the paper's rule.
+    With ``into``, whose rows ``start : start + len(fitter)`` already hold copies of genomes
+    ``fitter``, those rows become the children (no further copy) and ``into`` is returned.
     """
-    child = genomes.take(fitter)
+    if into is None:
+        into, start = genomes.take(fitter), 0
     if average is None:
         average = np.zeros(len(fitter), dtype=bool)
     fitter, other = np.asarray(fitter, dtype=np.int64), np.asarray(other, dtype=np.int64)
-    from_other = rng.random(count_matching(child.present, genomes.present, other, tracker.count))
-    rows, cols, mean = cross_genes(
-        child.present, child.weight, child.enabled, genomes.present, genomes.weight, genomes.enabled,
+    rows = slice(start, start + fitter.size)
+    present, weight, enabled = into.present[rows], into.weight[rows], into.enabled[rows]
+    from_other = rng.random(count_matching(present, genomes.present, other, tracker.count))
+    genes, cols, mean = cross_genes(
+        present, weight, enabled, genomes.present, genomes.weight, genomes.enabled,
         fitter, other, tracker.count, average, from_other, reference_disabling,
     )
-    disable_genes(child.enabled, rows, cols, mean, rng.random(rows.size), disabled_stays_disabled,
-                  reference_disabling)
+    disable_genes(enabled, genes, cols, mean, rng.random(genes.size), disabled_stays_disabled, reference_disabling)
     if evolve_bias:
-        pick = rng.random(child.bias.shape) < 0.5
+        bias = into.bias[rows]
+        pick = rng.random(bias.shape) < 0.5
         # a node the other parent lacks has bias 0 there; keep the fitter parent's value then
         has_other = node_presence(genomes, other, tracker)
-        child.bias = np.where(pick & has_other, genomes.bias[other], child.bias)
-    return child
+        bias[...] = np.where(pick & has_other, genomes.bias[other], bias)
+    return into
 
 
 def node_presence(genomes: Genomes, rows: np.ndarray, tracker: InnovationTracker) -> np.ndarray:

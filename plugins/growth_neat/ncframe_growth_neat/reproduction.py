@@ -27,6 +27,7 @@ from .genome import (
     mutate_weights,
     mutate_weights_reference,
 )
+from .compiled_ops import identical_pairs
 from .innovation import InnovationTracker
 from .speciation import Species
 
@@ -170,20 +171,12 @@ def reproduce(
     )
     fitter = np.where(swap, fathers_a, mothers_a)
     other = np.where(swap, mothers_a, fathers_a)
-    parts = [genomes.take(elites), genomes.take(clones)]
+    children = genomes.take(np.concatenate([elites, clones, fitter]))
     average = rng.random(fitter.size) < config.mate_average
-    parts.append(
-        crossover(
-            genomes, fitter, other, rng, tracker,
-            disabled_stays_disabled=config.disabled_stays_disabled, evolve_bias=config.evolve_bias, average=average,
-            reference_disabling=config.reference_disabling,
-        )
-    )
-    children = Genomes(
-        np.concatenate([p.present for p in parts]),
-        np.concatenate([p.enabled for p in parts]),
-        np.concatenate([p.weight for p in parts]),
-        np.concatenate([p.bias for p in parts]),
+    crossover(
+        genomes, fitter, other, rng, tracker,
+        disabled_stays_disabled=config.disabled_stays_disabled, evolve_bias=config.evolve_bias, average=average,
+        reference_disabling=config.reference_disabling, into=children, start=len(elites) + len(clones),
     )
     stats.elites = len(elites)
     # every child but the champions is mutated, except crossovers picked by ``mate_only``
@@ -262,13 +255,8 @@ def mutate_weight_rows(
 
 def _identical(genomes: Genomes, a: np.ndarray, b: np.ndarray, n_genes: int) -> np.ndarray:
     """Pairs ``(a[k], b[k])`` of identical genomes: the same genes with the same weights (distance 0 under any coefficients)."""
-    same = a == b
-    rest = np.flatnonzero(~same)
-    if rest.size:
-        pa, pb = genomes.present[a[rest], :n_genes], genomes.present[b[rest], :n_genes]
-        wa, wb = genomes.weight[a[rest], :n_genes], genomes.weight[b[rest], :n_genes]
-        same[rest] = (pa == pb).all(axis=1) & ((wa == wb) | ~pa).all(axis=1)
-    return same
+    return identical_pairs(genomes.present, genomes.weight, np.asarray(a, dtype=np.int64),
+                           np.asarray(b, dtype=np.int64), n_genes)
 
 
 def _super_champions(
