@@ -601,3 +601,16 @@ def test_xor_runs_are_pinned_to_their_published_random_streams():
     assert [(r["evaluations_to_solve"], r["hidden_neurons"]) for r in runs] == [
         (4800, 4), (6750, 4), (3000, 3), (2250, 4), (4200, 3), (3900, 2), (3450, 4), (7650, 3), (2400, 1), (1950, 2),
     ]
+
+
+def test_ncframe_run_default_budget_is_the_benchmarks_hundred_generations(tmp_path):
+    """Seed 24 is the benchmark's one failure in seeds 0-99: all 100 generations of 150 run, as there."""
+    from click.testing import CliRunner
+
+    from ncframe.cli import main
+
+    result = CliRunner().invoke(main, ["run", "--task", "xor", "--strategy", "neat", "--seed", "24", "--json", "--quiet",
+                                       "--out", str(tmp_path / "xor")])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert (summary["generations"], summary["evaluations"], summary["solved"]) == (100, 100 * 150 + 1, False)
