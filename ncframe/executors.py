@@ -98,12 +98,17 @@ class LocalExecutor(Executor):
         raise failure
 
     def close(self) -> None:
-        """Shut the workers down. After an interruption (Ctrl-C, kill) a worker may be mid-stage: it is not
-        waited for; it exits when its stage ends, or within a second once this process is gone
-        (:func:`_exit_with_parent`), which is how ``ncframe pipeline`` leaves after an interruption."""
+        """Shut the workers down. After an interruption (Ctrl-C, kill) a worker may be mid-stage: nobody
+        wants its result, so it is stopped, not waited for (a stage writes its files atomically, and a
+        resumed run deletes the temporary files of one that was cut short). Stopping them lets the pool
+        release its semaphores before ``ncframe pipeline`` exits, instead of multiprocessing's resource
+        tracker warning about "leaked semaphore objects"."""
         if self._pool is not None:
-            busy = any(not f.done() for f in self._running)
-            self._pool.shutdown(wait=not busy, cancel_futures=True)
+            if any(not f.done() for f in self._running):
+                workers = getattr(self._pool, "_processes", None) or {}  # the pool has no public list
+                for process in list(workers.values()):
+                    process.terminate()
+            self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
             self._running = set()
 

@@ -663,12 +663,17 @@ def test_a_failing_stage_is_named_and_the_stages_before_it_are_kept(tmp_path):
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads child processes from /proc (Linux)")
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["kill", "kill-9"])
-def test_workers_do_not_outlive_a_killed_pipeline(tmp_path, sig):
+@pytest.mark.parametrize("sig,group", [(signal.SIGTERM, False), (signal.SIGKILL, False), (signal.SIGINT, True)],
+                         ids=["kill", "kill-9", "ctrl-c"])
+def test_workers_do_not_outlive_a_killed_pipeline(tmp_path, sig, group):
+    """Ctrl-C reaches the whole process group (workers too); kill only the pipeline. Either way no worker
+    lives on, and a pipeline that could clean up says nothing but its own message (no warning about
+    "leaked semaphore objects" from multiprocessing's resource tracker)."""
     path = write_pipeline(tmp_path, repeats=4, generations=3000)
     cmd = [sys.executable, "-m", "ncframe", "pipeline", str(path), "--out", str(tmp_path / "out"), "--workers", "2",
            "--no-report"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=group,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
     def children() -> set[int]:
         found = set()
@@ -683,12 +688,18 @@ def test_workers_do_not_outlive_a_killed_pipeline(tmp_path, sig):
         workers = children()
         time.sleep(0.05)
     time.sleep(1.0)  # the workers are busy with their first stages now
-    proc.send_signal(sig)
+    if group:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
     try:
-        code = proc.wait(timeout=90)
+        _, stderr = proc.communicate(timeout=90)
     finally:
         proc.kill()  # never leak the pipeline itself
-    assert code in (-sig, 128 + sig), f"the pipeline was not interrupted (exit code {code})"
+    assert code_ok(proc.returncode, sig), f"the pipeline was not interrupted (exit code {proc.returncode})"
+    if sig != signal.SIGKILL:
+        assert "interrupted: the finished stages are kept" in stderr.decode()
+        assert "leaked" not in stderr.decode() and "Traceback" not in stderr.decode(), stderr.decode()[-2000:]
     assert len(workers) >= 3, "the workers never started; make the stages slower if this fails"
     deadline = time.monotonic() + 30
     while any(Path(f"/proc/{pid}").exists() and "zombie" not in _state(pid) for pid in workers) \
@@ -699,6 +710,10 @@ def test_workers_do_not_outlive_a_killed_pipeline(tmp_path, sig):
     for pid in alive:
         os.kill(pid, signal.SIGKILL)
     assert not alive, f"worker processes outlived the pipeline: {described}"
+
+
+def code_ok(code: int, sig: int) -> bool:
+    return code in (-sig, 128 + sig)
 
 
 def _cmdline(pid: int) -> str:

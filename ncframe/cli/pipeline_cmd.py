@@ -79,8 +79,8 @@ def command(name, list_only, preset, repeats, generations, seed, arm_names, out,
         with terminate_unwinds():
             summary = run_pipeline(config, out, executor, fresh=fresh, resume=resume, stream=sys.stderr)
     except (KeyboardInterrupt, Terminated) as exc:
-        # Stopped by the user. Workers may be mid-stage: their results are not needed, so do not wait for
-        # them (or for the pool's threads at interpreter exit); each exits once this process is gone.
+        # Stopped by the user. Workers may be mid-stage: their results are not needed, so close() stops them
+        # rather than waiting, and nothing waits for other executors' threads at interpreter exit either.
         executor.close()
         click.echo(f"\ninterrupted: the finished stages are kept in {out}; run the same command to resume", err=True)
         sys.stdout.flush()
