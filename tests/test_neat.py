@@ -614,3 +614,19 @@ def test_ncframe_run_default_budget_is_the_benchmarks_hundred_generations(tmp_pa
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert (summary["generations"], summary["evaluations"], summary["solved"]) == (100, 100 * 150 + 1, False)
+
+
+@pytest.mark.parametrize("settings,seed,expected", [
+    ({"reference_disabling": True}, 1, (35, 5250, 4, 13, 14.528835789)),
+    ({"evolve_bias": True, "weight_mutation_scheme": "reference"}, 2, (37, 5550, 1, 7, 14.855370569)),
+    ({"complexity_guided": True, "population": 60}, 3, (32, 1920, 3, 12, 13.033626707)),
+    ({"refocus": "top_two"}, 24, (72, 10800, 4, 15, 15.991453691)),
+    ({}, 24, (100, None, 4, 18, 9.289722723)),  # refocused three times by super champions, never solved
+], ids=["reference-disabling", "biases-reference-weights", "complexity-guided", "top-two", "super-champions"])
+def test_other_settings_are_pinned_to_their_streams_too(settings, seed, expected):
+    """The paths the default XOR runs do not take (the same numbers before and after the operators were compiled)."""
+    result = NeatEvolver(max_generations=100, **settings).evolve(XorSimulator(), seed=seed, max_evaluations=15001)
+    extra = result.extra
+    got = (extra["generations"], extra["evaluations_to_solve"], extra["hidden_neurons"], extra["genes"],
+           round(result.final_fitness, 9))
+    assert got == expected

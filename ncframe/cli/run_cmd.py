@@ -39,7 +39,8 @@ from ..plugins import get_growth_strategy, get_simulator, get_trainer
 from ..storage import detail_means, evaluation_rows, history_rows, json_text, write_rows
 from ..topologies import load_topology
 
-DEFAULT_EVALUATIONS = 15_001  # NEAT's XOR budget: 100 generations of 150, plus the champion's final episode
+# a topology evolver's default budget: NEAT's XOR protocol, 100 generations of 150 plus the champion's final episode
+DEFAULT_EVALUATIONS = 15_001
 DEFAULT_STEPS = 3  # the paper's lineages: start network plus three growth steps
 MAX_SEED = 2**63 - 1  # seeds are stored in int64 Parquet columns
 OVERWRITTEN = ".overwritten"  # OUT/.overwritten/: an earlier run's outputs while --overwrite runs

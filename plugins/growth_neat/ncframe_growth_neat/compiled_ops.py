@@ -24,8 +24,12 @@ def metered(rng: np.random.Generator, supply: int, use: Callable[[np.ndarray], t
     kernel whose draws depend on what it finds leaves the stream as a loop of ``rng.random()`` calls
     would. Returns the other items (one alone as itself)."""
     state = rng.bit_generator.state
-    *result, used = use(rng.random(supply))
-    rng.bit_generator.state = state
+    try:
+        *result, used = use(rng.random(supply))
+    finally:  # an exception leaves the generator as it was
+        rng.bit_generator.state = state
+    if not 0 <= used <= supply:  # numba does not check bounds: a kernel that read past its supply is a bug
+        raise RuntimeError(f"a kernel took {used} random numbers from a supply of {supply}")
     rng.random(used)
     return result[0] if len(result) == 1 else tuple(result)
 
@@ -53,12 +57,12 @@ def choose_connections(present, rows, count, source, target, n_in, n_fixed, next
     stamp = np.zeros(next_node, dtype=np.int64)  # stamp[node] == mark: seen in this genome / this search
     mark = 0
     stack = np.empty(next_node, dtype=np.int64)
+    hidden = np.empty(2 * count, dtype=np.int64)
     added = used = 0
     for k in range(n_rows):
         i = rows[k]
         g = 0
         n_hidden = 0
-        hidden = np.empty(2 * count, dtype=np.int64)
         mark += 1
         for c in range(count):
             if present[i, c]:
@@ -69,7 +73,7 @@ def choose_connections(present, rows, count, source, target, n_in, n_fixed, next
                         stamp[node] = mark
                         hidden[n_hidden] = node
                         n_hidden += 1
-        hidden = np.sort(hidden[:n_hidden])
+        hidden[:n_hidden].sort()
         n_from, n_to = n_fixed + n_hidden, n_hidden + n_fixed - n_in
         pairs = used
         used += 2 * attempts
@@ -116,7 +120,7 @@ def choose_connections(present, rows, count, source, target, n_in, n_fixed, next
 
 @kernel
 def count_genes(present, rows, count):
-    """How many genes genomes ``rows`` carry (one random draw each, in :func:`perturb_weights`)."""
+    """How many genes genomes ``rows`` carry (two random draws each, in :func:`perturb_weights`)."""
     n = 0
     for k in range(rows.size):
         for c in range(count):
@@ -191,7 +195,7 @@ def disable_genes(child_enabled, rows, cols, mean, stays, disabled_stays_disable
     ``disabled_stays_disabled`` (the paper's 0.75); ``reference_disabling``: a copied gene also keeps
     its parent's flag unless averaged."""
     for e in range(rows.size):
-        on = not stays[e] < disabled_stays_disabled
+        on = not (stays[e] < disabled_stays_disabled)
         if reference_disabling:
             on = on and (child_enabled[rows[e], cols[e]] or mean[e])
         child_enabled[rows[e], cols[e]] = on

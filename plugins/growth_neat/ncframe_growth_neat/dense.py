@@ -45,7 +45,7 @@ class DensePolicy:
         self.size = p = len(genomes)
         self.n_inputs = n_in
         self.n_outputs = n_out
-        has_bias = bool(genomes.bias.shape[1]) and bool(genomes.bias[:, n_in:].any())
+        has_bias = bool(genomes.bias[:, n_in:].any())  # False for the zero-width matrix (biases not evolved)
         self._weights, self._bias, passes = _layout(
             genomes.enabled, genomes.weight, genomes.bias, tracker.source, tracker.target, tracker.count, n_in, fixed,
             tracker.next_node, has_bias,
@@ -105,7 +105,8 @@ def _layout(enabled, weight, bias, source, target, count, n_in, fixed, next_node
     p = enabled.shape[0]
     genes = np.empty(p * count, dtype=np.int64)  # genome i's enabled gene columns: genes[starts[i]:starts[i + 1]]
     starts = np.zeros(p + 1, dtype=np.int64)
-    hidden = np.empty(2 * p * count, dtype=np.int64)  # its hidden neuron ids, sorted: hidden[first[i]:first[i + 1]]
+    # its hidden neuron ids, sorted: hidden[first[i]:first[i + 1]] (at most two per gene, at most every hidden id)
+    hidden = np.empty(p * min(2 * count, max(next_node - fixed, 0)), dtype=np.int64)
     first = np.zeros(p + 1, dtype=np.int64)
     stamp = np.zeros(next_node, dtype=np.int64)  # stamp[id] == i + 1: genome i's hidden neuron, already listed
     g = h = 0

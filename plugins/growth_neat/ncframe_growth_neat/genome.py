@@ -3,8 +3,8 @@
 Why dense: with historical markings every genome's connection genes are a subset of one
 shared gene table, so a population is three ``(population, innovations)`` matrices
 (present, enabled, weight). Crossover, weight mutation and the compatibility distance then
-become a handful of vectorised numpy operations over the whole population instead of
-per-gene Python loops; only the rare structural mutations touch single genomes.
+become a few passes over the whole population's matrices (compiled loops, ``compiled_ops``;
+numpy draws the random numbers) instead of per-genome objects and per-gene Python code.
 
 Node genes are implicit: a genome's hidden neurons are the endpoints of its connection
 genes (add-node always creates both of a new neuron's connections, and genes are never
@@ -192,11 +192,12 @@ def crossover(
     rows = slice(start, start + fitter.size)
     present, weight, enabled = into.present[rows], into.weight[rows], into.enabled[rows]
     from_other = rng.random(count_matching(present, genomes.present, other, tracker.count))
-    genes, cols, mean = cross_genes(
+    child_rows, cols, mean = cross_genes(
         present, weight, enabled, genomes.present, genomes.weight, genomes.enabled,
         fitter, other, tracker.count, average, from_other, reference_disabling,
     )
-    disable_genes(enabled, genes, cols, mean, rng.random(genes.size), disabled_stays_disabled, reference_disabling)
+    disable_genes(enabled, child_rows, cols, mean, rng.random(child_rows.size), disabled_stays_disabled,
+                  reference_disabling)
     if evolve_bias:
         bias = into.bias[rows]
         pick = rng.random(bias.shape) < 0.5
@@ -227,7 +228,7 @@ def mutate_weights(
     replace_range: float,
     bound: float,
 ) -> None:
-    """In place, for genomes ``rows``: each gene perturbed uniformly with p ``perturb``, else replaced."""
+    """In place, for genomes ``rows`` (distinct): each gene perturbed uniformly with p ``perturb``, else replaced."""
     if len(rows) == 0:
         return
     rows = np.asarray(rows, dtype=np.int64)
@@ -347,6 +348,7 @@ def add_nodes(
     n = tracker.count
     from_bias = _from_bias(tracker, split_bias)
     rows = np.asarray(rows, dtype=np.int64)
+    # the supply: one key per gene column and genome, then (small genomes) at most one draw per column each
     old, ok = metered(rng, rows.size * n * (2 if older_below else 1),
                       lambda draws: choose_splits(genomes.present, genomes.enabled, rows, n, from_bias, older_below, draws))
     rows, old = rows[ok], old[ok]
@@ -372,6 +374,7 @@ def add_nodes(
 def _older_link(present: np.ndarray, enabled: np.ndarray, from_bias: np.ndarray, rng: np.random.Generator) -> int:
     """The column a small genome (gene rows ``present``/``enabled``) splits as NEAT's original code chose
     (:func:`.compiled_ops.older_link`), or -1."""
+    # the walk draws at most once per gene
     return int(metered(rng, present.size, lambda draws: older_link(present, enabled, from_bias, draws, 0)))
 
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .compiled_ops import identical_pairs
 from .config import NeatConfig
 from .genome import (
     Genomes,
@@ -27,7 +28,6 @@ from .genome import (
     mutate_weights,
     mutate_weights_reference,
 )
-from .compiled_ops import identical_pairs
 from .innovation import InnovationTracker
 from .speciation import Species
 
