@@ -594,9 +594,9 @@ def test_metered_draws_leave_the_generator_as_one_by_one_draws_would():
 
 
 def test_xor_runs_are_pinned_to_their_published_random_streams():
-    """Seeds 0-9 of the XOR benchmark, as every session since the benchmark's figures were first published
-    measured them. The compiled operators draw the same numbers in the same order as the numpy code did;
-    a change here changes every NEAT figure in docs/neat.md and must be deliberate."""
+    """Seeds 0-9 of the XOR benchmark, unchanged since the older-link rule (the figures in docs/neat.md). The
+    compiled operators draw the same numbers in the same order as the numpy code did; a change here changes
+    every NEAT figure in the docs and must be deliberate."""
     runs = [NeatEvolver().evolve(XorSimulator(), seed=s, max_evaluations=15001).extra for s in range(10)]
     assert [(r["evaluations_to_solve"], r["hidden_neurons"]) for r in runs] == [
         (4800, 4), (6750, 4), (3000, 3), (2250, 4), (4200, 3), (3900, 2), (3450, 4), (7650, 3), (2400, 1), (1950, 2),
