@@ -1,9 +1,9 @@
 """The per-gene loops of NEAT's operators, compiled with numba (``ncframe.jit.kernel``).
 
 Why: a generation of 150 XOR genomes takes about a millisecond, and most of it was numpy's
-per-call overhead on arrays of a few hundred genes. These kernels draw from the run's own
-``numpy.random.Generator``'s numbers, drawn in numpy beforehand (handing a Generator to a
-kernel costs more than most kernels take) in exactly the order the numpy code drew them, so
+per-call overhead on arrays of a few hundred genes. The kernels take their random numbers as
+arrays, drawn beforehand by the run's ``numpy.random.Generator`` (handing the Generator itself to
+a kernel costs more than most kernels take) in exactly the order the numpy code drew them, so
 every run is bit-identical to the one before they were compiled.
 Whatever changes Python-side state (the innovation registry, matrix growth) stays in
 :mod:`.genome`; a kernel only decides and fills arrays.
