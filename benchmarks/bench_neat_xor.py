@@ -3,8 +3,9 @@
 Prints one JSON document. Figures (all measured in this run, on this machine):
 
 - ``ncframe_neat``: over ``--runs`` seeds, mean / median evaluations to solve (whole
-  generations), failures (not solved within 100 generations of 150), mean hidden neurons of the
-  solutions, beside the NEAT paper's 4,755 evaluations, 2.35 hidden nodes, 0 failures; and
+  generations), failures (not solved within 100 generations of 150) with the exact 95 % interval
+  of the failure rate, mean hidden neurons of the solutions, beside the NEAT paper's 4,755
+  evaluations, 2.35 hidden nodes, 0 failures (``failures_against_paper``: Fisher's exact test); and
   ``mean_evaluations_sequential``, the count up to the first solver within its generation (NEAT's
   own XOR code reports ``pop_size * (gen - 1) + winner id``, less than whole generations).
 - ``neat_python``: the same protocol with neat-python (a benchmark-only dependency, the
@@ -219,12 +220,30 @@ def neat_python_runner(stop_when_solved: bool = True, example: bool = False):
     return run
 
 
+def failure_rate_ci95(failures: int, runs: int) -> list[float]:
+    """Clopper-Pearson (exact) 95 % interval of the failure rate: what ``failures`` in ``runs`` says about it."""
+    from scipy.stats import binomtest
+
+    interval = binomtest(failures, runs).proportion_ci(confidence_level=0.95, method="exact")
+    return [float(interval.low), float(interval.high)]
+
+
+def failures_against_paper(failures: int, runs: int) -> dict:
+    """Fisher's exact test of these failures against the NEAT paper's 0 of 100: are the two failure rates told apart?"""
+    from scipy.stats import fisher_exact
+
+    table = [[failures, runs - failures], [PAPER["failures"], PAPER["runs"] - PAPER["failures"]]]
+    return {"fisher_exact_p": float(fisher_exact(table).pvalue),
+            "paper_failure_rate_ci95": failure_rate_ci95(PAPER["failures"], PAPER["runs"])}
+
+
 def summarise(runs: list[dict], rates: list[float]) -> dict:
     solved = [r for r in runs if r["solved"]]
     evaluations = [r["evaluations"] for r in solved]
     return {
         "runs": len(runs),
         "failures": len(runs) - len(solved),
+        "failure_rate_ci95": failure_rate_ci95(len(runs) - len(solved), len(runs)),
         "mean_evaluations": statistics.fmean(evaluations) if evaluations else None,
         "median_evaluations": statistics.median(evaluations) if evaluations else None,
         "sd_evaluations": statistics.pstdev(evaluations) if evaluations else None,
@@ -305,6 +324,7 @@ def main(argv: list[str] | None = None) -> None:
                      "seeds": [args.first_seed, args.first_seed + args.runs - 1]},
         "paper": PAPER,
         "ncframe_neat": ours,
+        "failures_against_paper": failures_against_paper(ours["failures"], ours["runs"]),
     }
     if not args.skip_neat_python:
         if "neat_python" not in runners:
