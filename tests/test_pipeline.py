@@ -266,6 +266,8 @@ def test_kill_minus_nine_then_resume_equals_an_uninterrupted_run(tmp_path):
         (('topology = "wide.json"', 'topology = "missing.json"'), r"arms\[1\] \(wide\).topology: cannot read network file"),
         (('name = "fixed"', 'name = "../escape"'), r"arms\[0\].name '../escape': an arm name becomes part of file names"),
         (('name = "fixed"', 'name = ".hidden"'), r"arms\[0\].name '.hidden'"),
+        (('name = "fixed"', f'name = "{"a" * 65}"'), r"arms\[0\].name 'a{65}'.*at most 64"),  # a file name too long
+        (('name = "xortest"', 'name = "../../elsewhere"'), r"pipeline.name '../../elsewhere': the name becomes"),
         (('topology = "xor.json"', 'topology = "start"'),
          r"arms\[0\] \(fixed\).topology \(start\): simulator 'xor' needs a network with 3 inputs"),
         (('topology = "xor.json"', 'topology = "xor.json"\nstrategy_settings = { splits = 1 }'),
@@ -454,6 +456,32 @@ def test_an_unreadable_part_is_moved_aside_and_its_stage_runs_again(tmp_path, ta
         assert f"stages/{part.name} (its stage had an unreadable part) moved to" in loud.getvalue()
     assert (out / "corrupt" / table / part.name).read_bytes() == truncated  # kept, not deleted
     assert (out / "corrupt" / "stages" / part.name).exists()  # the commit mark went with it
+    for name in ("stages", "generations"):
+        pd.testing.assert_frame_equal(read(reference, name), read(out, name))
+
+
+@pytest.mark.parametrize("intruder", ["other-config", "other-table", "other-stage"])
+def test_a_readable_file_that_is_no_part_of_this_run_is_moved_aside_too(tmp_path, intruder):
+    """A part file copied in by hand: another config's stage, another table's file, another stage's rows."""
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    reference, out = tmp_path / "reference", tmp_path / "out"
+    run_pipeline(config, reference, LocalExecutor(workers=1))
+    run_pipeline(config, out, LocalExecutor(workers=1))
+    target = sorted((out / "stages").glob("*.parquet"))[1]
+    if intruder == "other-config":
+        other = load_pipeline(str(write_pipeline(tmp_path)), overrides={"pipeline.seed": 8})
+        run_pipeline(other, tmp_path / "other", LocalExecutor(workers=1))
+        source, why = tmp_path / "other" / "stages" / target.name, "made by another config"
+    elif intruder == "other-table":
+        source, why = out / "generations" / target.name, "not a stages part"
+    else:
+        source, why = sorted((out / "stages").glob("*.parquet"))[0], "rows of another stage"
+    intruding = source.read_bytes()
+    target.write_bytes(intruding)
+    loud = io.StringIO()
+    again = run_pipeline(config, out, LocalExecutor(workers=1), stream=loud)
+    assert again.ran == 1 and f"stages/{target.name} ({why}" in loud.getvalue(), loud.getvalue()
+    assert (out / "corrupt" / "stages" / target.name).read_bytes() == intruding  # kept, not deleted
     for name in ("stages", "generations"):
         pd.testing.assert_frame_equal(read(reference, name), read(out, name))
 

@@ -199,6 +199,17 @@ def test_corrupted_part_is_named_skipped_and_reported(tmp_path):
     assert int(t1[(t1.arm == "random") & (t1.step == 3)].n.iloc[0]) == 3
 
 
+def test_a_stage_of_another_config_is_refused_not_mixed_in(tmp_path):
+    fake_run(tmp_path, repeats=3)
+    part = tmp_path / "stages" / part_name("random", 1, 2)
+    table = pq.read_table(part)
+    pq.write_table(table.set_column(table.schema.get_field_index("config_hash"), "config_hash",
+                                    pa.array(["another"] * len(table))), part)
+    with pytest.raises(ReportError, match=r"stage\(s\) random r1 s2 were made by another config .* mix two experiments"):
+        load_run(tmp_path)
+    assert not (tmp_path / "report.md").exists()
+
+
 def test_table1_is_also_written_as_latex_with_labels_escaped(tmp_path):
     from ncframe.report.tables import latex_escape
 

@@ -311,7 +311,11 @@ def test_a_plain_kill_of_an_overwrite_run_puts_the_earlier_outputs_back(tmp_path
     cmd = [sys.executable, "-m", "ncframe", "run", "--task", "xor", "--topology", str(tmp_path / "x.json"),
            "--strategy", "random", "--steps", "3", "--population", "30", "--out", str(out), "--quiet"]
     subprocess.run([*cmd, "--generations", "2"], check=True)
-    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+
+    def outputs() -> dict:  # every file but the lock, which names the process holding it
+        return {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file() and p.name != ".ncframe.lock"}
+
+    before = outputs()
     proc = subprocess.Popen([*cmd, "--generations", "3000", "--overwrite"], stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     while not ((out / ".overwritten").exists() and (out / "stages" / "stage-00.parquet").exists()) \
@@ -320,7 +324,7 @@ def test_a_plain_kill_of_an_overwrite_run_puts_the_earlier_outputs_back(tmp_path
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode != 0 and "earlier outputs" in err, err
-    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert outputs() == before
 
 
 def test_tiny_racecar_run(tmp_path: Path) -> None:
@@ -333,3 +337,43 @@ def test_tiny_racecar_run(tmp_path: Path) -> None:
     assert summary["evaluations"] == 4 * 3 + 5
     assert len(pd.read_parquet(out / "history.parquet")) == 3
     assert Network.load(out / "network.json").n_inputs == 5
+
+
+def test_a_pipeline_folder_is_never_written_into_overwrite_or_not(tmp_path: Path) -> None:
+    out = tmp_path / "pipeline-run"
+    (out / "stages").mkdir(parents=True)
+    (out / "manifest.json").write_text("{}")
+    (out / "stages" / "start-r000-s0.parquet").write_bytes(b"a finished stage")
+    for extra in ([], ["--overwrite"]):
+        code, output = run("--task", "steer", "--generations", "1", "--population", "2", "--out", str(out), *extra)
+        assert code != 0 and "holds an `ncframe pipeline` run" in output, output
+    assert (out / "stages" / "start-r000-s0.parquet").read_bytes() == b"a finished stage"
+
+
+def test_a_second_run_into_a_folder_being_written_is_refused(tmp_path: Path) -> None:
+    from ncframe.folderlock import folder_lock
+
+    out = tmp_path / "busy"
+    out.mkdir()
+    with folder_lock(out):  # as a first `ncframe run` holds it while it runs
+        code, output = run("--task", "steer", "--generations", "1", "--population", "2", "--out", str(out))
+    assert code != 0 and "is being written by another ncframe run" in output, output
+    assert not (out / "summary.json").exists()
+
+
+def test_overwriting_a_lineage_with_a_single_network_leaves_none_of_the_lineage(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    common = ["--task", "steer", "--generations", "1", "--population", "2", "--out", str(out), "--quiet"]
+    assert run(*common, "--strategy", "split-first", "--steps", "1")[0] == 0
+    assert (out / "stages").exists() and (out / "networks").exists()
+    code, output = run(*common, "--overwrite")
+    assert code == 0, output
+    assert sorted(p.name for p in out.iterdir()) == [
+        ".ncframe.lock", "final_evaluation.parquet", "history.parquet", "network.json", "summary.json"]
+
+
+def test_an_empty_out_is_refused_not_read_as_the_current_folder(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    code, output = run("--task", "steer", "--generations", "1", "--population", "2", "--out", "")
+    assert code != 0 and "is empty" in output, output
+    assert not list(tmp_path.iterdir())

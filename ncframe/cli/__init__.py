@@ -6,6 +6,7 @@ import signal
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 import click
 
@@ -40,6 +41,19 @@ def terminate_unwinds() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def out_folder(ctx: click.Context, param: click.Parameter, value: str | None) -> Path | None:
+    """Callback of an ``--out`` option (given as text): an empty value is refused, not read as the current
+    folder (an unset shell variable would otherwise write a run where the command was typed)."""
+    if value is None:
+        return None
+    if not value.strip():
+        raise click.BadParameter("is empty; give a folder (is a shell variable unset?)")
+    path = Path(value)
+    if path.exists() and not path.is_dir():
+        raise click.BadParameter(f"{value} is a file, not a folder; choose another --out")
+    return path
 
 
 class NcframeGroup(click.Group):

@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from ..errors import ConfigError
-from . import Terminated, terminate_unwinds
+from . import Terminated, out_folder, terminate_unwinds
 from ..pipeline import list_pipelines, load_pipeline, run_pipeline
 from ..plugins import get_executor
 
@@ -27,7 +27,7 @@ DEFAULT_RUNS = Path("data") / "runs"
 @click.option("--seed", type=int, help="Override pipeline.seed (the root seed).")
 @click.option("--arms", "arm_names", help="Run only these arms (comma-separated names); they give the same "
               "results as in the full run.")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Run folder (default data/runs/NAME-PRESET).")
+@click.option("--out", type=str, callback=out_folder, help="Run folder (default data/runs/NAME-PRESET).")
 @click.option("--executor", "executor_name", default="local", show_default=True, help="Executor plugin.")
 @click.option("--workers", type=int, help="Worker processes (local executor; default one per core).")
 @click.option("--scheduler", help="Dask scheduler address (dask executor; default: a local cluster).")

@@ -31,9 +31,10 @@ from ..api import (
     check_training_result,
 )
 from ..errors import ConfigError, NcframeError, PluginError, failure_text
-from . import terminate_unwinds
+from . import out_folder, terminate_unwinds
 from ..lineage import Stage, run_lineage
 from ..atomic import atomic_write_text, check_writable_folder
+from ..folderlock import folder_lock
 from ..network import Network
 from ..plugins import get_growth_strategy, get_simulator, get_trainer
 from ..storage import detail_means, evaluation_rows, history_rows, json_text, write_rows
@@ -170,7 +171,7 @@ def make_plan(
         if check_budget is not None:  # e.g. NEAT refuses a budget below one generation
             check_budget(evaluations)
         out = out or Path("runs") / f"{task}-{strategy}-seed{seed}"
-        plan = Plan(task, simulator, seed, out, _single_outputs(out), strategy_name=strategy,
+        plan = Plan(task, simulator, seed, out, [out / name for name in RUN_OUTPUTS], strategy_name=strategy,
                     strategy=strategy_obj, evaluations=evaluations)
     else:
         if evaluations is not None:
@@ -194,25 +195,33 @@ def make_plan(
         label = Path(topology).stem if topology.endswith(".json") else topology
         if strategy_obj is None:
             out = out or Path("runs") / f"{task}-{label}-seed{seed}"
-            outputs = _single_outputs(out)
             n_steps = 0
         else:
             n_steps = DEFAULT_STEPS if steps is None else steps
             out = out or Path("runs") / f"{task}-{label}-{strategy}-seed{seed}"
-            outputs = [out / name for name in ("networks", "history", "final_evaluation", "stages", "summary.json")]
+        outputs = [out / name for name in RUN_OUTPUTS]
         plan = Plan(task, simulator, seed, out, outputs, topology=topology, network=network, trainer=trainer,
                     strategy_name=strategy, strategy=strategy_obj, steps=n_steps, warm_start=warm_start)
-    _prepare_out(plan, overwrite)
     return plan
 
 
-def _single_outputs(out: Path) -> list[Path]:
-    return [out / name for name in ("network.json", "history.parquet", "final_evaluation.parquet", "summary.json")]
+# What `ncframe run` writes, a single network's files and a lineage's: --overwrite sets all of them aside, so
+# that a run of one kind over a folder of the other leaves none of the earlier run's files behind.
+RUN_OUTPUTS = ("network.json", "history.parquet", "final_evaluation.parquet", "summary.json",
+               "networks", "history", "final_evaluation", "stages")
+
+
+def check_out(out: Path) -> None:
+    """Refuse an --out that is a file or holds an ``ncframe pipeline`` run (before anything is created)."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} exists and is not a folder; choose another --out")
+    if (out / "manifest.json").exists():
+        raise ConfigError(f"--out {out} holds an `ncframe pipeline` run (manifest.json); `ncframe run` never writes "
+                          "into one, --overwrite or not: choose another --out")
 
 
 def _prepare_out(plan: Plan, overwrite: bool) -> None:
-    if plan.out.exists() and not plan.out.is_dir():
-        raise ConfigError(f"--out {plan.out} exists and is not a folder; choose another --out")
+    check_out(plan.out)
     existing = [p for p in plan.outputs if p.exists()]
     if existing and not overwrite:
         names = ", ".join(p.name for p in existing)
@@ -422,7 +431,7 @@ def _print_human(summary: dict[str, Any]) -> None:
 @click.option("--generations", type=int, default=None, help="Generations per stage, for the trainer (the GA's default: 500).")
 @click.option("--population", type=int, default=None, help="Population size, for the trainer (the GA's default: 25).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the whole run.")
-@click.option("--out", type=click.Path(path_type=Path), default=None,
+@click.option("--out", type=str, default=None, callback=out_folder,
               help="Output folder (default: runs/<task>-<topology>[-<strategy>]-seed<N>).")
 @click.option("--strategy", default=None,
               help="Growth strategy (runs a lineage) or topology evolver such as neat (see `ncframe plugins`).")
@@ -463,16 +472,20 @@ def command(
                          evaluations=evaluations, overwrite=overwrite, warm_start=warm_start,
                          trainer_settings=parse_settings(trainer_setting, "--trainer-setting"),
                          simulator_settings=parse_settings(sim_setting, "--sim-setting"))
-        try:
-            summary = execute(plan, quiet=quiet)
-        except BaseException as exc:  # an error, Ctrl-C or a plain kill: nothing of the earlier run is lost
-            _finish_overwrite(plan, succeeded=False)
-            if isinstance(exc, (Exception, SystemExit)) and not isinstance(exc, NcframeError):
-                raise PluginError(f"the run failed inside a plugin or in ncframe ({plan.describe()}):\n"
-                                  f"{failure_text(exc)}") \
-                    from None  # a bug in a plugin (or in ncframe): its type, message and last frames, no traceback
-            raise
-        _finish_overwrite(plan, succeeded=True)
+        check_out(plan.out)
+        check_writable_folder(plan.out)
+        with folder_lock(plan.out):  # a second `ncframe run` into this folder is refused while this one runs
+            _prepare_out(plan, overwrite)
+            try:
+                summary = execute(plan, quiet=quiet)
+            except BaseException as exc:  # an error, Ctrl-C or a plain kill: nothing of the earlier run is lost
+                _finish_overwrite(plan, succeeded=False)
+                if isinstance(exc, (Exception, SystemExit)) and not isinstance(exc, NcframeError):
+                    raise PluginError(f"the run failed inside a plugin or in ncframe ({plan.describe()}):\n"
+                                      f"{failure_text(exc)}") \
+                        from None  # a bug in a plugin (or in ncframe): its type, message and last frames
+                raise
+            _finish_overwrite(plan, succeeded=True)
     if as_json:
         click.echo(json.dumps(summary, indent=2))
     else:

@@ -31,7 +31,8 @@ ARM_KEYS = {"name", "label", "topology", "strategy", "steps", "strategy_settings
 TOP_KEYS = {"pipeline", "simulator", "trainer", "arms", "presets", "report"}
 REPORT_KEYS = {"compare"}
 PRESET_KEYS = {"description", "pipeline", "simulator", "trainer", "arms"}
-ARM_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")  # arm names are part of the part files' names
+ARM_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")  # arm names are part of the part files' names
+PIPELINE_NAME = re.compile(r"[^./\\\s][^/\\]{0,99}")  # one folder name: the default run folder's
 
 
 @dataclass(frozen=True)
@@ -258,6 +259,11 @@ def _validate(doc: dict[str, Any], where: str, preset: str, file_arms: Sequence[
     pipeline = doc.get("pipeline", {})
     _check_keys(pipeline, PIPELINE_KEYS, where, "pipeline")
     name = _str(pipeline, "name", where, "pipeline", default=Path(where).stem)
+    if not PIPELINE_NAME.fullmatch(name):
+        raise ConfigError(
+            f"{where}: pipeline.name {name!r}: the name becomes the default run folder's name (data/runs/NAME-PRESET), "
+            "so it may not hold '/' or '\\', nor start with '.' or a space, and has at most 100 characters"
+        )
     task = _str(pipeline, "task", where, "pipeline")
     trainer = _str(pipeline, "trainer", where, "pipeline", default="ga")
     repeats = _int(pipeline, "repeats", where, "pipeline", minimum=1)
@@ -286,7 +292,7 @@ def _validate(doc: dict[str, Any], where: str, preset: str, file_arms: Sequence[
         if not ARM_NAME.fullmatch(arm_name):
             raise ConfigError(
                 f"{where}: {key}.name {arm_name!r}: an arm name becomes part of file names, so it may hold only "
-                "letters, digits, '_' and '-', and must start with a letter or digit"
+                "letters, digits, '_' and '-' (at most 64), and must start with a letter or digit"
             )
         key = f"arms[{i}] ({arm_name})"
         if arm_name in seen:

@@ -20,8 +20,7 @@ import os
 import platform
 import subprocess
 import sys
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import cache
 from datetime import datetime, timezone
@@ -34,12 +33,12 @@ import pyarrow.parquet as pq
 
 from ..errors import ConfigError
 from ..atomic import atomic_write_text, check_writable_folder
+from ..folderlock import LOCK, folder_lock
 from ..storage import write_table
 from .config import PipelineConfig
 from .schema import TABLES
 
 MANIFEST = "manifest.json"
-LOCK = ".ncframe.lock"  # held by the run writing into the folder
 CORRUPT = "corrupt"  # DIR/corrupt/<table>/<part>: parts that could not be read, moved aside on resume
 #: what ``ncframe report`` writes into a run folder (files, and folders with their patterns); --fresh removes them
 REPORT_FILES = ("report.md", "report.html", "report.json", "table1.csv", "table1.tex", "tests.csv")
@@ -47,6 +46,14 @@ REPORT_FOLDERS = {"figures": "*.png", "routes": "*.rrd"}
 MAIN_DEPENDENCIES = (
     "numpy", "scipy", "numba", "mujoco", "pluggy", "click", "pyarrow", "rerun-sdk", "statsmodels", "dask",
 )
+
+
+def _why_mark(reasons: Iterable[str]) -> str:
+    """Why a stage's commit mark moves with its unusable parts."""
+    reasons = list(reasons)
+    if set(reasons) == {"unreadable"}:
+        return "its stage had an unreadable part"
+    return f"its stage had an unusable part: {'; '.join(reasons)}"
 
 
 def part_name(arm: str, repeat: int, step: int) -> str:
@@ -182,56 +189,33 @@ class RunFolder:
         raise ConfigError(f"{self.root} has no manifest.json and holds {problem}; choose another --out DIR, or "
                           "pass --fresh to discard them")
 
-    @contextmanager
-    def lock(self) -> Iterator[None]:
-        """Hold ``DIR/.ncframe.lock`` while a run writes here: a second run of the same folder would delete
-        the first one's temporary files and run its stages twice, so it is refused instead."""
-        try:
-            import fcntl
-        except ImportError:  # not POSIX: no locking
-            yield
-            return
-        try:
-            handle = open(self.root / LOCK, "a+", encoding="utf-8")
-        except OSError as exc:
-            raise ConfigError(f"cannot open the run's lock file {self.root / LOCK}: {exc.strerror or exc}") from None
-        with handle:
-            try:
-                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                handle.seek(0)
-                holder = handle.read().strip() or "another process"
-                raise ConfigError(f"{self.root} is being written by another ncframe run ({holder}); wait for it "
-                                  "to end, or choose another --out") from None
-            handle.seek(0)
-            handle.truncate()
-            handle.write(f"pid {os.getpid()} on {platform.node()}\n")
-            handle.flush()
-            try:
-                yield
-            finally:
-                fcntl.flock(handle, fcntl.LOCK_UN)
+    def lock(self):
+        """Hold ``DIR/.ncframe.lock`` while a run writes here (:func:`ncframe.folderlock.folder_lock`)."""
+        return folder_lock(self.root)
 
     def check_writable(self) -> None:
         """An unusable --out fails before any stage runs."""
         check_writable_folder(self.root)
 
-    def prepare(self, *, fresh: bool) -> list[tuple[Path, Path, str]]:
+    def prepare(self, *, fresh: bool, config_hash: str | None = None) -> list[tuple[Path, Path, str]]:
         """Clear what this run replaces, once its executor has started.
 
         With ``fresh``: every result, and the report made from them. Else stray temporaries; and a part
-        file that cannot be read is moved to ``DIR/corrupt/TABLE/`` after its stage's ``stages`` part
-        (the commit mark, moved first so that an interruption never leaves a finished stage without its
-        rows), so that the stage runs again. Returns (old path, new path, why) of every moved file.
+        file that is no usable part of this run (:meth:`unusable_parts`: unreadable, another table's,
+        another stage's rows, another config's) is moved to ``DIR/corrupt/TABLE/`` after its stage's
+        ``stages`` part (the commit mark, moved first so that an interruption never leaves a finished
+        stage without its rows), so that the stage runs again. Returns (old path, new path, why) of every
+        moved file.
         """
         if fresh:
             self._remove_results()
             return []
         self._remove_temporaries()
-        bad = self.unreadable_parts()
+        bad = self.unusable_parts(config_hash)
         marks = [m for m in dict.fromkeys(self.table_dir("stages") / p.name for p in bad) if m.exists()]
-        moves = [(m, "its stage had an unreadable part" if m not in bad else "unreadable") for m in marks]
-        moves += [(p, "unreadable") for p in bad if p not in marks]
+        moves = [(m, bad[m] if m in bad else _why_mark(why for p, why in bad.items() if p.name == m.name))
+                 for m in marks]
+        moves += [(p, why) for p, why in bad.items() if p not in marks]
         done = []
         for path, why in moves:
             target = _free_name(self.root / CORRUPT / path.parent.name / path.name)
@@ -268,7 +252,7 @@ class RunFolder:
                 folder.rmdir()
 
     def _rows(self, columns: list[str]) -> list[dict[str, Any]]:
-        """``columns`` of every readable committed ``stages`` part (unreadable ones: :meth:`unreadable_parts`)."""
+        """``columns`` of every readable committed ``stages`` part (unusable ones: :meth:`unusable_parts`)."""
         rows: list[dict[str, Any]] = []
         for path in self._parts("stages"):
             try:
@@ -277,19 +261,35 @@ class RunFolder:
                 continue
         return rows
 
-    def unreadable_parts(self) -> list[Path]:
-        """Part files of any table that cannot be read whole (truncated, damaged, overwritten by hand).
+    def unusable_parts(self, config_hash: str | None = None) -> dict[Path, str]:
+        """Part files of any table that are no usable part of this run, each with the reason: unreadable
+        (truncated, damaged), not a part of its table (another file copied in under a part's name), rows
+        of another stage than its name says, or (``config_hash`` given) a ``stages`` part of another config.
 
         Each is read in full, with the page checksums ncframe writes verified: a file whose footer
         survived can still hold a damaged page.
         """
-        bad = []
-        for table in TABLES:
+        bad: dict[Path, str] = {}
+        for table, schema in TABLES.items():
             for path in self._parts(table):
                 try:
-                    pq.read_table(path, page_checksum_verification=True)
+                    data = pq.read_table(path, page_checksum_verification=True)
                 except (OSError, pa.ArrowException):
-                    bad.append(path)
+                    bad[path] = "unreadable"
+                    continue
+                missing = [name for name in schema.names if name not in data.column_names]
+                if missing:
+                    bad[path] = f"not a {table} part (no column {missing[0]!r})"
+                    continue
+                stages = {part_name(a, r, s) for a, r, s in zip(*(data.column(c).to_pylist()
+                                                                 for c in ("arm", "repeat", "step")))}
+                if stages != {path.name}:
+                    bad[path] = f"rows of another stage ({', '.join(sorted(stages)[:2]) or 'none'})"
+                elif table == "stages" and config_hash is not None:
+                    hashes = set(data.column("config_hash").to_pylist())
+                    if hashes != {config_hash}:
+                        other = ", ".join(str(h)[:12] for h in sorted(hashes - {config_hash}, key=str))
+                        bad[path] = f"made by another config (hash {other}, this run {config_hash[:12]})"
         return bad
 
     def _parts(self, table: str) -> list[Path]:

@@ -107,7 +107,8 @@ def run_pipeline(
     resumed = folder.check(config, fresh=fresh, resume=resume)  # nothing on disk changes before this passes
     previous = (folder.read_manifest() or {}) if resumed else {}
     total = sum(arm.stages * config.repeats for arm in config.arms)
-    if resumed and previous.get("finished") and not folder.unreadable_parts() and len(folder.finished()) == total:
+    if resumed and previous.get("finished") and not folder.unusable_parts(config.config_hash) \
+            and len(folder.finished()) == total:
         err.write(f"{out}: every stage of this run is finished; nothing to run\n")
         return RunSummary(Path(out), True, total, total, 0, 0.0)
     executor.start()  # an executor that cannot start (a cluster out of reach) fails here, before any change
@@ -122,7 +123,7 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
                 fresh: bool, stream: TextIO | None, on_stage: Callable[[StageOutput], None] | None) -> RunSummary:
     out, err = folder.root, stream or sys.stderr
     total = sum(arm.stages * config.repeats for arm in config.arms)
-    for old, new, why in folder.prepare(fresh=fresh):
+    for old, new, why in folder.prepare(fresh=fresh, config_hash=config.config_hash):
         err.write(f"warning: {old.parent.name}/{old.name} ({why}) moved to {new}; its stage runs again\n")
     if resumed and not previous:
         err.write(f"warning: {out} had no manifest.json; its stages were made by this config (their config_hash), "

@@ -116,6 +116,16 @@ def load_run(root: str | Path) -> RunData:
             f"{root} holds {what}{hint}: expected Parquet parts under {root / 'stages'}; "
             "run `ncframe pipeline NAME --out DIR` first (or resume it)"
         )
+    run_hash = (manifest or {}).get("config_hash")
+    if run_hash and "config_hash" in stages and (stages["config_hash"] != run_hash).any():
+        other = stages[stages["config_hash"] != run_hash]
+        which = ", ".join(f"{a} r{r} s{st}" for a, r, st in other[["arm", "repeat", "step"]].itertuples(index=False))
+        raise ReportError(
+            f"{root}: stage(s) {which} were made by another config (hash {str(other['config_hash'].iloc[0])[:12]}) "
+            f"than this run's ({str(run_hash)[:12]}, manifest.json), so a report would mix two experiments; run the "
+            "same `ncframe pipeline` command again (it moves them to corrupt/ and runs those stages again), or "
+            "remove them"
+        )
     # A stage counts only when its stages part is there (the commit mark); drop orphans.
     keys = set(zip(stages["arm"], stages["repeat"], stages["step"]))
     for table in ("generations", "growth"):

@@ -1,0 +1,49 @@
+"""``DIR/.ncframe.lock``: one ncframe command writing into a folder at a time.
+
+Why: two runs into one folder (two ``ncframe pipeline`` or two ``ncframe run`` commands given the same
+``--out``) would delete each other's temporary files and leave a mixture of both runs' files, each
+looking finished. The second one is refused instead, naming the first one's process.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from .errors import ConfigError
+
+LOCK = ".ncframe.lock"
+
+
+@contextmanager
+def folder_lock(root: str | os.PathLike[str]) -> Iterator[None]:
+    """Hold ``root/.ncframe.lock`` (an advisory ``flock``; no locking where the OS has none) while inside."""
+    root = Path(root)
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no locking
+        yield
+        return
+    try:
+        handle = open(root / LOCK, "a+", encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot open the run's lock file {root / LOCK}: {exc.strerror or exc}") from None
+    with handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            raise ConfigError(f"{root} is being written by another ncframe run ({holder}); wait for it "
+                              "to end, or choose another --out") from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"pid {os.getpid()} on {platform.node()}\n")
+        handle.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
