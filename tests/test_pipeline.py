@@ -486,6 +486,21 @@ def test_a_readable_file_that_is_no_part_of_this_run_is_moved_aside_too(tmp_path
         pd.testing.assert_frame_equal(read(reference, name), read(out, name))
 
 
+def test_a_folder_of_other_files_is_refused_fresh_or_not(tmp_path):
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    out = tmp_path / "notes"
+    (out / "figures").mkdir(parents=True)
+    (out / "report.md").write_text("my own notes")
+    (out / "figures" / "holiday.png").write_bytes(b"png")
+    for fresh in (False, True):
+        with pytest.raises(ConfigError, match=r"holds no ncframe run but other files \(figures, report.md\)"):
+            run_pipeline(config, out, LocalExecutor(workers=1), fresh=fresh)
+    assert (out / "report.md").read_text() == "my own notes" and (out / "figures" / "holiday.png").exists()
+    empty = tmp_path / "empty"
+    (empty / "stages").mkdir(parents=True)  # ncframe's own empty folders are no obstacle
+    assert run_pipeline(config, empty, LocalExecutor(workers=1)).ran == 4
+
+
 def test_a_missing_manifest_resumes_when_the_stages_are_this_configs(tmp_path):
     config = load_pipeline(str(write_pipeline(tmp_path)))
     out = tmp_path / "out"

@@ -32,7 +32,7 @@ DEFAULT_RUNS = Path("data") / "runs"
 @click.option("--workers", type=int, help="Worker processes (local executor; default one per core).")
 @click.option("--scheduler", help="Dask scheduler address (dask executor; default: a local cluster).")
 @click.option("--resume/--no-resume", default=None, help="Resume a run of the same config (the default when DIR holds one).")
-@click.option("--fresh", is_flag=True, help="Discard whatever DIR holds and start over.")
+@click.option("--fresh", is_flag=True, help="Discard the run DIR holds (its manifest, part files and report files) and start over.")
 @click.option("--report/--no-report", default=True, show_default=True, help="Write the report when the run ends.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary.")
 def command(name, list_only, preset, repeats, generations, seed, arm_names, out, executor_name, workers, scheduler,

@@ -139,6 +139,8 @@ class RunFolder:
         for name in (MANIFEST, LOCK):
             if (self.root / name).exists() and not (self.root / name).is_file():
                 raise ConfigError(f"{self.root / name} is not a file; ncframe keeps its {name} there: move it away")
+        if self.root.exists() and not self.manifest_path.exists() and not self.has_results():
+            self._refuse_foreign_files()
         if fresh:
             return False
         manifest = self.read_manifest()
@@ -161,6 +163,17 @@ class RunFolder:
         if resume is False:
             raise ConfigError(f"{self.root} already holds this run; resume it (the default) or pass --fresh")
         return True
+
+    def _refuse_foreign_files(self) -> None:
+        """A folder that holds no run but other files (a user's notes, a report.md, another tool's output) is
+        refused: the run's report, and ``--fresh``, would overwrite or delete files named like its own."""
+        ours = {*TABLES, CORRUPT, *REPORT_FOLDERS}
+        foreign = sorted(p.name for p in self.root.iterdir() if not p.name.startswith(".")
+                         and not (p.is_dir() and p.name in ours and not any(p.iterdir())))
+        if foreign:
+            raise ConfigError(f"{self.root} holds no ncframe run but other files ({', '.join(foreign[:3])}"
+                              f"{', ...' if len(foreign) > 3 else ''}); a run writes its report there and --fresh "
+                              "deletes files named like its own: choose an empty or new --out DIR")
 
     def _check_without_manifest(self, config: PipelineConfig) -> None:
         """Adopt parts without a manifest only when every ``stages`` part says it is this config's (its
