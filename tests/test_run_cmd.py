@@ -377,3 +377,13 @@ def test_an_empty_out_is_refused_not_read_as_the_current_folder(tmp_path: Path, 
     code, output = run("--task", "steer", "--generations", "1", "--population", "2", "--out", "")
     assert code != 0 and "is empty" in output, output
     assert not list(tmp_path.iterdir())
+
+
+def test_report_and_pipeline_name_an_ncframe_run_folder_for_what_it_is(tmp_path: Path) -> None:
+    out = tmp_path / "lineage"
+    assert run("--task", "steer", "--strategy", "split-first", "--steps", "1", "--generations", "1",
+               "--population", "2", "--out", str(out), "--quiet")[0] == 0
+    report = CliRunner().invoke(main, ["report", str(out)])
+    assert report.exit_code != 0 and "holds an `ncframe run` (summary.json" in report.output, report.output
+    pipeline = CliRunner().invoke(main, ["pipeline", "table1", "--preset", "quick", "--out", str(out)])
+    assert pipeline.exit_code != 0 and "holds an `ncframe run` (summary.json), not a pipeline's run" in pipeline.output

@@ -352,7 +352,8 @@ def _check_start_from(arms: list[Arm], where: str) -> None:
         if source is None:
             raise ConfigError(f"{key}: no arm named {arm.start_from!r}; arms: {', '.join(by_name)}")
         if source.kind != "fixed":
-            raise ConfigError(f"{key}: arm {source.name!r} is a {source.kind} arm; start_from needs an arm that only "
+            article = "an" if source.kind[:1] in "aeiou" else "a"
+            raise ConfigError(f"{key}: arm {source.name!r} is {article} {source.kind} arm; start_from needs an arm that only "
                               "trains a topology (no 'strategy'), whose trained network becomes this lineage's step 0")
         if (source.topology, source.topology_sha256) != (arm.topology, arm.topology_sha256):
             raise ConfigError(f"{key}: arm {source.name!r} trains topology {source.topology!r}, this arm starts from "

@@ -139,6 +139,9 @@ class RunFolder:
         for name in (MANIFEST, LOCK):
             if (self.root / name).exists() and not (self.root / name).is_file():
                 raise ConfigError(f"{self.root / name} is not a file; ncframe keeps its {name} there: move it away")
+        if not self.manifest_path.exists() and (self.root / "summary.json").is_file():
+            raise ConfigError(f"{self.root} holds an `ncframe run` (summary.json), not a pipeline's run; choose "
+                              "another --out DIR")
         if self.root.exists() and not self.manifest_path.exists() and not self.has_results():
             self._refuse_foreign_files()
         if fresh:

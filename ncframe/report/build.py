@@ -107,7 +107,7 @@ def _intro(doc: Document, run: RunData) -> None:
         else "its default settings")
     facts = [
         f"task `{run.task or '?'}`, trainer `{config.get('trainer', '?')}` ({settings}), "
-        f"{run.repeats if run.repeats is not None else '?'} repeats per arm"
+        f"{run.repeats if run.repeats is not None else '?'} repeat{'' if run.repeats == 1 else 's'} per arm"
         + (f" (the paper: {PAPER_REPEATS}), " if run.is_paper_task else ", ") +
         f"root seed {m.get('root_seed', '?')}",
         f"config hash `{str(m.get('config_hash', '?'))[:12]}`, started {m.get('started', '?')}, "

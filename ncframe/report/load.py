@@ -102,6 +102,9 @@ def load_run(root: str | Path) -> RunData:
         raise ReportError(f"{root} does not exist; give the folder a pipeline wrote (its --out DIR)")
     if not root.is_dir():
         raise ReportError(f"{root} is not a folder; give the folder a pipeline wrote (its --out DIR)")
+    if not (root / "manifest.json").exists() and (root / "summary.json").is_file():
+        raise ReportError(f"{root} holds an `ncframe run` (summary.json, its own network and history files); "
+                          "`ncframe report` reads the folder of an `ncframe pipeline` run")
     manifest, notes = _manifest(root)
     frames: dict[str, pd.DataFrame] = {}
     corrupted: list[tuple[str, str]] = []

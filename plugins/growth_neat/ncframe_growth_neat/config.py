@@ -161,7 +161,8 @@ class NeatConfig:
 def _coerce(name: str, value: Any, kind: type) -> Any:
     if kind is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"NEAT setting {name!r} must be true or false, got {value!r}")
+            choices = "true, false or \"auto\"" if name == "evolve_bias" else "true or false"
+            raise ConfigError(f"NEAT setting {name!r} must be {choices}, got {value!r}")
         return value
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
