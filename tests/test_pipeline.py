@@ -486,6 +486,19 @@ def test_a_readable_file_that_is_no_part_of_this_run_is_moved_aside_too(tmp_path
         pd.testing.assert_frame_equal(read(reference, name), read(out, name))
 
 
+def test_an_edited_description_says_to_undo_the_edit_not_to_discard_the_run(tmp_path):
+    path = write_pipeline(tmp_path)
+    out = tmp_path / "out"
+    run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1))
+    text = PIPELINE.format(repeats=2, generations=3)
+    path.write_text(text.replace('name = "wide"', 'name = "wide"\nlabel = "A wider network"'))
+    with pytest.raises(ConfigError, match=r"this config but for its descriptions .*arm 'wide': label.*undo that edit"):
+        run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1))
+    path.write_text(text.replace("generations = 3", "generations = 4"))  # a real change: the usual message
+    with pytest.raises(ConfigError, match=r"holds a run of a different config .* pass --fresh"):
+        run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1))
+
+
 def test_a_folder_of_other_files_is_refused_fresh_or_not(tmp_path):
     config = load_pipeline(str(write_pipeline(tmp_path)))
     out = tmp_path / "notes"

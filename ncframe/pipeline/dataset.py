@@ -84,6 +84,20 @@ def config_difference(old: Any, new: dict[str, Any]) -> str:
     return "differs in " + "; ".join(out[:4]) + (f" and {len(out) - 4} more" if len(out) > 4 else "") if out else ""
 
 
+DESCRIPTIVE = {"description", "label", "paper_label"}  # words for readers, no input to any stage
+
+
+def _descriptions_only(old: Any, new: dict[str, Any]) -> bool:
+    """Whether two recorded configs differ in descriptive fields only (and do differ)."""
+    def bare(config: dict[str, Any]) -> dict[str, Any]:
+        out = {k: v for k, v in config.items() if k not in DESCRIPTIVE}
+        out["arms"] = [{k: v for k, v in a.items() if k not in DESCRIPTIVE} if isinstance(a, dict) else a
+                       for a in config.get("arms") or []]
+        return out
+
+    return isinstance(old, dict) and old != new and bare(old) == bare(new)
+
+
 def _short(value: Any) -> str:
     text = json.dumps(value, sort_keys=True, default=str)
     return text if len(text) <= 60 else text[:57] + "..."
@@ -156,6 +170,12 @@ class RunFolder:
                 if old_hash is None:
                     raise ConfigError(f"{self.manifest_path} records no config_hash, so which config made this run "
                                       "is unknown; choose another --out DIR, or pass --fresh to discard it")
+                if _descriptions_only(manifest.get("config"), config.to_dict()):
+                    raise ConfigError(
+                        f"{self.root} holds a run of this config but for its descriptions (hash {str(old_hash)[:12]}, "
+                        f"this one {config.config_hash[:12]}; {differs}): they change no result but are part of the "
+                        "config's hash, so undo that edit to resume the run (or choose another --out DIR)"
+                    )
                 raise ConfigError(
                     f"{self.root} holds a run of a different config (hash {str(old_hash)[:12]}, this one "
                     f"{config.config_hash[:12]}{'; ' + differs if differs else ''}); choose another --out DIR, "
