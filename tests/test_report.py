@@ -77,6 +77,21 @@ def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=(),
 
 
 # ----------------------------------------------------------------- Table 1
+def test_paper_rows_follow_each_arms_paper_label(tmp_path):
+    fake_run(tmp_path, repeats=3)
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    labels = {"start": "Nope", "benchmark1": "Benchmark Network 1", "random": "Randomised Evolution",
+              "complexity": None}
+    for arm in manifest["config"]["arms"]:
+        arm["paper_label"] = labels[arm["name"]]
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    t1 = table1(load_run(tmp_path)).set_index(["arm", "step"])
+    assert np.isnan(t1.loc[("start", 0), "paper_mean"])  # a label the paper's table does not have
+    assert t1.loc[("benchmark1", 0), "paper_mean"] == 10.45
+    assert t1.loc[("random", 2), "paper_mean"] == 8.26 and np.isnan(t1.loc[("random", 0), "paper_mean"])
+    assert t1["paper_mean"][t1.index.get_level_values("arm") == "complexity"].isna().all()  # no label, no row
+
+
 def test_table1_equals_a_direct_pandas_computation(tmp_path):
     run = load_run(fake_run(tmp_path))
     t1 = table1(run)

@@ -15,6 +15,18 @@ COLUMNS = ["arm", "step", "label", "n", "min", "mean", "max", "sd",
            "paper_min", "paper_mean", "paper_max", "paper_sd", "mean_minus_paper"]
 
 
+def _beside_paper(stats: pd.DataFrame, paper: pd.DataFrame, labels: dict[str, str | None]) -> pd.DataFrame:
+    """The paper's row of each (arm, step): the one its arm's ``paper_label`` names ("Complexification" is
+    the row "Complexification Step 2" at step 2), none for an arm without one. A run whose arms carry no
+    label at all (no manifest) is matched by arm name, as the shipped pipeline names its arms."""
+    if not any(labels.values()):
+        return stats.merge(paper.drop(columns=["paper_label"]), on=["arm", "step"], how="left")
+    paper = paper.assign(_label=paper["paper_label"].str.replace(r" Step \d+$", "", regex=True))
+    stats = stats.assign(_label=stats["arm"].map(labels))
+    merged = stats.merge(paper.drop(columns=["paper_label", "arm"]), on=["_label", "step"], how="left")
+    return merged.drop(columns="_label")
+
+
 def table1(run: RunData) -> pd.DataFrame:
     """One row per (arm, step) with results, in the manifest's arm order.
 
@@ -32,7 +44,7 @@ def table1(run: RunData) -> pd.DataFrame:
     paper = paper_table1() if run.is_paper_task else None  # another task: no paper rows beside it
     if paper is not None:
         paper = paper.rename(columns={c: f"paper_{c}" for c in ("min", "mean", "max", "sd")})
-        stats = stats.merge(paper.drop(columns=["paper_label"]), on=["arm", "step"], how="left")
+        stats = _beside_paper(stats, paper, {a.name: a.paper_label for a in run.arms})
     else:
         for c in ("paper_min", "paper_mean", "paper_max", "paper_sd"):
             stats[c] = np.nan
