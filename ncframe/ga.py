@@ -147,7 +147,8 @@ class GATrainer(Trainer):
         if unknown:
             raise ConfigError(f"trainer 'ga': unknown setting(s) {unknown}; known settings: {sorted(DEFAULTS)}")
         merged = {**DEFAULTS, **settings}
-        self.population = _int(merged, "population", minimum=2)
+        # a bound far above any use (the paper: 25), so that a typo fails here and not as a 90 TiB allocation
+        self.population = _int(merged, "population", minimum=2, maximum=1_000_000)
         self.generations = _int(merged, "generations", minimum=0)
         self.crossover = _probability(merged, "crossover")
         self.mutation = _probability(merged, "mutation")
@@ -295,12 +296,14 @@ def _evaluate(
 
 
 # ------------------------------------------------------------------ validation
-def _int(settings: Mapping[str, Any], key: str, *, minimum: int) -> int:
+def _int(settings: Mapping[str, Any], key: str, *, minimum: int, maximum: int | None = None) -> int:
     value = settings[key]
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise ConfigError(f"trainer 'ga': {key} must be an integer, got {value!r}")
     if value < minimum:
         raise ConfigError(f"trainer 'ga': {key} must be at least {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise ConfigError(f"trainer 'ga': {key} must be at most {maximum:,}, got {value:,}")
     return int(value)
 
 

@@ -197,6 +197,7 @@ def test_progress_called_each_generation() -> None:
     [
         ({"population": 1}, "population"),
         ({"population": 2.5}, "population"),
+        ({"population": 10**12}, "population must be at most 1,000,000"),
         ({"generations": -1}, "generations"),
         ({"crossover": 1.2}, "crossover"),
         ({"mutation": -0.01}, "mutation"),
