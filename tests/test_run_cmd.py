@@ -387,3 +387,17 @@ def test_report_and_pipeline_name_an_ncframe_run_folder_for_what_it_is(tmp_path:
     assert report.exit_code != 0 and "holds an `ncframe run` (summary.json" in report.output, report.output
     pipeline = CliRunner().invoke(main, ["pipeline", "table1", "--preset", "quick", "--out", str(out)])
     assert pipeline.exit_code != 0 and "holds an `ncframe run` (summary.json), not a pipeline's run" in pipeline.output
+
+
+def test_a_run_refused_once_it_starts_leaves_no_folder_behind(tmp_path: Path) -> None:
+    """A recurrent network passes the file checks but not the compiler: the folder made for it goes again."""
+    text = json.loads(layered_network(5, [], 2).to_json())
+    text["feed_forward"] = False
+    text["connections"].append({"source": 5, "target": 6, "weight": 0.5, "enabled": True, "innovation": 99})
+    text["connections"].append({"source": 6, "target": 5, "weight": 0.5, "enabled": True, "innovation": 100})
+    (tmp_path / "loop.json").write_text(json.dumps(text))
+    out = tmp_path / "new" / "run"
+    code, output = run("--task", "racecar", "--topology", str(tmp_path / "loop.json"), "--generations", "1",
+                       "--population", "2", "--out", str(out))
+    assert code != 0 and "recurrent" in output, output
+    assert not out.exists()

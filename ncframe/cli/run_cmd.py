@@ -13,6 +13,8 @@ import os
 import shutil
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,7 +36,7 @@ from ..errors import ConfigError, NcframeError, PluginError, failure_text
 from . import out_folder, terminate_unwinds
 from ..lineage import Stage, run_lineage
 from ..atomic import atomic_write_text, check_writable_folder
-from ..folderlock import folder_lock
+from ..folderlock import LOCK, folder_lock
 from ..network import Network
 from ..plugins import get_growth_strategy, get_simulator, get_trainer
 from ..storage import detail_means, evaluation_rows, history_rows, json_text, write_rows
@@ -246,6 +248,19 @@ def _prepare_out(plan: Plan, overwrite: bool) -> None:
         except BaseException:  # interrupted while setting aside: put back what moved
             _finish_overwrite(plan, succeeded=False)
             raise
+
+
+@contextmanager
+def _removed_if_left_empty(out: Path, created: bool) -> Iterator[None]:
+    """A folder this command created is removed again when the run fails before writing anything into it
+    (a refused network, a trainer's refusal): a refused command leaves nothing behind."""
+    try:
+        yield
+    except BaseException:
+        if created and {p.name for p in out.iterdir()} <= {LOCK}:
+            (out / LOCK).unlink(missing_ok=True)
+            out.rmdir()
+        raise
 
 
 def _finish_overwrite(plan: Plan, succeeded: bool) -> None:
@@ -473,8 +488,10 @@ def command(
                          trainer_settings=parse_settings(trainer_setting, "--trainer-setting"),
                          simulator_settings=parse_settings(sim_setting, "--sim-setting"))
         check_out(plan.out)
+        created = not plan.out.exists()
         check_writable_folder(plan.out)
-        with folder_lock(plan.out):  # a second `ncframe run` into this folder is refused while this one runs
+        with _removed_if_left_empty(plan.out, created), folder_lock(plan.out):  # a second `ncframe run` into
+            # this folder is refused while this one runs
             _prepare_out(plan, overwrite)
             try:
                 summary = execute(plan, quiet=quiet)
