@@ -268,6 +268,8 @@ def test_kill_minus_nine_then_resume_equals_an_uninterrupted_run(tmp_path):
         (('name = "fixed"', 'name = ".hidden"'), r"arms\[0\].name '.hidden'"),
         (('name = "fixed"', f'name = "{"a" * 65}"'), r"arms\[0\].name 'a{65}'.*at most 64"),  # a file name too long
         (('name = "xortest"', 'name = "../../elsewhere"'), r"pipeline.name '../../elsewhere': the name becomes"),
+        (("[presets.tiny]", "[presets.broken]\ntrainer = { popsize = 2 }\n\n[presets.tiny]"),
+         r"preset 'broken' \(checked with the rest of the file, although not used now\):.*popsize"),
         (('topology = "xor.json"', 'topology = "start"'),
          r"arms\[0\] \(fixed\).topology \(start\): simulator 'xor' needs a network with 3 inputs"),
         (('topology = "xor.json"', 'topology = "xor.json"\nstrategy_settings = { splits = 1 }'),

@@ -187,12 +187,20 @@ def load_pipeline(
     preset = preset or base_pipeline.get("default_preset")
     if preset is not None and not isinstance(preset, str):
         raise ConfigError(f"{where}: pipeline.default_preset must be a preset name (a string), got {preset!r}")
-    merged = {k: copy.deepcopy(v) for k, v in doc.items() if k != "presets"}
+    base = {k: v for k, v in doc.items() if k != "presets"}
+    merged = copy.deepcopy(base)
     if preset is not None:
         if preset not in presets:
             known = ", ".join(sorted(presets)) or "(none)"
             raise ConfigError(f"{where}: unknown preset {preset!r}; presets in this file: {known}")
         merged = _apply_preset(merged, presets[preset], where, f"presets.{preset}")
+    for other in sorted(set(presets) - {preset}):  # the whole file is checked, not only the preset in use
+        try:
+            unused = _apply_preset(copy.deepcopy(base), presets[other], where, f"presets.{other}")
+            _validate(unused, where, other, [a.get("name") for a in unused.get("arms") or [] if isinstance(a, dict)])
+        except ConfigError as exc:
+            raise ConfigError(f"preset {other!r} (checked with the rest of the file, although not used now): "
+                              f"{exc}") from None
     for key, value in (overrides or {}).items():
         if value is None:
             continue
