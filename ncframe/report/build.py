@@ -146,7 +146,12 @@ def _table1_section(doc: Document, run: RunData, t1: pd.DataFrame) -> None:
                      "numbers are for its racecar, so no paper cells are filled in. Full precision in `table1.csv`."))
     checks = _shape_checks(run, t1, None)
     if checks:
-        doc.add(Para("The shape of the paper's result, checked on ours:"),
+        fewest = int(t1["n"].min())
+        caveat = (f" These compare means of as few as {fewest} repeat{'' if fewest == 1 else 's'} (the paper: "
+                  f"{PAPER_REPEATS}), too few to tell most of these apart: read them as the direction of this run, "
+                  "not as a finding." if fewest < 5 else "")
+        doc.add(Para("The shape of the paper's result, checked on ours (means only; the tests below say what is "
+                     f"significant):{caveat}"),
                 Bullets([f"{'**holds**' if c['holds'] else '**does not hold**'}: {c['claim']} ({c['ours']})"
                          for c in checks]))
 
