@@ -401,3 +401,10 @@ def test_a_run_refused_once_it_starts_leaves_no_folder_behind(tmp_path: Path) ->
                        "--population", "2", "--out", str(out))
     assert code != 0 and "recurrent" in output, output
     assert not out.exists()
+
+
+def test_a_trainer_setting_given_twice_is_refused_not_silently_overridden(tmp_path: Path) -> None:
+    code, output = run("--task", "steer", "--generations", "1", "--population", "2", "--trainer-setting",
+                       "generations=5", "--out", str(tmp_path / "o"))
+    assert code != 0 and "generations is given twice" in output, output
+    assert not (tmp_path / "o").exists()

@@ -192,7 +192,12 @@ def make_plan(
             raise ConfigError(f"--topology {topology}: {exc}") from None
         topology = topology or "start"
         settings = dict(trainer_settings or {})
-        settings.update({k: v for k, v in (("generations", generations), ("population", population)) if v is not None})
+        flags = {k: v for k, v in (("generations", generations), ("population", population)) if v is not None}
+        twice = sorted(set(flags) & set(settings))
+        if twice:
+            raise ConfigError(f"{twice[0]} is given twice, as --{twice[0]} and as --trainer-setting {twice[0]}=...; "
+                              "give it once")
+        settings.update(flags)
         trainer = get_trainer(trainer_name)(**settings)
         label = Path(topology).stem if topology.endswith(".json") else topology
         if strategy_obj is None:
