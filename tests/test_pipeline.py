@@ -754,7 +754,7 @@ def test_workers_do_not_outlive_a_killed_pipeline(tmp_path, sig, group):
         _, stderr = proc.communicate(timeout=90)
     finally:
         proc.kill()  # never leak the pipeline itself
-    assert code_ok(proc.returncode, sig), f"the pipeline was not interrupted (exit code {proc.returncode})"
+    assert proc.returncode in (-sig, 128 + sig), f"the pipeline was not interrupted (exit code {proc.returncode})"
     if sig != signal.SIGKILL:
         assert "interrupted: the finished stages are kept" in stderr.decode()
         assert "leaked" not in stderr.decode() and "Traceback" not in stderr.decode(), stderr.decode()[-2000:]
@@ -768,10 +768,6 @@ def test_workers_do_not_outlive_a_killed_pipeline(tmp_path, sig, group):
     for pid in alive:
         os.kill(pid, signal.SIGKILL)
     assert not alive, f"worker processes outlived the pipeline: {described}"
-
-
-def code_ok(code: int, sig: int) -> bool:
-    return code in (-sig, 128 + sig)
 
 
 def _cmdline(pid: int) -> str:

@@ -38,6 +38,7 @@ from ..lineage import Stage, run_lineage
 from ..atomic import atomic_write_text, check_writable_folder
 from ..folderlock import LOCK, folder_lock
 from ..network import Network
+from ..pipeline.dataset import MANIFEST, RUN_SUMMARY
 from ..plugins import get_growth_strategy, get_simulator, get_trainer
 from ..storage import detail_means, evaluation_rows, history_rows, json_text, write_rows
 from ..topologies import load_topology
@@ -102,7 +103,6 @@ class Plan:
     simulator: Simulator
     seed: int
     out: Path
-    outputs: list[Path]
     topology: str | None = None
     network: Network | None = None
     trainer: Trainer | None = None
@@ -112,6 +112,10 @@ class Plan:
     evaluations: int | None = None
     warm_start: bool = False
     backup: Path | None = None  # with --overwrite: the earlier run's outputs, kept until this run succeeds
+
+    @property
+    def outputs(self) -> list[Path]:
+        return [self.out / name for name in RUN_OUTPUTS]
 
     @property
     def mode(self) -> str:
@@ -173,7 +177,7 @@ def make_plan(
         if check_budget is not None:  # e.g. NEAT refuses a budget below one generation
             check_budget(evaluations)
         out = out or Path("runs") / f"{task}-{strategy}-seed{seed}"
-        plan = Plan(task, simulator, seed, out, [out / name for name in RUN_OUTPUTS], strategy_name=strategy,
+        plan = Plan(task, simulator, seed, out, strategy_name=strategy,
                     strategy=strategy_obj, evaluations=evaluations)
     else:
         if evaluations is not None:
@@ -206,8 +210,7 @@ def make_plan(
         else:
             n_steps = DEFAULT_STEPS if steps is None else steps
             out = out or Path("runs") / f"{task}-{label}-{strategy}-seed{seed}"
-        outputs = [out / name for name in RUN_OUTPUTS]
-        plan = Plan(task, simulator, seed, out, outputs, topology=topology, network=network, trainer=trainer,
+        plan = Plan(task, simulator, seed, out, topology=topology, network=network, trainer=trainer,
                     strategy_name=strategy, strategy=strategy_obj, steps=n_steps, warm_start=warm_start)
     return plan
 
@@ -222,13 +225,13 @@ def check_out(out: Path) -> None:
     """Refuse an --out that is a file or holds an ``ncframe pipeline`` run (before anything is created)."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} exists and is not a folder; choose another --out")
-    if (out / "manifest.json").exists():
-        raise ConfigError(f"--out {out} holds an `ncframe pipeline` run (manifest.json); `ncframe run` never writes "
+    if (out / MANIFEST).exists():
+        raise ConfigError(f"--out {out} holds an `ncframe pipeline` run ({MANIFEST}); `ncframe run` never writes "
                           "into one, --overwrite or not: choose another --out")
 
 
 def _prepare_out(plan: Plan, overwrite: bool) -> None:
-    check_out(plan.out)
+    """Set an earlier run's outputs aside (``--overwrite``) or refuse them; :func:`check_out` has passed."""
     existing = [p for p in plan.outputs if p.exists()]
     if existing and not overwrite:
         names = ", ".join(p.name for p in existing)
@@ -406,7 +409,7 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
                 )
                 summary["stages"] = [_jsonable(stage_summary(s.step, s.result, s.growth)) for s in stages]
     summary["wall_s"] = round(time.monotonic() - started, 3)
-    atomic_write_text(plan.out / "summary.json", json.dumps(_jsonable(summary), indent=2) + "\n")
+    atomic_write_text(plan.out / RUN_SUMMARY, json.dumps(_jsonable(summary), indent=2) + "\n")
     return summary
 
 

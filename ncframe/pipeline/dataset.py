@@ -39,6 +39,7 @@ from .config import PipelineConfig
 from .schema import TABLES
 
 MANIFEST = "manifest.json"
+RUN_SUMMARY = "summary.json"  # what marks an `ncframe run` folder (its summary), which is no pipeline run
 CORRUPT = "corrupt"  # DIR/corrupt/<table>/<part>: parts that could not be read, moved aside on resume
 #: what ``ncframe report`` writes into a run folder (files, and folders with their patterns); --fresh removes them
 REPORT_FILES = ("report.md", "report.html", "report.json", "table1.csv", "table1.tex", "tests.csv")
@@ -54,6 +55,11 @@ def _why_mark(reasons: Iterable[str]) -> str:
     if set(reasons) == {"unreadable"}:
         return "its stage had an unreadable part"
     return f"its stage had an unusable part: {'; '.join(reasons)}"
+
+
+def holds_single_run(root: Path) -> bool:
+    """Whether ``root`` is an ``ncframe run`` folder (its summary, no pipeline manifest)."""
+    return not (root / MANIFEST).exists() and (root / RUN_SUMMARY).is_file()
 
 
 def part_name(arm: str, repeat: int, step: int) -> str:
@@ -153,8 +159,8 @@ class RunFolder:
         for name in (MANIFEST, LOCK):
             if (self.root / name).exists() and not (self.root / name).is_file():
                 raise ConfigError(f"{self.root / name} is not a file; ncframe keeps its {name} there: move it away")
-        if not self.manifest_path.exists() and (self.root / "summary.json").is_file():
-            raise ConfigError(f"{self.root} holds an `ncframe run` (summary.json), not a pipeline's run; choose "
+        if holds_single_run(self.root):
+            raise ConfigError(f"{self.root} holds an `ncframe run` ({RUN_SUMMARY}), not a pipeline's run; choose "
                               "another --out DIR")
         if self.root.exists() and not self.manifest_path.exists() and not self.has_results():
             self._refuse_foreign_files()

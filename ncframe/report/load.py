@@ -18,6 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import ReportError
+from ..pipeline.dataset import holds_single_run
 from ..pipeline.schema import TABLES
 
 
@@ -102,7 +103,7 @@ def load_run(root: str | Path) -> RunData:
         raise ReportError(f"{root} does not exist; give the folder a pipeline wrote (its --out DIR)")
     if not root.is_dir():
         raise ReportError(f"{root} is not a folder; give the folder a pipeline wrote (its --out DIR)")
-    if not (root / "manifest.json").exists() and (root / "summary.json").is_file():
+    if holds_single_run(root):
         raise ReportError(f"{root} holds an `ncframe run` (summary.json, its own network and history files); "
                           "`ncframe report` reads the folder of an `ncframe pipeline` run")
     manifest, notes = _manifest(root)
