@@ -136,13 +136,28 @@ class Simulator(ABC):
                 )
 
     def check_network(self, network: Network) -> None:
-        """Refuse a network whose inputs/outputs do not fit this task, naming the expected numbers."""
+        """Refuse a network whose inputs/outputs do not fit this task, naming the expected numbers.
+
+        Inputs and outputs are wired by position (document order), so a neuron labelled with the
+        task's name for another position is refused: swapped labels would otherwise run silently
+        swapped. Labels the task does not use (another tool's names) are left alone.
+        """
         if network.n_inputs != self.n_inputs or network.n_outputs != self.n_outputs:
             raise SimulationError(
                 f"simulator {self.name!r} needs a network with {self.n_inputs} inputs and "
                 f"{self.n_outputs} outputs; this one has {network.n_inputs} inputs and "
                 f"{network.n_outputs} outputs"
             )
+        for kind, expected in (("input", self.input_labels), ("output", self.output_labels)):
+            labels = [n.label for n in network.neurons if n.kind == kind]
+            wrong = [(k, label) for k, label in enumerate(labels) if label in expected and label != expected[k]]
+            if wrong:
+                k, label = wrong[0]
+                raise SimulationError(
+                    f"the network's {kind} {k} (in document order) is labelled {label!r}, but simulator "
+                    f"{self.name!r} wires its {kind} {k} to {expected[k]!r}; {kind}s are wired by position: "
+                    f"order the {kind} neurons as {', '.join(expected)}, or remove their labels"
+                )
 
 
 # ----------------------------------------------------------------------- trainers

@@ -317,6 +317,9 @@ def test_table1_smoke_preset_end_to_end_with_every_arm(tmp_path):
     assert summary["stages_run"] == summary["stages_total"] == sum(a.stages for a in config.arms) * config.repeats
     stages = pd.read_parquet(out / "stages")
     assert set(stages["arm"]) == {"start", "benchmark1", "benchmark2", "random", "complexity", "neat"}
+    for network_json in stages.groupby("arm")["network_json"].first():  # every arm's networks name the same inputs
+        inputs = [n for n in json.loads(network_json)["neurons"] if n["kind"] == "input"]
+        assert [n["label"] for n in inputs] == ["front", "left", "right", "speed", "steering"]
     growth = pd.read_parquet(out / "growth")
     assert set(growth["arm"]) == {"random", "complexity"} and set(growth["step"]) == {1, 2, 3}
     assert (stages["time"] > 0).all() and stages["reason"].notna().all()

@@ -272,6 +272,29 @@ def test_wrong_network_shape_is_refused(sim):
         sim.evaluate(Constant(size=2), seeds=seeds(1))
 
 
+def test_swapped_input_or_output_labels_are_refused(sim, tmp_path):
+    """Inputs are wired by position: a network whose labels say otherwise must not run silently."""
+    from ncframe.cli import main
+    from ncframe.topologies import INPUT_LABELS, OUTPUT_LABELS, load_topology, topology_names
+
+    for name in topology_names():  # the shipped networks carry the task's own labels
+        sim.check_network(load_topology(name))
+    sim.check_network(layered_network(5, [2], 2))  # unlabelled: accepted
+    sim.check_network(layered_network(5, [], 2, input_labels=["front_distance", "left_distance", "right_distance",
+                                                              "speed", "steering"],
+                                      output_labels=["speed_command", "steering_command"]))  # other names: accepted
+    swapped = list(INPUT_LABELS)
+    swapped[0], swapped[3] = swapped[3], swapped[0]
+    with pytest.raises(SimulationError, match=r"input 0 \(in document order\) is labelled 'speed'.*'front'"):
+        sim.check_network(layered_network(5, [], 2, input_labels=swapped, output_labels=OUTPUT_LABELS))
+    with pytest.raises(SimulationError, match="output 0 .* labelled 'steering'.*order the output neurons as speed"):
+        sim.check_network(layered_network(5, [], 2, input_labels=INPUT_LABELS, output_labels=OUTPUT_LABELS[::-1]))
+    path = tmp_path / "swapped.json"
+    layered_network(5, [], 2, input_labels=swapped).save(path)
+    out = CliRunner().invoke(main, ["simulate", str(path)])
+    assert out.exit_code != 0 and "wired by position" in out.output, out.output
+
+
 # ------------------------------------------------------------------------- recording + CLI
 def test_recording_round_trip(sim, tmp_path):
     from ncframe.racecar.recording import recorded_entities, write_route_recording

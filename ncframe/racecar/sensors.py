@@ -23,9 +23,6 @@ FRONT_RANGE = 30.0
 #: Side sensors' range (paper units): one track width (0.3 m).
 SIDE_RANGE = TRACK.width
 
-INPUT_LABELS = ("front_distance", "left_distance", "right_distance", "speed", "steering")
-OUTPUT_LABELS = ("speed_command", "steering_command")
-
 
 class RaySensors:
     """Three range sensors (front, left, right) against the track's two edge rectangles.

@@ -19,10 +19,11 @@ import numpy as np
 
 from ..api import Evaluation, Policy, Simulator, as_seed_sequence
 from ..errors import ConfigError, SimulationError
+from ..topologies import INPUT_LABELS, OUTPUT_LABELS
 from .model import CarSpec, build_model
 from .rules import FINISHED, REASONS, UNSTABLE, score
 from . import kernels
-from .sensors import INPUT_LABELS, OUTPUT_LABELS, RaySensors
+from .sensors import RaySensors
 from .track import SCALE, TRACK, TrackGrid
 
 DEFAULTS: dict[str, Any] = {
