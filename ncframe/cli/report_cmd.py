@@ -7,9 +7,14 @@ from pathlib import Path
 
 import click
 
+from . import out_folder
+
 
 @click.command("report")
-@click.argument("run_dir", metavar="DIR", type=click.Path(path_type=Path))
+@click.argument("run_dirs", metavar="DIR [DIR ...]", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--out", type=str, default=None, callback=out_folder,
+              help="Write the report here instead of into DIR; needed to combine several run folders of one "
+                   "experiment (arms run one by one with --arms) into one report.")
 @click.option("--format", "fmt", type=click.Choice(["md", "html"]), default="md", show_default=True,
               help="report.md, or also a self-contained report.html (figures embedded).")
 @click.option("--json", "as_json", is_flag=True, help="Print the report's content as JSON on stdout.")
@@ -19,8 +24,11 @@ import click
 @click.option("--compare", metavar="TREATMENT:BASELINE", default=None,
               help="The two growth arms tested step by step (default: the pipeline's [report] compare, else the "
                    "arms named complexity and random).")
-def command(run_dir: Path, fmt: str, as_json: bool, figures: bool, routes: bool, compare: str | None) -> None:
-    """Write DIR/report.md (and report.json, table1.csv, tests.csv, figures/, routes/) from a pipeline's DIR."""
+def command(run_dirs: tuple[Path, ...], out: Path | None, fmt: str, as_json: bool, figures: bool, routes: bool,
+            compare: str | None) -> None:
+    """Write DIR/report.md (and report.json, table1.csv, tests.csv, figures/, routes/) from a pipeline's DIR.
+
+    With several DIRs (the arms of one experiment run in parts) and --out OUT: one report of them all in OUT."""
     from ..atomic import atomic_write_text
     from ..report import make_report, report_json
     from ..report.render import to_html
@@ -31,10 +39,17 @@ def command(run_dir: Path, fmt: str, as_json: bool, figures: bool, routes: bool,
         pair = tuple(compare.split(":"))
         if len(pair) != 2:
             raise click.BadParameter(f"{compare!r}: give two arm names as TREATMENT:BASELINE", param_hint="--compare")
-    report = make_report(run_dir, figures=figures, routes=routes, compare=pair)
-    files = write_files(report, run_dir)
+    if len(run_dirs) > 1 and out is None:
+        raise click.UsageError(f"{len(run_dirs)} run folders given: name a folder of its own for their combined "
+                               "report with --out OUT")
+    if out is not None and len(run_dirs) == 1 and out.resolve() == run_dirs[0].resolve():
+        out = None  # `--out DIR` for DIR itself: the run's own report
+    target = out if out is not None else run_dirs[0]
+    report = make_report(target, figures=figures, routes=routes, compare=pair,
+                         combine=run_dirs if out is not None else ())
+    files = write_files(report, target)
     if fmt == "html":
-        files["html"] = str(atomic_write_text(run_dir / "report.html", to_html(report.doc)))
+        files["html"] = str(atomic_write_text(target / "report.html", to_html(report.doc)))
     if as_json:
         doc = report_json(report)
         doc["files"] = files

@@ -1,7 +1,8 @@
 """Turn a pipeline's run folder into what goes in a paper: Table 1, t-tests, figures, recordings.
 
 ``write_report(DIR)`` is what ``ncframe pipeline`` calls when a run ends and what
-``ncframe report DIR`` runs; it writes into DIR::
+``ncframe report DIR`` runs (``ncframe report DIR DIR2 ... --out OUT`` combines folders into OUT);
+it writes into DIR::
 
     report.md  (and report.html with format="html")   the report
     report.json                                       the same content as data
@@ -14,11 +15,13 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from ..atomic import atomic_write_text
 from .build import Report, build_report
+from .combine import combine_runs
 from .jsonsafe import json_safe
 from .load import ReportError, RunData, load_run
 from .render import to_html, to_markdown
@@ -31,12 +34,13 @@ FORMATS = ("md", "html")
 
 
 def make_report(out_dir: str | Path, *, figures: bool = True, routes: bool = True,
-                compare: tuple[str, str] | None = None) -> Report:
+                compare: tuple[str, str] | None = None, combine: Sequence[str | Path] = ()) -> Report:
     """Load DIR, make the figures and recordings (unless switched off), build the report.
 
     ``compare`` (treatment, baseline): the two growth arms tested step by step, instead of the pipeline's
-    ``[report] compare`` (or the arms named complexity and random)."""
-    run = load_run(out_dir)
+    ``[report] compare`` (or the arms named complexity and random). ``combine``: run folders of one
+    experiment to report on together (:mod:`.combine`); the report then goes into ``out_dir``."""
+    run = combine_runs(combine, out_dir) if combine else load_run(out_dir)
     if compare is not None:
         growth = [a.name for a in run.arms if a.kind == "growth"]
         wrong = [name for name in compare if name not in growth]

@@ -38,7 +38,9 @@ def build_report(run: RunData, *, figures: dict[str, Any] | None = None,
                  routes: dict[str, Any] | None = None) -> Report:
     """``figures`` / ``routes``: what :mod:`figures` and :mod:`routes` produced (None: not made)."""
     manifest = run.manifest or {}
-    title = f"Report: {manifest.get('pipeline', run.root.name)} ({manifest.get('preset', 'unknown preset')})"
+    title = (f"Report: {manifest.get('pipeline', run.root.name)} ({manifest.get('preset', 'unknown preset')})"
+             if not run.sources else
+             f"Report: {manifest.get('pipeline') or 'pipeline runs'}, {len(run.sources)} run folders combined")
     doc = Document(title)
     t1 = table1(run)
     tests = run_tests(run)
@@ -65,6 +67,7 @@ def build_report(run: RunData, *, figures: dict[str, Any] | None = None,
         "task": run.task,
         "repeats": run.repeats,
         "finished": run.finished,
+        "sources": run.sources,
         "table1": _records(t1),
         "tests": tests.to_dict(),
         "complexity": cx.to_dict(),
@@ -95,6 +98,17 @@ def _made_by(manifest: dict) -> str | None:
             + f" on {', '.join(machines)}, in {len(sessions)} session{'s' if len(sessions) > 1 else ''}")
 
 
+def _source_line(source: dict[str, Any]) -> str:
+    """One folder of a combined report: which arms it gives, and what made them."""
+    commits = ", ".join(f"`{c[:12]}`" for c in source["commits"]) or "unrecorded code"
+    again = source["taken_from_an_earlier_folder"]
+    return (f"`{source['folder']}`: arm{'s' if len(source['arms']) > 1 else ''} {', '.join(source['arms'])}"
+            + (f" ({', '.join(again)} the same as in an earlier folder, used once)" if again else "") + "; "
+            f"{source['pipeline']} ({source['preset']}), {source['repeats']} repeats, root seed {source['root_seed']}, "
+            f"config hash `{str(source['config_hash'])[:12]}`, commit{'s' if len(source['commits']) > 1 else ''} "
+            f"{commits}, " + (f"finished {source['finished']}" if source["finished"] else "not finished"))
+
+
 def _intro(doc: Document, run: RunData) -> None:
     m = run.manifest or {}
     config = m.get("config") or {}
@@ -107,15 +121,17 @@ def _intro(doc: Document, run: RunData) -> None:
         else "its default settings")
     facts = [
         f"task `{run.task or '?'}`, trainer `{config.get('trainer', '?')}` ({settings}), "
-        f"{run.repeats if run.repeats is not None else '?'} repeat{'' if run.repeats == 1 else 's'} per arm"
+        f"{run.repeats if run.repeats is not None else ('per folder' if run.sources else '?')} "
+        f"repeat{'' if run.repeats == 1 else 's'} per arm"
         + (f" (the paper: {PAPER_REPEATS}), " if run.is_paper_task else ", ") +
-        f"root seed {m.get('root_seed', '?')}",
-        f"config hash `{str(m.get('config_hash', '?'))[:12]}`, started {m.get('started', '?')}, "
-        + (f"finished {m['finished']}" if m.get("finished") else "not finished"),
-        f"{run.stages_read} finished stages read from `{run.root}`",
+        f"root seed {m['root_seed'] if m.get('root_seed') is not None else ('per folder' if run.sources else '?')}",
+        (f"config hash `{str(m.get('config_hash', '?'))[:12]}`, " if not run.sources else "")
+        + f"started {m.get('started', '?')}, " + (f"finished {m['finished']}" if m.get("finished") else "not finished"),
+        f"{run.stages_read} finished stages read from `{run.root}`" if not run.sources else
+        f"{run.stages_read} finished stages read from {len(run.sources)} run folders, combined into one report:",
     ]
     made_by = _made_by(m)
-    if made_by:
+    if made_by and not run.sources:
         facts.append(made_by)
     if run.is_paper_task:
         doc.add(Para("Our numbers come from our own simulator and are set beside the paper's (Jorgensen, Haynes & "
@@ -124,6 +140,8 @@ def _intro(doc: Document, run: RunData) -> None:
         doc.add(Para(f"A run of task `{run.task}`: the paper's figures are for its racecar, so none are set beside "
                      "these."))
     doc.add(Bullets(facts))
+    if run.sources:
+        doc.add(Bullets([_source_line(source) for source in run.sources]))
     if not run.finished or run.missing_stages or run.missing_arms or run.corrupted:
         doc.add(Para("**This is a partial dataset**: see *What this report could not use* at the end."))
 
@@ -329,13 +347,24 @@ def _problems(run: RunData) -> list[str]:
 def _reproduce(doc: Document, run: RunData) -> None:
     m = run.manifest or {}
     doc.add(Heading(1, "Reproduce"))
-    preset = m.get("preset")
-    name = m.get("pipeline") or "NAME"
-    source = m.get("source")
-    if source and not (PIPELINE_DIR / f"{name}.toml").is_file():
-        name = source
-    doc.add(Code(f"ncframe pipeline {name}{' --preset ' + preset if preset and preset != 'default' else ''} "
+    if run.sources:
+        doc.add(Code("\n".join(
+            [f"ncframe pipeline {_pipeline_name(s['pipeline'], s.get('source'))}{_preset(s['preset'])} --arms "
+             f"{','.join(s['arms_to_run'])} --out {s['folder']}" for s in run.sources]
+            + ["ncframe report " + " ".join(s["given_as"] for s in run.sources) + f" --out {run.root} --format html"])))
+        return
+    doc.add(Code(f"ncframe pipeline {_pipeline_name(m.get('pipeline'), m.get('source'))}{_preset(m.get('preset'))} "
                  f"--out {run.root}\nncframe report {run.root} --format html"))
+
+
+def _pipeline_name(name: str | None, source: str | None) -> str:
+    """The pipeline as `ncframe pipeline` takes it: its name when shipped, else the file it was read from."""
+    name = name or "NAME"
+    return source if source and not (PIPELINE_DIR / f"{name}.toml").is_file() else name
+
+
+def _preset(preset: str | None) -> str:
+    return f" --preset {preset}" if preset and preset != "default" else ""
 
 
 # ------------------------------------------------------------------- helpers

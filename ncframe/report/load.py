@@ -61,6 +61,7 @@ class RunData:
     notes: list[str] = field(default_factory=list)
     compare: tuple[str, str] | None = None  # the pipeline's [report] compare (treatment, baseline), if it set one
     shared_starts: list[tuple[str, str]] = field(default_factory=list)  # (arm, start_from): step 0 rows copied
+    sources: list[dict[str, Any]] = field(default_factory=list)  # the run folders of a combined report (combine.py)
 
     @property
     def own_stages(self) -> pd.DataFrame:
