@@ -10,7 +10,7 @@ a lineage resumed at stage k continues exactly as an uninterrupted one would.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -99,6 +99,8 @@ def run_lineage(
                 )
             _check_grown(strategy, current, growth.network)
             simulator.check_network(growth.network)
+            if growth.accepted:
+                growth = replace(growth, network=_grown_metadata(current, growth.network, strategy.name, step))
             current = growth.network
         warm = step > 0 or warm_start_first
         hook = None if progress is None else (lambda record, _step=step: progress(_step, record))
@@ -110,6 +112,17 @@ def run_lineage(
             on_stage(stage)
         current = result.network
     return stages
+
+
+def _grown_metadata(before: Network, after: Network, strategy: str, step: int) -> Network:
+    """``after`` saying where it came from. Strategies copy the network they grow, metadata included, so a
+    grown network would otherwise still call itself the start topology (its name and description)."""
+    inherited = {key for key in ("name", "description") if after.metadata.get(key) == before.metadata.get(key)}
+    metadata = {key: value for key, value in after.metadata.items() if key not in inherited}
+    origin = before.metadata.get("grown_from", before.metadata.get("name"))
+    metadata.update({**({"grown_from": origin} if origin is not None else {}), "grown_by": strategy,
+                     "grown_at_step": step})
+    return Network(after.neurons, after.connections, feed_forward=after.feed_forward, metadata=metadata)
 
 
 def _check_grown(strategy: GrowthStrategy, before: Network, after: Network) -> None:

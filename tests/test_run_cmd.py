@@ -213,6 +213,11 @@ def test_lineage_warm_starts_from_grown_network(tmp_path: Path) -> None:
     grown = {(c.source, c.target): c.weight for c in stages[1].growth.network.connections}
     assert all(grown[k] == w for k, w in before.items())
     assert stage_seeds(4, 1) != stage_seeds(4, 2)
+    # Each grown network says where it came from, not that it is the start topology it was copied from.
+    assert stages[0].network.metadata["name"] == "start"
+    for step in (1, 2):
+        assert stages[step].network.metadata == stages[step].growth.network.metadata == {
+            "grown_from": "start", "grown_by": SplitFirst.name, "grown_at_step": step}
 
 
 def test_lineage_resume_matches_uninterrupted() -> None:
