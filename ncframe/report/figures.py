@@ -87,7 +87,8 @@ def route_section(run: RunData, drives: dict[str, Any], folder: Path) -> tuple[l
         path = route_figure(folder / f"fig{fig_no}_route_{role}.png", track, d, title)
         blocks.append(Image(path, title, f"{title} (ours): {d['label']}, repeat {d['repeat']}, driven once more on "
                                          "a fixed seed; overshoot (paper units) marked where it peaks after each "
-                                         "turn."))
+                                         "turn, in the lap's colour, and written beside the turn lap by lap "
+                                         "(1: lap 1's / 2: lap 2's ...)."))
         data[role] = {k: d[k] for k in ("arm", "repeat", "step", "label", "fitness", "stored_fitness", "sections",
                                         "laps", "time", "reason", "overshoot")}
         data[role]["path"] = str(path)
@@ -367,23 +368,21 @@ def route_figure(path: Path, track, drive: dict[str, Any], title: str) -> Path:
     lap = drive["lap_index"]
     cmap = plt.get_cmap("viridis")
     n_laps = int(lap.max()) + 1 if len(lap) else 1
+
+    def colour(k: int):
+        return cmap(k / max(1, n_laps - 1) * 0.85)
+
     for k in range(n_laps):
         m = lap == k
         if m.any():
-            ax.plot(x[m], y[m], color=cmap(k / max(1, n_laps - 1) * 0.85), lw=1.4, zorder=5,
+            ax.plot(x[m], y[m], color=colour(k), lw=1.4, zorder=5,
                     label=f"lap {k + 1}" if k < 3 else ("later" if k == 3 else None))
     ax.plot(x[:1], y[:1], "k>", ms=8, zorder=6)
     if len(x):  # a car that left the track stays in the picture
         (olo, ohi) = track.outer
-        ax.set_xlim(min(olo[0], np.nanmin(x)) - 1, max(ohi[0], np.nanmax(x)) + 1)
+        ax.set_xlim(min(olo[0], np.nanmin(x)) - 3, max(ohi[0], np.nanmax(x)) + 3)  # room for the turn labels
         ax.set_ylim(min(olo[1], np.nanmin(y)) - 1, max(ohi[1], np.nanmax(y)) + 1)
-    for turn in drive["overshoot"]["turns"]:
-        if turn["overshoot"] is None:
-            continue
-        px, py = turn["where"]
-        ax.plot([px], [py], "o", color="black", ms=3.5, zorder=7)
-        ax.annotate(f"{turn['overshoot']:.2f}", (px, py), textcoords="offset points", xytext=(4, 4), fontsize=7,
-                    zorder=7)
+    _overshoot_labels(ax, track, drive["overshoot"]["turns"], colour)
     ov = drive["overshoot"]
     mean = "n/a" if ov["mean"] is None else f"{ov['mean']:.2f}"
     t = np.asarray(drive["trajectory"].get("time", []), dtype=float)
@@ -399,6 +398,32 @@ def route_figure(path: Path, track, drive: dict[str, Any], title: str) -> Path:
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def _overshoot_labels(ax, track, turns: list[dict[str, Any]], colour) -> None:
+    """Each turn's overshoots, one label per turn of the track ("1: 0.26 / 2: 0.48", by lap) set outside it.
+
+    One label per peak put the laps' labels of a turn on top of each other; the peaks themselves are
+    marked in their lap's colour."""
+    by_turn: dict[int, list[dict[str, Any]]] = {}
+    for turn in turns:
+        if turn["overshoot"] is not None:
+            by_turn.setdefault(turn["turn"], []).append(turn)
+    (olo, ohi) = track.outer
+    centre = (np.asarray(olo, dtype=float) + np.asarray(ohi, dtype=float)) / 2
+    for group in by_turn.values():
+        group.sort(key=lambda t: t["lap"])
+        where = np.array([t["where"] for t in group], dtype=float)
+        for t, (px, py) in zip(group, where):
+            ax.plot([px], [py], "o", color=colour(t["lap"] - 1), mec="black", mew=0.6, ms=4.5, zorder=7)
+        anchor = where.mean(axis=0)
+        out = anchor - centre
+        out = out / (np.hypot(*out) or 1.0)
+        ax.annotate(" / ".join(f"{t['lap']}: {t['overshoot']:.2f}" for t in group), anchor, textcoords="offset points",
+                    xytext=(16 * out[0], 16 * out[1]), fontsize=7, zorder=8,
+                    ha="left" if out[0] > 0.35 else "right" if out[0] < -0.35 else "center",
+                    va="bottom" if out[1] > 0.35 else "top" if out[1] < -0.35 else "center",
+                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.85})
 
 
 def _finite(x: float | None) -> bool:
