@@ -33,6 +33,7 @@ def command(run_dirs: tuple[Path, ...], out: Path | None, fmt: str, as_json: boo
     from ..report import make_report, report_json
     from ..report.render import to_html
     from ..report import write_files
+    from ..report.combine import folder_and_arms, remove_stale_report_files, report_files
 
     pair = None
     if compare is not None:
@@ -42,14 +43,20 @@ def command(run_dirs: tuple[Path, ...], out: Path | None, fmt: str, as_json: boo
     if len(run_dirs) > 1 and out is None:
         raise click.UsageError(f"{len(run_dirs)} run folders given: name a folder of its own for their combined "
                                "report with --out OUT")
+    if out is None and folder_and_arms(run_dirs[0])[1] is not None:
+        raise click.UsageError(f"{run_dirs[0]}: some arms of a folder (DIR:ARM,ARM) make a report of their own; "
+                               "name a folder for it with --out OUT")
     if out is not None and len(run_dirs) == 1 and out.resolve() == run_dirs[0].resolve():
         out = None  # `--out DIR` for DIR itself: the run's own report
     target = out if out is not None else run_dirs[0]
+    before = report_files(out) if out is not None else {}
     report = make_report(target, figures=figures, routes=routes, compare=pair,
                          combine=run_dirs if out is not None else ())
     files = write_files(report, target)
     if fmt == "html":
         files["html"] = str(atomic_write_text(target / "report.html", to_html(report.doc)))
+    if out is not None:  # a combined report's folder holds report files only
+        remove_stale_report_files(out, before)
     if as_json:
         doc = report_json(report)
         doc["files"] = files

@@ -7,16 +7,17 @@ Everything the report says is computed here from the dataset; the paper's number
 from __future__ import annotations
 
 import math
+import shlex
 from dataclasses import dataclass, field
 from typing import Any
 
 import pandas as pd
 
 from .. import __version__
-from ..pipeline.config import PIPELINE_DIR
 from .complexity import ComplexitySummary, complexity_summary
 from .load import RunData
 from .paper import PAPER_REPEATS, PAPER_STEP2_GAIN_PCT
+from .reproduce import pipeline_command
 from .render import Bullets, Code, Document, Heading, Para, Table
 from .stats import ALPHA, Comparison, Tests, run_tests, significance_sentence
 from .tables import table1
@@ -40,7 +41,8 @@ def build_report(run: RunData, *, figures: dict[str, Any] | None = None,
     manifest = run.manifest or {}
     title = (f"Report: {manifest.get('pipeline', run.root.name)} ({manifest.get('preset', 'unknown preset')})"
              if not run.sources else
-             f"Report: {manifest.get('pipeline') or 'pipeline runs'}, {len(run.sources)} run folders combined")
+             f"Report: {manifest.get('pipeline') or 'pipeline runs'}, {len(run.sources)} run folder"
+             f"{'s' if len(run.sources) > 1 else ''} combined")
     doc = Document(title)
     t1 = table1(run)
     tests = run_tests(run)
@@ -68,6 +70,7 @@ def build_report(run: RunData, *, figures: dict[str, Any] | None = None,
         "repeats": run.repeats,
         "finished": run.finished,
         "sources": run.sources,
+        "combination": run.combination,
         "table1": _records(t1),
         "tests": tests.to_dict(),
         "complexity": cx.to_dict(),
@@ -100,13 +103,23 @@ def _made_by(manifest: dict) -> str | None:
 
 def _source_line(source: dict[str, Any]) -> str:
     """One folder of a combined report: which arms it gives, and what made them."""
-    commits = ", ".join(f"`{c[:12]}`" for c in source["commits"]) or "unrecorded code"
+    arms = f"arm{'s' if len(source['arms']) > 1 else ''} {', '.join(source['arms'])}"
     again = source["taken_from_an_earlier_folder"]
-    return (f"`{source['folder']}`: arm{'s' if len(source['arms']) > 1 else ''} {', '.join(source['arms'])}"
-            + (f" ({', '.join(again)} the same as in an earlier folder, used once)" if again else "") + "; "
-            f"{source['pipeline']} ({source['preset']}), {source['repeats']} repeats, root seed {source['root_seed']}, "
-            f"config hash `{str(source['config_hash'])[:12]}`, commit{'s' if len(source['commits']) > 1 else ''} "
-            f"{commits}, " + (f"finished {source['finished']}" if source["finished"] else "not finished"))
+    if again:
+        arms += f" ({', '.join(again)} the same as in an earlier folder, used once)"
+    commits = ", ".join(f"`{c[:12]}`" for c in source["commits"]) or "unrecorded code"
+    made = [f"{source['pipeline']} ({source['preset']})", f"{source['repeats']} repeats",
+            f"root seed {source['root_seed']}", f"config hash `{str(source['config_hash'])[:12]}`",
+            f"commit{'s' if len(source['commits']) > 1 else ''} {commits}",
+            f"finished {source['finished']}" if source["finished"] else "not finished"]
+    return f"`{source['given_as']}`: {arms}; " + ", ".join(made)
+
+
+def _repeats(run: RunData) -> str:
+    if run.repeats is not None:
+        return str(run.repeats)
+    counts = sorted({s["repeats"] for s in run.sources if s["repeats"] is not None})
+    return f"{counts[0]}-{counts[-1]} (per folder)" if counts else "?"
 
 
 def _intro(doc: Document, run: RunData) -> None:
@@ -121,14 +134,14 @@ def _intro(doc: Document, run: RunData) -> None:
         else "its default settings")
     facts = [
         f"task `{run.task or '?'}`, trainer `{config.get('trainer', '?')}` ({settings}), "
-        f"{run.repeats if run.repeats is not None else ('per folder' if run.sources else '?')} "
-        f"repeat{'' if run.repeats == 1 else 's'} per arm"
+        f"{_repeats(run)} repeat{'' if run.repeats == 1 else 's'} per arm"
         + (f" (the paper: {PAPER_REPEATS}), " if run.is_paper_task else ", ") +
         f"root seed {m['root_seed'] if m.get('root_seed') is not None else ('per folder' if run.sources else '?')}",
         (f"config hash `{str(m.get('config_hash', '?'))[:12]}`, " if not run.sources else "")
         + f"started {m.get('started', '?')}, " + (f"finished {m['finished']}" if m.get("finished") else "not finished"),
         f"{run.stages_read} finished stages read from `{run.root}`" if not run.sources else
-        f"{run.stages_read} finished stages read from {len(run.sources)} run folders, combined into one report:",
+        f"{run.stages_read} finished stages read from {len(run.sources)} run folder"
+        f"{'s' if len(run.sources) > 1 else ''}, combined into one report:",
     ]
     made_by = _made_by(m)
     if made_by and not run.sources:
@@ -142,6 +155,8 @@ def _intro(doc: Document, run: RunData) -> None:
     doc.add(Bullets(facts))
     if run.sources:
         doc.add(Bullets([_source_line(source) for source in run.sources]))
+        if run.combination:
+            doc.add(Para("How they combine:"), Bullets(run.combination))
     if not run.finished or run.missing_stages or run.missing_arms or run.corrupted:
         doc.add(Para("**This is a partial dataset**: see *What this report could not use* at the end."))
 
@@ -345,26 +360,15 @@ def _problems(run: RunData) -> list[str]:
 
 
 def _reproduce(doc: Document, run: RunData) -> None:
-    m = run.manifest or {}
     doc.add(Heading(1, "Reproduce"))
     if run.sources:
-        doc.add(Code("\n".join(
-            [f"ncframe pipeline {_pipeline_name(s['pipeline'], s.get('source'))}{_preset(s['preset'])} --arms "
-             f"{','.join(s['arms_to_run'])} --out {s['folder']}" for s in run.sources]
-            + ["ncframe report " + " ".join(s["given_as"] for s in run.sources) + f" --out {run.root} --format html"])))
-        return
-    doc.add(Code(f"ncframe pipeline {_pipeline_name(m.get('pipeline'), m.get('source'))}{_preset(m.get('preset'))} "
-                 f"--out {run.root}\nncframe report {run.root} --format html"))
-
-
-def _pipeline_name(name: str | None, source: str | None) -> str:
-    """The pipeline as `ncframe pipeline` takes it: its name when shipped, else the file it was read from."""
-    name = name or "NAME"
-    return source if source and not (PIPELINE_DIR / f"{name}.toml").is_file() else name
-
-
-def _preset(preset: str | None) -> str:
-    return f" --preset {preset}" if preset and preset != "default" else ""
+        lines = [s["command"] for s in run.sources]
+        lines.append(shlex.join(["ncframe", "report", *(s["given_as"] for s in run.sources), "--out", str(run.root),
+                                 "--format", "html"]))
+    else:
+        lines = [pipeline_command(run.manifest or {}, run.root),
+                 shlex.join(["ncframe", "report", str(run.root), "--format", "html"])]
+    doc.add(Code("\n".join(lines)))
 
 
 # ------------------------------------------------------------------- helpers

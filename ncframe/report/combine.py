@@ -4,13 +4,15 @@ Arms run one at a time (``--arms``), on several machines, or again after a code 
 folder of their own, while Table 1 and its tests need them side by side. Folders combine only when
 they ran the same experiment: the same task, simulator settings, trainer and trainer settings. An arm
 in two folders must have the same stages in both (as the same root seed gives); then it is used once.
+Lineages that continue from a fixed arm's networks (``start_from``) must all have grown the same ones.
 ``DIR:ARM,ARM`` takes only those arms of a folder (say, all but an arm rerun elsewhere).
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -18,15 +20,25 @@ import pandas as pd
 
 from ..errors import ReportError
 from ..pipeline.dataset import MANIFEST, holds_single_run
-from .load import RunData, load_run
+from .load import RunData, load_run, shared_start_note
+from .reproduce import pipeline_command
 
 #: The config entries every arm of one Table 1 shares: folders that differ in one ran another experiment.
 SHARED = ("task", "simulator", "trainer", "trainer_settings")
 #: The stage columns that must agree for an arm found in two folders to count as one set of results.
 RESULT_COLUMNS = ("repeat", "step", "final_fitness", "training_best_fitness", "evaluations", "network_json")
-#: What a folder may hold to take a combined report: the files the report writes.
-REPORT_FILES = {"report.md", "report.html", "report.json", "table1.csv", "table1.tex", "tests.csv", "figures",
-                "routes"}
+#: Everything a report writes into its folder (so a combined report's folder holds nothing else).
+REPORT_FILES = ("report.md", "report.html", "report.json", "table1.csv", "table1.tex", "tests.csv", "figures",
+                "routes")
+
+
+@dataclass
+class Folder:
+    """One run folder as given, narrowed to the chosen arms, and which of them it contributes."""
+
+    given: str  # as typed: DIR or DIR:ARM,ARM
+    run: RunData
+    kept: set[str]  # its arms that no earlier folder gave
 
 
 def combine_runs(dirs: Sequence[str | Path], out: str | Path) -> RunData:
@@ -36,25 +48,38 @@ def combine_runs(dirs: Sequence[str | Path], out: str | Path) -> RunData:
     roots = [root for root, _ in chosen]
     if len({r.resolve() for r in roots}) != len(roots):
         raise ReportError("a run folder is given twice; give each folder once (DIR:ARM,ARM for some of its arms)")
-    check_report_folder(out, roots)
-    runs = [_only(load_run(root), arms) for root, arms in chosen]
-    given = [str(d) for d in dirs]
-    for run in runs:
-        if run.manifest is None or not run.manifest.get("config"):
-            raise ReportError(f"{run.root} has no readable {MANIFEST}, so nothing says which experiment it ran; "
-                              "only folders with their manifest combine into one report")
-    first = runs[0]
-    for run in runs[1:]:
-        for key in SHARED:
-            here, there = run.manifest["config"].get(key), first.manifest["config"].get(key)
-            if here != there:
-                raise ReportError(
-                    f"{run.root} ran another experiment than {first.root}: its {key} is {here!r}, there {there!r}; "
-                    "only runs of the same task, simulator, trainer and trainer settings combine into one Table 1")
-    kept, notes = _arms_once(runs)
-    merged = _merged(runs, kept, notes, out, given)
-    out.mkdir(parents=True, exist_ok=True)  # only now: a refused combination leaves nothing behind
-    return merged
+    _check_report_folder(out, roots)
+    folders = [Folder(str(d), _only(load_run(root), arms), set()) for d, (root, arms) in zip(dirs, chosen)]
+    for f in folders:
+        if f.run.manifest is None or not f.run.manifest.get("config"):
+            raise ReportError(f"{f.run.root} has no readable {MANIFEST}, so nothing says which experiment it ran; "
+                              f"report it alone (`ncframe report {f.run.root}`), or leave it out")
+    _check_same_experiment(folders)
+    notes = _take_each_arm_once(folders)
+    _check_shared_starts(folders)
+    return _merged(folders, notes, out)
+
+
+def report_files(out: Path) -> dict[Path, tuple[int, int]]:
+    """Every file a report wrote into ``out``, with its inode and modification time (to tell a rewritten one)."""
+    found = {}
+    for name in REPORT_FILES:
+        path = out / name
+        for file in [path] if path.is_file() else sorted(path.rglob("*")) if path.is_dir() else []:
+            if file.is_file():
+                found[file] = (file.stat().st_ino, file.stat().st_mtime_ns)
+    return found
+
+
+def remove_stale_report_files(out: Path, before: dict[Path, tuple[int, int]]) -> None:
+    """Remove what an earlier report left in a combined report's folder and this one did not rewrite (every
+    write replaces the file): an old report.html, or the figures and recordings of arms no longer in it."""
+    for file, stamp in before.items():
+        if file.is_file() and (file.stat().st_ino, file.stat().st_mtime_ns) == stamp:
+            file.unlink()
+    for name in ("figures", "routes"):
+        if (out / name).is_dir() and not any((out / name).iterdir()):
+            (out / name).rmdir()
 
 
 def folder_and_arms(text: str | Path) -> tuple[Path, tuple[str, ...] | None]:
@@ -70,7 +95,7 @@ def folder_and_arms(text: str | Path) -> tuple[Path, tuple[str, ...] | None]:
 
 
 def _only(run: RunData, arms: tuple[str, ...] | None) -> RunData:
-    """The run with only ``arms`` (None: all of them), which it must hold."""
+    """The run with only ``arms`` (None: all of them), which it must hold; what it says of others is dropped."""
     if arms is None:
         return run
     unknown = [a for a in arms if run.arm(a) is None]
@@ -80,24 +105,29 @@ def _only(run: RunData, arms: tuple[str, ...] | None) -> RunData:
     def keep(frame: pd.DataFrame) -> pd.DataFrame:
         return frame[frame["arm"].isin(arms)].reset_index(drop=True)
 
+    parts = re.compile(r"(?:^|/)(" + "|".join(map(re.escape, arms)) + r")-r\d+-s\d+\.parquet$")
+    missing = [m for m in run.missing_stages if m[0] in arms]
+    notes = [n for n in run.notes if n != shared_start_note(run.shared_starts)]
+    if not missing and not run.finished:  # the arms taken are complete: the rest of the run does not matter here
+        notes = [n for n in notes if not n.startswith("the run has not finished")]
     return replace(run, arms=[a for a in run.arms if a.name in arms], stages=keep(run.stages),
-                   generations=keep(run.generations), growth=keep(run.growth),
-                   missing_stages=[m for m in run.missing_stages if m[0] in arms],
+                   generations=keep(run.generations), growth=keep(run.growth), missing_stages=missing,
                    missing_arms=[a for a in run.missing_arms if a in arms],
+                   corrupted=[(path, why) for path, why in run.corrupted if parts.search(path)],
                    shared_starts=[s for s in run.shared_starts if s[0] in arms],
-                   compare=run.compare if run.compare and set(run.compare) <= set(arms) else None,
-                   notes=run.notes + [f"of its arms, only {', '.join(arms)} are used here"])
+                   compare=run.compare if run.compare and set(run.compare) <= set(arms) else None, notes=notes)
 
 
-def check_report_folder(out: Path, roots: Sequence[Path]) -> None:
-    """Refuse an output folder that is one of the runs, holds a run, or holds files other than a report's."""
-    if out.resolve() in {r.resolve() for r in roots}:
-        raise ReportError(f"--out {out} is one of the run folders; a combined report goes into a folder of its own "
-                          "(the run's own report stays as `ncframe pipeline` wrote it)")
+def _check_report_folder(out: Path, roots: Sequence[Path]) -> None:
+    """Refuse an output folder that is or lies in a run folder, holds a run, or holds files a report does not write."""
+    for folder in (out.resolve(), *out.resolve().parents):
+        if folder in {r.resolve() for r in roots} or (folder / MANIFEST).exists():
+            raise ReportError(f"--out {out} is {'' if folder == out.resolve() else 'inside '}a run folder; a combined "
+                              "report goes into a folder of its own (run folders are only read)")
     if out.exists() and not out.is_dir():
         raise ReportError(f"--out {out} is a file; give a folder for the combined report")
     if out.is_dir():
-        if (out / MANIFEST).exists() or holds_single_run(out) or (out / "stages").exists():
+        if holds_single_run(out) or (out / "stages").exists():
             raise ReportError(f"--out {out} holds a run; give a folder of its own for the combined report")
         other = sorted(p.name for p in out.iterdir() if p.name not in REPORT_FILES)
         if other:
@@ -105,110 +135,211 @@ def check_report_folder(out: Path, roots: Sequence[Path]) -> None:
                               "empty or new folder, or one an earlier combined report wrote")
 
 
-def _arms_once(runs: list[RunData]) -> tuple[dict[int, set[str]], list[str]]:
-    """Which arms each run contributes (index -> names): an arm in two folders is taken from the first."""
-    owner: dict[str, RunData] = {}
-    kept: dict[int, set[str]] = {}
+def _check_same_experiment(folders: list[Folder]) -> None:
+    first = folders[0].run
+    for f in folders[1:]:
+        for key in SHARED:
+            here, there = f.run.manifest["config"].get(key), first.manifest["config"].get(key)
+            if here != there:
+                raise ReportError(
+                    f"{f.run.root} ran another experiment than {first.root}: its {key} is {here!r}, there {there!r}; "
+                    "only runs of the same task, simulator, trainer and trainer settings combine into one Table 1")
+
+
+def _take_each_arm_once(folders: list[Folder]) -> list[str]:
+    """Fill each folder's ``kept``: an arm in two folders is taken from the first, if their stages agree."""
+    owner: dict[str, Folder] = {}
     notes = []
-    for k, run in enumerate(runs):
-        kept[k] = set()
-        for arm in run.arms:
+    for f in folders:
+        for arm in f.run.arms:
             earlier = owner.get(arm.name)
             if earlier is None:
-                owner[arm.name] = run
-                kept[k].add(arm.name)
+                owner[arm.name] = f
+                f.kept.add(arm.name)
                 continue
-            mine, theirs = _results(run, arm.name), _results(earlier, arm.name)
-            if asdict(earlier.arm(arm.name)) != asdict(arm) or not mine.equals(theirs):
+            if asdict(earlier.run.arm(arm.name)) != asdict(arm):
+                raise ReportError(f"arm {arm.name} is in {earlier.run.root} and in {f.run.root} with different "
+                                  f"settings; give it once (take the other arms of one folder with DIR:ARM,ARM)")
+            difference = _difference(_results(earlier.run, arm.name), _results(f.run, arm.name))
+            if difference:
                 raise ReportError(
-                    f"arm {arm.name} is in {earlier.root} and in {run.root} with different "
-                    f"{'settings' if asdict(earlier.arm(arm.name)) != asdict(arm) else 'results'}; give each arm "
-                    "once (leave one of the folders out, or run its arms without this one)")
-            notes.append(f"arm `{arm.name}` is in `{earlier.root}` and `{run.root}` with the same stages: used once")
-    return kept, notes
+                    f"arm {arm.name} is in {earlier.run.root} ({_seed_and_repeats(earlier.run)}) and in {f.run.root} "
+                    f"({_seed_and_repeats(f.run)}) with different stages ({difference}); give it once: take the other "
+                    "arms of one of the folders with DIR:ARM,ARM")
+            notes.append(f"arm `{arm.name}` is in `{earlier.run.root}` and `{f.run.root}` with the same stages: "
+                         "used once")
+    return notes
+
+
+def _check_shared_starts(folders: list[Folder]) -> None:
+    """Lineages that continue from one fixed arm (``start_from``) are paired by repeat: they, and that arm where
+    it is shown, must hold the same trained start networks, which folders of another root seed do not."""
+    starts: dict[str, list[tuple[str, Folder, pd.DataFrame]]] = {}
+    for f in folders:
+        for name, source in f.run.shared_starts:
+            if name in f.kept:
+                starts.setdefault(source, []).append((f"{name}'s step 0", f, _step_zero(f.run, name)))
+        for arm in f.kept:
+            if f.run.arm(arm).kind == "fixed":
+                starts.setdefault(arm, []).append((arm, f, _step_zero(f.run, arm)))
+    for source, found in starts.items():
+        for what, f, rows in found[1:]:
+            first_what, first, first_rows = found[0]
+            difference = _difference(first_rows, rows)
+            if difference:
+                raise ReportError(
+                    f"{what} in {f.run.root} ({_seed_and_repeats(f.run)}) and {first_what} in {first.run.root} "
+                    f"({_seed_and_repeats(first.run)}) are different {source} networks ({difference}): lineages "
+                    f"continuing from {source} must all grow the same trained networks to be compared and paired by "
+                    "repeat; take them from folders of the same root seed")
 
 
 def _results(run: RunData, arm: str) -> pd.DataFrame:
+    """An arm's own stages, for comparison."""
     rows = run.own_stages[run.own_stages["arm"] == arm]
     return rows[list(RESULT_COLUMNS)].sort_values(["repeat", "step"]).reset_index(drop=True)
 
 
-def _merged(runs: list[RunData], kept: dict[int, set[str]], notes: list[str], out: Path,
-            given: list[str]) -> RunData:
-    def pick(frame_of, k: int) -> pd.DataFrame:
-        frame = frame_of(runs[k])
-        return frame[frame["arm"].isin(kept[k])]
+def _step_zero(run: RunData, arm: str) -> pd.DataFrame:
+    """An arm's trained start networks: a fixed arm's stages, or a lineage's step 0 (copied from its start arm)."""
+    rows = run.stages[(run.stages["arm"] == arm) & (run.stages["step"] == 0)]
+    columns = [c for c in RESULT_COLUMNS if c != "step"]
+    return rows[columns].sort_values("repeat").reset_index(drop=True)
 
-    def concat(frame_of, order: list[str]) -> pd.DataFrame:
-        frame = pd.concat([pick(frame_of, k) for k in range(len(runs))], ignore_index=True)
+
+def _difference(a: pd.DataFrame, b: pd.DataFrame) -> str:
+    """Which (repeat, step) rows differ between two arms' results, in a few words ('' when none)."""
+    keys = [c for c in ("repeat", "step") if c in a.columns]
+    merged = a.merge(b, on=keys, how="outer", suffixes=("_a", "_b"), indicator=True)
+    values = [c for c in a.columns if c not in keys]
+    changed = merged[(merged["_merge"] == "both") & ~pd.concat(
+        [merged[f"{c}_a"].eq(merged[f"{c}_b"]) | (merged[f"{c}_a"].isna() & merged[f"{c}_b"].isna())
+         for c in values], axis=1).all(axis=1)]
+
+    def name(rows: pd.DataFrame) -> str:
+        items = [f"r{int(r.repeat)}" + (f"s{int(r.step)}" if "step" in keys else "") for r in rows.itertuples()]
+        return ", ".join(items[:4]) + (f" and {len(items) - 4} more" if len(items) > 4 else "")
+
+    words = []
+    for label, rows in (("differ", changed), ("only in the first", merged[merged["_merge"] == "left_only"]),
+                        ("only in the second", merged[merged["_merge"] == "right_only"])):
+        if len(rows):
+            words.append(f"{name(rows)} {label}")
+    return "; ".join(words)
+
+
+def _seed_and_repeats(run: RunData) -> str:
+    return f"root seed {run.manifest.get('root_seed')}, {run.repeats} repeats"
+
+
+def _merged(folders: list[Folder], notes: list[str], out: Path) -> RunData:
+    def concat(table: str, order: list[str]) -> pd.DataFrame:
+        frames = [getattr(f.run, table) for f in folders]
+        frame = pd.concat([fr[fr["arm"].isin(f.kept)] for fr, f in zip(frames, folders)], ignore_index=True)
         return frame.sort_values(order, kind="stable").reset_index(drop=True)
 
+    runs = [f.run for f in folders]
     keys = ["arm", "step", "repeat"]
     repeats = {run.repeats for run in runs}
-    if len(repeats) > 1:
-        notes.append("the folders ran different numbers of repeats (" + ", ".join(
-            f"`{run.root}`: {run.repeats if run.repeats is not None else '?'}" for run in runs) + "): each arm has its "
-            "own folder's")
-    for part in ("simulator", "trainer"):
-        resolved = [((run.manifest.get("resolved_settings") or {}).get(part)) for run in runs]
-        known = [r for r in resolved if r is not None]
-        differing = sorted({key for r in known for key in {*r, *known[0]} if r.get(key) != known[0].get(key)})
-        if differing:
-            notes.append(f"the {part}'s resolved settings differ between the folders (its defaults changed between "
-                         "the commits that made them), although their configs agree: " + "; ".join(
-                             f"`{run.root}`: " + ", ".join(f"{key} {r.get(key)}" for key in differing)
-                             for run, r in zip(runs, resolved) if r is not None))
-    for run in runs:
-        notes += [f"`{run.root}`: {note}" for note in run.notes]
+    shared = [s for f in folders for s in f.run.shared_starts if s[0] in f.kept]
+    sources = [_source(f) for f in folders]
+    combination = notes + _code_differences(sources) + _setting_differences(runs)
+    combination += [shared_start_note(shared)] if shared else []
+    combination += [f"`{f.given}`: of its arms, only {', '.join(a.name for a in f.run.arms)} "
+                    f"{'is' if len(f.run.arms) == 1 else 'are'} used here" for f in folders if f.given != str(f.run.root)]
     return RunData(
         root=out,
-        manifest=_manifest(runs, kept),
-        arms=[arm for k, run in enumerate(runs) for arm in run.arms if arm.name in kept[k]],
+        manifest=_manifest(folders),
+        arms=[arm for f in folders for arm in f.run.arms if arm.name in f.kept],
         repeats=repeats.pop() if len(repeats) == 1 else None,
-        stages=concat(lambda r: r.stages, keys),
-        generations=concat(lambda r: r.generations, keys + ["generation"]),
-        growth=concat(lambda r: r.growth, keys),
-        corrupted=[(str(run.root / path), reason) for run in runs for path, reason in run.corrupted],
-        missing_stages=[m for k, run in enumerate(runs) for m in run.missing_stages if m[0] in kept[k]],
-        missing_arms=[a for k, run in enumerate(runs) for a in run.missing_arms if a in kept[k]],
-        notes=notes,
+        stages=concat("stages", keys),
+        generations=concat("generations", keys + ["generation"]),
+        growth=concat("growth", keys),
+        corrupted=[(str(f.run.root / path), why) for f in folders for path, why in f.run.corrupted],
+        missing_stages=[m for f in folders for m in f.run.missing_stages if m[0] in f.kept],
+        missing_arms=[a for f in folders for a in f.run.missing_arms if a in f.kept],
+        notes=[f"`{f.run.root}`: {note}" for f in folders for note in f.run.notes
+               if note != shared_start_note(f.run.shared_starts)],
         compare=next((run.compare for run in runs if run.compare), None),
-        shared_starts=[s for k, run in enumerate(runs) for s in run.shared_starts if s[0] in kept[k]],
-        sources=[_source(run, kept[k], given[k]) for k, run in enumerate(runs)],
+        shared_starts=shared,
+        sources=sources,
+        combination=combination,
     )
 
 
-def _manifest(runs: list[RunData], kept: dict[int, set[str]]) -> dict[str, Any]:
-    """A manifest for the whole: the shared config with every arm, every session, one value where all agree."""
+def _code_differences(sources: list[dict[str, Any]]) -> list[str]:
+    """Said when the folders were made by different code or libraries: their arms may differ for that reason too."""
+    notes = []
+    commits = {tuple(s["commits"]) for s in sources}
+    if len(commits) > 1:
+        notes.append("the folders were made by different ncframe commits (listed above): where the code changed in "
+                     "between, arms from different folders differ for that reason as well as by their method")
+    for library in ("mujoco", "numpy"):
+        versions = {s["versions"].get(library) for s in sources if s["versions"].get(library)}
+        if len(versions) > 1:
+            notes.append(f"the folders ran on different {library} versions ({', '.join(sorted(versions))})")
+    return notes
+
+
+def _setting_differences(runs: list[RunData]) -> list[str]:
+    """Where the folders' resolved settings differ although their configs agree (defaults changed in between)."""
+    notes = []
+    unrecorded = [f"`{run.root}`" for run in runs if not run.manifest.get("resolved_settings")]
+    if unrecorded:
+        one = len(unrecorded) == 1
+        notes.append(f"{', '.join(unrecorded)} record{'s' if one else ''} no resolved settings (made before manifests "
+                     f"had them): {'its' if one else 'their'} defaults cannot be compared with the other folders'")
+    resolved = [(run.root, run.manifest.get("resolved_settings") or {}) for run in runs]
+    parts = [("simulator", "the simulator"), ("trainer", "the trainer")] + [
+        (f"strategies.{name}", f"strategy {name}")
+        for name in sorted({n for _, r in resolved for n in (r.get("strategies") or {})})]
+    for key, what in parts:
+        found = [(root, _lookup(r, key)) for root, r in resolved if _lookup(r, key) is not None]
+        differing = sorted({k for _, s in found for k in {*s, *found[0][1]} if s.get(k) != found[0][1].get(k)})
+        if differing:
+            notes.append(f"{what}'s resolved settings differ between the folders although their configs agree (a "
+                         "default changed between the commits that made them): " + "; ".join(
+                             f"`{root}`: " + ", ".join(f"{k} {s.get(k)}" for k in differing) for root, s in found))
+    return notes
+
+
+def _lookup(settings: dict[str, Any], dotted: str) -> dict[str, Any] | None:
+    for part in dotted.split("."):
+        settings = settings.get(part) if isinstance(settings, dict) else None
+    return settings if isinstance(settings, dict) else None
+
+
+def _manifest(folders: list[Folder]) -> dict[str, Any]:
+    """A manifest for the whole: the shared config with every arm used, every session, values all agree on."""
+    runs = [f.run for f in folders]
     first = runs[0].manifest
-    ends = [run.manifest.get("finished") for run in runs]
-    arms = [a for k, run in enumerate(runs) for a in run.manifest["config"].get("arms") or []
-            if isinstance(a, dict) and a.get("name") in kept[k]]
+    complete = all(run.finished or not run.missing_stages for run in runs)
+    ends = [run.manifest.get("finished") or "" for run in runs]
+    arms = [a for f in folders for a in f.run.manifest["config"].get("arms") or []
+            if isinstance(a, dict) and a.get("name") in f.kept]
     return {
-        **{key: common_value([run.manifest.get(key) for run in runs])
-           for key in ("pipeline", "source", "root_seed", "preset")},
-        "config": {**first["config"], "arms": arms,
-                   "repeats": common_value([run.manifest["config"].get("repeats") for run in runs])},
+        **{key: _agreed([run.manifest.get(key) for run in runs]) for key in ("pipeline", "source", "root_seed", "preset")},
+        "config": {**first["config"], "arms": arms, "repeats": _agreed([run.repeats for run in runs])},
         "config_hash": None,
         "started": min((run.manifest.get("started") or "" for run in runs)) or None,
-        "finished": max(ends) if all(ends) else None,
+        "finished": (max(ends) or None) if complete else None,
         "sessions": [s for run in runs for s in run.manifest.get("sessions") or []],
         "resolved_settings": first.get("resolved_settings"),
     }
 
 
-def common_value(values: list[Any]) -> Any:
-    """The value all agree on, else None (said per folder in the report's list of sources)."""
+def _agreed(values: list[Any]) -> Any:
+    """The value all agree on, else None (the report then lists it per folder)."""
     return values[0] if all(v == values[0] for v in values) else None
 
 
-def _source(run: RunData, arms: set[str], given: str) -> dict[str, Any]:
-    m = run.manifest
+def _source(f: Folder) -> dict[str, Any]:
+    m = f.run.manifest
     commits = list(dict.fromkeys((s.get("code") or {}).get("commit") or "unknown" for s in m.get("sessions") or []))
-    names = [a.name for a in run.arms]
-    starts = [a.start_from for a in run.arms if a.start_from and a.start_from not in names]
-    return {"folder": str(run.root), "given_as": given, "arms": names, "arms_to_run": list(dict.fromkeys(names + starts)),
-            "taken_from_an_earlier_folder": [a.name for a in run.arms if a.name not in arms],
-            "pipeline": m.get("pipeline"), "source": m.get("source"), "preset": m.get("preset"), "root_seed": m.get("root_seed"),
-            "repeats": run.repeats, "config_hash": m.get("config_hash"), "commits": commits,
-            "finished": m.get("finished")}
+    versions = m.get("versions") or {}
+    return {"folder": str(f.run.root), "given_as": f.given, "arms": [a.name for a in f.run.arms],
+            "taken_from_an_earlier_folder": [a.name for a in f.run.arms if a.name not in f.kept],
+            "pipeline": m.get("pipeline"), "preset": m.get("preset"), "root_seed": m.get("root_seed"),
+            "repeats": f.run.repeats, "config_hash": m.get("config_hash"), "commits": commits,
+            "versions": {k: versions.get(k) for k in ("ncframe", "mujoco", "numpy") if k in versions},
+            "finished": m.get("finished"), "command": pipeline_command(m, f.run.root)}

@@ -62,6 +62,7 @@ class RunData:
     compare: tuple[str, str] | None = None  # the pipeline's [report] compare (treatment, baseline), if it set one
     shared_starts: list[tuple[str, str]] = field(default_factory=list)  # (arm, start_from): step 0 rows copied
     sources: list[dict[str, Any]] = field(default_factory=list)  # the run folders of a combined report (combine.py)
+    combination: list[str] = field(default_factory=list)  # how those folders were put together (not problems)
 
     @property
     def own_stages(self) -> pd.DataFrame:
@@ -156,11 +157,7 @@ def load_run(root: str | Path) -> RunData:
                          "their C_N increases and step-0 rows are left out")
     stages, frames["generations"], shared = _with_shared_starts(arms, stages, frames["generations"])
     if shared:
-        notes.append("; ".join(f"{name} continues from {source}'s trained networks (start_from): its step 0 is "
-                               f"{source}'s stage of the same repeat" for name, source in shared)
-                     + (": lineages of one repeat share their start, so their results are paired by repeat, which "
-                        "the two-sample tests ignore (a paired test goes beside them)"
-                        if len(shared) > len({source for _, source in shared}) else ""))
+        notes.append(shared_start_note(shared))
     unlisted = sorted({str(a) for a in stages["arm"]} - listed) if listed else []
     if unlisted:
         notes.append(f"arm(s) {', '.join(unlisted)} are in the data but not in the manifest's config: shown with "
@@ -181,6 +178,15 @@ def load_run(root: str | Path) -> RunData:
         compare=_compare(manifest),
         shared_starts=shared,
     )
+
+
+def shared_start_note(shared: list[tuple[str, str]]) -> str:
+    """What the report says of lineages whose step 0 is a fixed arm's stage (``start_from``)."""
+    return ("; ".join(f"{name} continues from {source}'s trained networks (start_from): its step 0 is "
+                      f"{source}'s stage of the same repeat" for name, source in shared)
+            + (": lineages of one repeat share their start, so their results are paired by repeat, which "
+               "the two-sample tests ignore (a paired test goes beside them)"
+               if len(shared) > len({source for _, source in shared}) else ""))
 
 
 def _with_shared_starts(arms: list[ArmInfo], stages: pd.DataFrame,
