@@ -35,7 +35,7 @@ def runs(tmp_path_factory):
     """The whole run, the same experiment in three parts (`start` in two of them), and runs that differ."""
     root = tmp_path_factory.mktemp("combine")
     path = pipeline(root)
-    return {
+    folders = {
         "path": path,
         "whole": pipeline_run(path, root / "whole"),
         "a": pipeline_run(path, root / "a", "--arms", "start,random"),
@@ -45,6 +45,8 @@ def runs(tmp_path_factory):
         "a_more_repeats": pipeline_run(path, root / "a3", "--arms", "start,random", "--repeats", "3"),
         "other_trainer": pipeline_run(path, root / "other-trainer", "--arms", "own", "--generations", "3"),
     }
+    assert report(str(folders["whole"])).exit_code == 0  # the whole run's own Table 1, to compare with
+    return folders
 
 
 def table(folder: Path, name: str) -> pd.DataFrame:
@@ -58,8 +60,6 @@ def reproduce_lines(markdown: str) -> list[str]:
 
 
 def test_the_parts_give_the_whole_runs_table1_and_tests(runs, tmp_path):
-    whole = report(str(runs["whole"]))
-    assert whole.exit_code == 0, whole.output
     out = tmp_path / "combined"
     combined = report(str(runs["a"]), str(runs["b"]), str(runs["c"]), "--out", str(out))
     assert combined.exit_code == 0, combined.output
@@ -106,6 +106,10 @@ def test_some_arms_of_a_folder(runs, tmp_path):
     only_random = report(f"{runs['a']}:random", "--out", str(tmp_path / "random"))  # its step 0 is start's stage
     assert only_random.exit_code == 0, only_random.output
     assert any("only random is used here" in n for n in json.loads(only_random.stdout)["combination"])
+    designs = report(f"{runs['a']}:random", f"{runs['whole']}:own", "--out", str(tmp_path / "designs"))
+    assert designs.exit_code == 0, designs.output
+    assert any("start differently (random continues from start's networks, own trains its own step 0): comparing "
+               "them compares the two designs too" in n for n in json.loads(designs.stdout)["combination"])
 
 
 def test_lineages_must_grow_the_same_start_networks(runs, tmp_path):

@@ -20,7 +20,7 @@ import pandas as pd
 
 from ..errors import ReportError
 from ..pipeline.dataset import MANIFEST, holds_single_run
-from .load import RunData, load_run, shared_start_note
+from .load import ArmInfo, RunData, load_run, shared_start_note
 from .reproduce import pipeline_command
 
 #: The config entries every arm of one Table 1 shares: folders that differ in one ran another experiment.
@@ -245,6 +245,7 @@ def _merged(folders: list[Folder], notes: list[str], out: Path) -> RunData:
     sources = [_source(f) for f in folders]
     combination = notes + _code_differences(sources) + _setting_differences(runs)
     combination += [shared_start_note(shared)] if shared else []
+    combination += _design_differences([arm for f in folders for arm in f.run.arms if arm.name in f.kept])
     combination += [f"`{f.given}`: of its arms, only {', '.join(a.name for a in f.run.arms)} "
                     f"{'is' if len(f.run.arms) == 1 else 'are'} used here" for f in folders if f.given != str(f.run.root)]
     return RunData(
@@ -265,6 +266,18 @@ def _merged(folders: list[Folder], notes: list[str], out: Path) -> RunData:
         sources=sources,
         combination=combination,
     )
+
+
+def _design_differences(arms: list[ArmInfo]) -> list[str]:
+    """Said when growth lineages from different folders differ in how they start: comparing them then compares
+    the two designs as well (one grows a fixed arm's networks, the other trains its own step 0)."""
+    growth = [a for a in arms if a.kind == "growth"]
+    starts = {a.start_from for a in growth}
+    if len(starts) < 2:
+        return []
+    said = [f"{a.name} continues from {a.start_from}'s networks" if a.start_from else f"{a.name} trains its own step 0"
+            for a in growth]
+    return [f"the growth lineages start differently ({', '.join(said)}): comparing them compares the two designs too"]
 
 
 def _code_differences(sources: list[dict[str, Any]]) -> list[str]:
