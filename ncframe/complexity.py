@@ -18,6 +18,7 @@ Conventions (see docs/complexity.md):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from itertools import combinations
 from typing import TYPE_CHECKING, Literal
 
@@ -243,12 +244,15 @@ def neural_complexity(
     *,
     samples: int = DEFAULT_SAMPLES,
     seed: SeedLike = 0,
+    progress: Callable[[int, int], None] | None = None,
 ) -> ComplexityEstimate:
     """C_N(X) (equation 3) in nats, as a :class:`ComplexityEstimate` (a float with ``stderr``).
 
     ``"exact"`` averages over all subsets; ``"sampled"`` draws ``samples`` uniform random
     subsets per size k from ``seed`` (sizes with at most ``samples`` subsets are done exactly)
     and reports the standard error; ``"auto"`` is exact up to AUTO_EXACT_MAX_N neurons.
+    ``progress(done, total)`` is called after each subset size of the sampled method (a large
+    network takes minutes: 207 neurons about 90 s).
     """
     r = _correlation(_checked(cov))
     n = r.shape[0]
@@ -263,7 +267,7 @@ def neural_complexity(
         value = 0.5 * float(np.sum(sums[1:] / counts[1:] - ks[1:] / n * full))
         return ComplexityEstimate(max(value, 0.0), 0.0, "exact", None)
     if method == "sampled":
-        value, stderr = _sampled(r, samples, seed)
+        value, stderr = _sampled(r, samples, seed, progress)
         return ComplexityEstimate(value, stderr, "sampled", samples)
     raise ComplexityError(f"unknown method {method!r}; use 'exact', 'sampled' or 'auto'")
 
@@ -354,7 +358,8 @@ def _enumerate(base: np.ndarray, ld: np.ndarray, size: np.ndarray, sums: np.ndar
 
 
 # ------------------------------------------------------------------ sampled estimate
-def _sampled(r: np.ndarray, samples: int, seed: SeedLike) -> tuple[float, float]:
+def _sampled(r: np.ndarray, samples: int, seed: SeedLike,
+             progress: Callable[[int, int], None] | None = None) -> tuple[float, float]:
     """C_N from ``samples`` random subsets per size; returns (estimate, standard error).
 
     Each size k contributes (<ln|R_S|>_k - (k/n) ln|R|) / 2; sizes are sampled independently,
@@ -377,11 +382,13 @@ def _sampled(r: np.ndarray, samples: int, seed: SeedLike) -> tuple[float, float]
             idx = np.array(list(combinations(range(n), k)), dtype=np.intp)
             lds = _subset_logdets(r, idx)
             value += 0.5 * (float(lds.mean()) - k / n * full)
-            continue
-        idx = np.argsort(rng.random((int(samples), n)), axis=1)[:, :k]
-        lds = _subset_logdets(r, idx)
-        value += 0.5 * (float(lds.mean()) - k / n * full)
-        variance += 0.25 * float(lds.var(ddof=1)) / samples
+        else:
+            idx = np.argsort(rng.random((int(samples), n)), axis=1)[:, :k]
+            lds = _subset_logdets(r, idx)
+            value += 0.5 * (float(lds.mean()) - k / n * full)
+            variance += 0.25 * float(lds.var(ddof=1)) / samples
+        if progress is not None:
+            progress(k - 1, n - 2)
     return value + 0.0, math.sqrt(variance)
 
 

@@ -299,6 +299,17 @@ def test_cli_prints_n_integration_and_complexity(tmp_path):
     assert "n     10" in text.output and "I(X)" in text.output and "C_N" in text.output
 
 
+def test_a_large_network_shows_progress_on_stderr_only(tmp_path):
+    path = layered_network(5, [30, 30], 2).save(tmp_path / "big.json")  # 67 neurons: sampled
+    result = CliRunner().invoke(main, ["complexity", str(path), "--json", "--samples", "4"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["n"] == 67 and "C_N, subset sizes" in result.stderr
+    seen = []
+    cov = covariance_from_connections(layered_network(5, [30, 30], 2).adjacency(), 1.0)
+    neural_complexity(cov, "sampled", samples=4, progress=lambda done, total: seen.append((done, total)))
+    assert seen == [(k, 65) for k in range(1, 66)]
+
+
 def test_cli_reports_bad_files_and_unstable_graphs_cleanly(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")

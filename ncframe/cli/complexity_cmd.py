@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import sys
+from contextlib import nullcontext
 
 import click
 
@@ -14,6 +16,10 @@ from ..complexity import (
     neural_complexity,
 )
 from ..network import Network
+
+
+#: Networks from this size on get a progress bar (on stderr): smaller ones finish in a few seconds.
+PROGRESS_FROM_N = 60
 
 
 @click.command("complexity")
@@ -46,7 +52,12 @@ def command(network_file: str, weight: float, method: str, samples: int, seed: i
     network = Network.load(network_file)
     cov = covariance_from_connections(network.adjacency(), weight)
     i_x = integration(cov)
-    c_n = neural_complexity(cov, method, samples=samples, seed=seed)  # type: ignore[arg-type]
+    n = int(cov.shape[0])
+    shown = n >= PROGRESS_FROM_N and method != "exact"  # stdout keeps only the result, so --json stays parseable
+    with (click.progressbar(length=n - 2, label="C_N, subset sizes", file=sys.stderr)
+          if shown else nullcontext()) as bar:
+        c_n = neural_complexity(cov, method, samples=samples, seed=seed,  # type: ignore[arg-type]
+                                progress=(lambda done, total: bar.update(1)) if shown else None)
     doc = {
         "file": network_file,
         "n": int(cov.shape[0]),
