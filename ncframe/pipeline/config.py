@@ -398,11 +398,14 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
                 if field in raw:
                     raise ConfigError(f"{where}: {key}.{field}: strategy {strategy!r} evolves the topology itself; "
                                       f"{instead}")
-            evaluations = _evaluations(raw, where, key, trainer_obj)
+            evaluations, matched = _evaluations(raw, where, key, trainer_obj)
             try:
                 instance.check_budget(evaluations)
             except NcframeError as exc:
-                raise ConfigError(f"{where}: {key}.evaluations ({evaluations}): {exc}") from None
+                if not matched:
+                    raise ConfigError(f"{where}: {key}.evaluations ({evaluations}): {exc}") from None
+                raise ConfigError(f"{where}: {key}.evaluations = {matched} = {evaluations} episodes: {exc}; with so "
+                                  "few generations, raise --generations or leave this arm out (--arms)") from None
         elif issubclass(cls, GrowthStrategy):
             kind = "growth"
             if "evaluations" in raw:
@@ -451,8 +454,9 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
                start_from)
 
 
-def _evaluations(raw: dict[str, Any], where: str, key: str, trainer_obj: Any) -> int:
-    """An evolver's budget: an integer, or "match_lineage" = the episodes of one growth lineage."""
+def _evaluations(raw: dict[str, Any], where: str, key: str, trainer_obj: Any) -> tuple[int, str]:
+    """An evolver's budget: an integer, or "match_lineage" = the episodes of one growth lineage; with how a
+    matched budget was counted ('' for an integer), for the refusal of a budget too small for the evolver."""
     value = raw.get("evaluations", "match_lineage")
     if isinstance(value, str):
         match = re.fullmatch(r"match_lineage(?::(\d+))?", value)
@@ -472,10 +476,11 @@ def _evaluations(raw: dict[str, Any], where: str, key: str, trainer_obj: Any) ->
             raise ConfigError(f"{where}: {key}.evaluations: '{value}' is {stages} x generations ({generations}) x "
                               f"population ({population}) = 0 episodes; raise trainer.generations "
                               "(--generations) or give an integer budget")
-        return stages * generations * population
+        return stages * generations * population, (f"'{value}' = {stages} GA stages x {generations} generation(s) x "
+                                                    f"population {population}")
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ConfigError(f"{where}: {key}.evaluations must be a positive integer or 'match_lineage', got {value!r}")
-    return value
+    return value, ""
 
 
 def _topology_path(topology: str, where: str) -> str:
