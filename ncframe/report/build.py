@@ -132,16 +132,20 @@ def _intro(doc: Document, run: RunData) -> None:
     settings = ", ".join(f"{k} {v}" for k, v in given.items()) or (
         "its defaults: " + ", ".join(f"{k} {v}" for k, v in resolved.items()) if isinstance(resolved, dict) and resolved
         else "its default settings")
+    seed = m.get("root_seed") if m.get("root_seed") is not None else ("per folder" if run.sources else "?")
+    when = f"started {m.get('started', '?')}, " + (f"finished {m['finished']}" if m.get("finished") else "not finished")
+    if run.sources:  # a combined report: each folder's hash, commits and machine follow, one line each
+        read = (f"{run.stages_read} finished stages read from {len(run.sources)} run folder"
+                f"{'s' if len(run.sources) > 1 else ''}, combined into one report:")
+    else:
+        when = f"config hash `{str(m.get('config_hash', '?'))[:12]}`, {when}"
+        read = f"{run.stages_read} finished stages read from `{run.root}`"
     facts = [
         f"task `{run.task or '?'}`, trainer `{config.get('trainer', '?')}` ({settings}), "
         f"{_repeats(run)} repeat{'' if run.repeats == 1 else 's'} per arm"
-        + (f" (the paper: {PAPER_REPEATS}), " if run.is_paper_task else ", ") +
-        f"root seed {m['root_seed'] if m.get('root_seed') is not None else ('per folder' if run.sources else '?')}",
-        (f"config hash `{str(m.get('config_hash', '?'))[:12]}`, " if not run.sources else "")
-        + f"started {m.get('started', '?')}, " + (f"finished {m['finished']}" if m.get("finished") else "not finished"),
-        f"{run.stages_read} finished stages read from `{run.root}`" if not run.sources else
-        f"{run.stages_read} finished stages read from {len(run.sources)} run folder"
-        f"{'s' if len(run.sources) > 1 else ''}, combined into one report:",
+        + (f" (the paper: {PAPER_REPEATS}), " if run.is_paper_task else ", ") + f"root seed {seed}",
+        when,
+        read,
     ]
     made_by = _made_by(m)
     if made_by and not run.sources:
