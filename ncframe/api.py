@@ -150,13 +150,15 @@ class Simulator(ABC):
             )
         for kind, expected in (("input", self.input_labels), ("output", self.output_labels)):
             labels = [n.label for n in network.neurons if n.kind == kind]
-            wrong = [(k, label) for k, label in enumerate(labels) if label in expected and label != expected[k]]
+            wired = [expected[k] if k < len(expected) else None for k in range(len(labels))]
+            wrong = [(k, label) for k, label in enumerate(labels) if label in expected and label != wired[k]]
             if wrong:
                 k, label = wrong[0]
+                there = repr(wired[k]) if wired[k] else "a value it gives no label"
                 raise SimulationError(
                     f"the network's {kind} {k} (in document order) is labelled {label!r}, but simulator "
-                    f"{self.name!r} wires its {kind} {k} to {expected[k]!r}; {kind}s are wired by position: "
-                    f"order the {kind} neurons as {', '.join(expected)}, or remove their labels"
+                    f"{self.name!r} wires its {kind} {k} to {there}; {kind}s are wired by position: order the "
+                    f"{kind} neurons as {', '.join(expected)}, or remove their labels"
                 )
 
 

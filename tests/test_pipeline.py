@@ -332,9 +332,10 @@ def test_evolver_budget_is_checked_before_anything_runs(tmp_path):
     text = text.replace("arms.neat.strategy_settings = { population = 6, final_episodes = 1 }\n", "")
     path = tmp_path / "table1.toml"
     path.write_text(text)
-    with pytest.raises(ConfigError, match=r"arms\[5\] \(neat\).evaluations = 'match_lineage:4' = 4 GA stages x 2 "
-                                          r"generation\(s\) x population 4 = 32 episodes: .*NEAT generation of 150.*"
-                                          r"raise --generations or leave this arm out \(--arms\)"):
+    with pytest.raises(ConfigError, match=r"arms\[5\] \(neat\).evaluations = 'match_lineage:4' = 4 lineage stage\(s\) "
+                                          r"x trainer.generations 2 x trainer.population 4 = 32 episodes, too few for "
+                                          r"strategy 'neat': .*NEAT generation of 150.*raise trainer.generations "
+                                          r"\(--generations\) to at least 10 or leave this arm out \(--arms\)"):
         load_pipeline(str(path), preset="smoke")
     path.write_text(text.replace('evaluations = "match_lineage:4"', "evaluations = 100"))
     with pytest.raises(ConfigError, match=r"arms\[5\] \(neat\).evaluations \(100\): .*NEAT generation of 150"):

@@ -291,6 +291,12 @@ def test_swapped_input_or_output_labels_are_refused(sim, tmp_path):
         sim.check_network(layered_network(5, [], 2, input_labels=INPUT_LABELS, output_labels=OUTPUT_LABELS[::-1]))
     path = tmp_path / "swapped.json"
     layered_network(5, [], 2, input_labels=swapped).save(path)
+
+    class FewLabels(RacecarSimulator):  # a third-party task naming fewer inputs than it has
+        input_labels = ("front", "left")
+
+    with pytest.raises(SimulationError, match="input 4 .* labelled 'front', .* to a value it gives no label"):
+        FewLabels().check_network(layered_network(5, [], 2, input_labels=["x", "y", "z", "w", "front"]))
     out = CliRunner().invoke(main, ["simulate", str(path)])
     assert out.exit_code != 0 and "wired by position" in out.output, out.output
 

@@ -116,7 +116,7 @@ def test_lineages_must_grow_the_same_start_networks(runs, tmp_path):
     """Another root seed trains other start networks: its lineage cannot sit beside (or be paired with) these."""
     out = tmp_path / "combined"
     result = report(str(runs["a"]), f"{runs['b_other_seed']}:complexity", "--out", str(out))
-    assert result.exit_code != 0 and "are different start networks (r0, r1 differ)" in result.output, result.output
+    assert result.exit_code != 0 and "are different start networks (r0, r1 differ (in final_fitness, training_best_fitness, network_json))" in result.output, result.output
     assert "take them from folders of the same root seed" in result.output and not out.exists()
     start_first = report(f"{runs['a']}:start", f"{runs['b_other_seed']}:complexity", "--out", str(out))
     assert start_first.exit_code != 0 and "are different start networks" in start_first.output, start_first.output

@@ -398,14 +398,17 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
                 if field in raw:
                     raise ConfigError(f"{where}: {key}.{field}: strategy {strategy!r} evolves the topology itself; "
                                       f"{instead}")
-            evaluations, matched = _evaluations(raw, where, key, trainer_obj)
+            evaluations, matched, per_generation = _evaluations(raw, where, key, trainer_obj)
             try:
                 instance.check_budget(evaluations)
             except NcframeError as exc:
                 if not matched:
                     raise ConfigError(f"{where}: {key}.evaluations ({evaluations}): {exc}") from None
-                raise ConfigError(f"{where}: {key}.evaluations = {matched} = {evaluations} episodes: {exc}; with so "
-                                  "few generations, raise --generations or leave this arm out (--arms)") from None
+                needed = _generations_needed(instance, per_generation)
+                raise ConfigError(
+                    f"{where}: {key}.evaluations = {matched} = {evaluations} episodes, too few for strategy "
+                    f"{strategy!r}: {exc}; here, raise trainer.generations (--generations)"
+                    + (f" to at least {needed}" if needed else "") + " or leave this arm out (--arms)") from None
         elif issubclass(cls, GrowthStrategy):
             kind = "growth"
             if "evaluations" in raw:
@@ -454,9 +457,31 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
                start_from)
 
 
-def _evaluations(raw: dict[str, Any], where: str, key: str, trainer_obj: Any) -> tuple[int, str]:
+def _generations_needed(evolver: Any, per_generation: int) -> int | None:
+    """The fewest trainer generations whose matched budget (``per_generation`` episodes each) ``evolver``
+    accepts; None when none up to 2**20 does."""
+    def fits(generations: int) -> bool:
+        try:
+            evolver.check_budget(generations * per_generation)
+            return True
+        except NcframeError:
+            return False
+
+    low, high = 0, 1
+    while not fits(high):
+        low, high = high, high * 2
+        if high > 2**20:
+            return None
+    while high - low > 1:  # fits(high), not fits(low)
+        middle = (low + high) // 2
+        low, high = (low, middle) if fits(middle) else (middle, high)
+    return high
+
+
+def _evaluations(raw: dict[str, Any], where: str, key: str, trainer_obj: Any) -> tuple[int, str, int]:
     """An evolver's budget: an integer, or "match_lineage" = the episodes of one growth lineage; with how a
-    matched budget was counted ('' for an integer), for the refusal of a budget too small for the evolver."""
+    matched budget was counted and its episodes per trainer generation ('' and 0 for an integer), for the
+    refusal of a budget too small for the evolver."""
     value = raw.get("evaluations", "match_lineage")
     if isinstance(value, str):
         match = re.fullmatch(r"match_lineage(?::(\d+))?", value)
@@ -476,11 +501,12 @@ def _evaluations(raw: dict[str, Any], where: str, key: str, trainer_obj: Any) ->
             raise ConfigError(f"{where}: {key}.evaluations: '{value}' is {stages} x generations ({generations}) x "
                               f"population ({population}) = 0 episodes; raise trainer.generations "
                               "(--generations) or give an integer budget")
-        return stages * generations * population, (f"'{value}' = {stages} GA stages x {generations} generation(s) x "
-                                                    f"population {population}")
+        how = (f"'{value}' = {stages} lineage stage(s) x trainer.generations {generations} x trainer.population "
+               f"{population}")
+        return stages * generations * population, how, stages * population
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ConfigError(f"{where}: {key}.evaluations must be a positive integer or 'match_lineage', got {value!r}")
-    return value, ""
+    return value, "", 0
 
 
 def _topology_path(topology: str, where: str) -> str:

@@ -211,17 +211,19 @@ def _difference(a: pd.DataFrame, b: pd.DataFrame) -> str:
     """Which (repeat, step) rows differ between two arms' results, in a few words ('' when none)."""
     keys = [c for c in ("repeat", "step") if c in a.columns]
     merged = a.merge(b, on=keys, how="outer", suffixes=("_a", "_b"), indicator=True)
-    values = [c for c in a.columns if c not in keys]
-    changed = merged[(merged["_merge"] == "both") & ~pd.concat(
-        [merged[f"{c}_a"].eq(merged[f"{c}_b"]) | (merged[f"{c}_a"].isna() & merged[f"{c}_b"].isna())
-         for c in values], axis=1).all(axis=1)]
+    both = merged["_merge"] == "both"
+    equal = pd.DataFrame({c: merged[f"{c}_a"].eq(merged[f"{c}_b"]) | (merged[f"{c}_a"].isna() & merged[f"{c}_b"].isna())
+                          for c in a.columns if c not in keys})
+    changed = merged[both & ~equal.all(axis=1)]
+    columns = [c for c in equal.columns if not equal.loc[both, c].all()]
 
     def name(rows: pd.DataFrame) -> str:
         items = [f"r{int(r.repeat)}" + (f"s{int(r.step)}" if "step" in keys else "") for r in rows.itertuples()]
         return ", ".join(items[:4]) + (f" and {len(items) - 4} more" if len(items) > 4 else "")
 
     words = []
-    for label, rows in (("differ", changed), ("only in the first", merged[merged["_merge"] == "left_only"]),
+    for label, rows in ((f"differ (in {', '.join(columns)})", changed),
+                        ("only in the first", merged[merged["_merge"] == "left_only"]),
                         ("only in the second", merged[merged["_merge"] == "right_only"])):
         if len(rows):
             words.append(f"{name(rows)} {label}")

@@ -380,7 +380,7 @@ def route_figure(path: Path, track, drive: dict[str, Any], title: str) -> Path:
     ax.plot(x[:1], y[:1], "k>", ms=8, zorder=6)
     if len(x):  # a car that left the track stays in the picture
         (olo, ohi) = track.outer
-        ax.set_xlim(min(olo[0], np.nanmin(x)) - 3, max(ohi[0], np.nanmax(x)) + 3)  # room for the turn labels
+        ax.set_xlim(min(olo[0], np.nanmin(x)) - 2.5, max(ohi[0], np.nanmax(x)) + 2.5)  # room for the turn labels
         ax.set_ylim(min(olo[1], np.nanmin(y)) - 1, max(ohi[1], np.nanmax(y)) + 1)
     _overshoot_labels(ax, track, drive["overshoot"]["turns"], colour)
     ov = drive["overshoot"]
@@ -401,28 +401,32 @@ def route_figure(path: Path, track, drive: dict[str, Any], title: str) -> Path:
 
 
 def _overshoot_labels(ax, track, turns: list[dict[str, Any]], colour) -> None:
-    """Each turn's overshoots, one label per turn of the track ("1: 0.26 / 2: 0.48", by lap) set outside it.
-
-    One label per peak put the laps' labels of a turn on top of each other; the peaks themselves are
-    marked in their lap's colour."""
+    """Each turn's overshoots in one label per turn of the track, lap by lap ("1: 0.26 / 2: 0.48"), set just
+    outside the track's nearest outer edge (one lap per line on the left and right edges, where there is
+    less room), and each peak marked in its lap's colour."""
     by_turn: dict[int, list[dict[str, Any]]] = {}
     for turn in turns:
         if turn["overshoot"] is not None:
             by_turn.setdefault(turn["turn"], []).append(turn)
-    (olo, ohi) = track.outer
-    centre = (np.asarray(olo, dtype=float) + np.asarray(ohi, dtype=float)) / 2
+    (x0, y0), (x1, y1) = track.outer
     for group in by_turn.values():
         group.sort(key=lambda t: t["lap"])
         where = np.array([t["where"] for t in group], dtype=float)
         for t, (px, py) in zip(group, where):
             ax.plot([px], [py], "o", color=colour(t["lap"] - 1), mec="black", mew=0.6, ms=4.5, zorder=7)
-        anchor = where.mean(axis=0)
-        out = anchor - centre
-        out = out / (np.hypot(*out) or 1.0)
-        ax.annotate(" / ".join(f"{t['lap']}: {t['overshoot']:.2f}" for t in group), anchor, textcoords="offset points",
-                    xytext=(16 * out[0], 16 * out[1]), fontsize=7, zorder=8,
-                    ha="left" if out[0] > 0.35 else "right" if out[0] < -0.35 else "center",
-                    va="bottom" if out[1] > 0.35 else "top" if out[1] < -0.35 else "center",
+        x, y = where.mean(axis=0)
+        edges = {"left": x - x0, "right": x1 - x, "bottom": y - y0, "top": y1 - y}
+        edge = min(edges, key=edges.get)
+        values = [f"{t['lap']}: {t['overshoot']:.2f}" for t in group]
+        if edge in ("left", "right"):
+            text = "\n".join(values)
+        else:
+            text = "\n".join(" / ".join(values[i:i + 3]) for i in range(0, len(values), 3))
+        at, offset, ha, va = {
+            "left": ((x0, y), (-4, 0), "right", "center"), "right": ((x1, y), (4, 0), "left", "center"),
+            "bottom": ((x, y0), (0, -4), "center", "top"), "top": ((x, y1), (0, 4), "center", "bottom"),
+        }[edge]
+        ax.annotate(text, at, textcoords="offset points", xytext=offset, ha=ha, va=va, fontsize=7, zorder=8,
                     bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.85})
 
 
