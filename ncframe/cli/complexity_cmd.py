@@ -54,10 +54,11 @@ def command(network_file: str, weight: float, method: str, samples: int, seed: i
     i_x = integration(cov)
     n = int(cov.shape[0])
     shown = n >= PROGRESS_FROM_N and method != "exact"  # stdout keeps only the result, so --json stays parseable
-    with (click.progressbar(length=n - 2, label="C_N, subset sizes", file=sys.stderr)
+    # A subset of k neurons costs about k^3 (its Cholesky factor): the bar counts that, so its ETA holds.
+    with (click.progressbar(length=sum(k**3 for k in range(2, n)), label="C_N, subset sizes", file=sys.stderr)
           if shown else nullcontext()) as bar:
         c_n = neural_complexity(cov, method, samples=samples, seed=seed,  # type: ignore[arg-type]
-                                progress=(lambda done, total: bar.update(1)) if shown else None)
+                                progress=(lambda done, total: bar.update((done + 1) ** 3)) if shown else None)
     doc = {
         "file": network_file,
         "n": int(cov.shape[0]),
