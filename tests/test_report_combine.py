@@ -61,7 +61,7 @@ def reproduce_lines(markdown: str) -> list[str]:
 
 def test_the_parts_give_the_whole_runs_table1_and_tests(runs, tmp_path):
     out = tmp_path / "combined"
-    combined = report(str(runs["a"]), str(runs["b"]), str(runs["c"]), "--out", str(out))
+    combined = report(str(runs["a"]) + "/", str(runs["b"]), str(runs["c"]), "--out", str(out))
     assert combined.exit_code == 0, combined.output
     pd.testing.assert_frame_equal(table(out, "table1.csv"), table(runs["whole"], "table1.csv"))
     pd.testing.assert_frame_equal(table(out, "tests.csv"), table(runs["whole"], "tests.csv"))
@@ -70,6 +70,7 @@ def test_the_parts_give_the_whole_runs_table1_and_tests(runs, tmp_path):
     assert doc["sources"][1]["taken_from_an_earlier_folder"] == ["start"]
     assert any("arm `start` is in" in n and "same stages: used once" in n for n in doc["combination"])
     assert any("paired by repeat" in n for n in doc["combination"]) and not doc["problems"]
+    assert not any("used here" in n for n in doc["combination"])  # every arm of each folder is used
     md = (out / "report.md").read_text()
     assert "3 run folders combined" in md and "How they combine:" in md
     assert not (runs["a"] / "report.md").exists()  # the runs' folders are only read

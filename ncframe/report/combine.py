@@ -39,6 +39,7 @@ class Folder:
     given: str  # as typed: DIR or DIR:ARM,ARM
     run: RunData
     kept: set[str]  # its arms that no earlier folder gave
+    chosen: bool = False  # some of its arms only (DIR:ARM,ARM)
 
 
 def combine_runs(dirs: Sequence[str | Path], out: str | Path) -> RunData:
@@ -49,7 +50,8 @@ def combine_runs(dirs: Sequence[str | Path], out: str | Path) -> RunData:
     if len({r.resolve() for r in roots}) != len(roots):
         raise ReportError("a run folder is given twice; give each folder once (DIR:ARM,ARM for some of its arms)")
     _check_report_folder(out, roots)
-    folders = [Folder(str(d), _only(load_run(root), arms), set()) for d, (root, arms) in zip(dirs, chosen)]
+    folders = [Folder(str(d), _only(load_run(root), arms), set(), chosen=arms is not None)
+               for d, (root, arms) in zip(dirs, chosen)]
     for f in folders:
         if f.run.manifest is None or not f.run.manifest.get("config"):
             raise ReportError(f"{f.run.root} has no readable {MANIFEST}, so nothing says which experiment it ran; "
@@ -249,7 +251,7 @@ def _merged(folders: list[Folder], notes: list[str], out: Path) -> RunData:
     combination += [shared_start_note(shared)] if shared else []
     combination += _design_differences([arm for f in folders for arm in f.run.arms if arm.name in f.kept])
     combination += [f"`{f.given}`: of its arms, only {', '.join(a.name for a in f.run.arms)} "
-                    f"{'is' if len(f.run.arms) == 1 else 'are'} used here" for f in folders if f.given != str(f.run.root)]
+                    f"{'is' if len(f.run.arms) == 1 else 'are'} used here" for f in folders if f.chosen]
     return RunData(
         root=out,
         manifest=_manifest(folders),
