@@ -15,7 +15,7 @@ import pandas as pd
 
 from .. import __version__
 from .complexity import ComplexitySummary, complexity_summary
-from .load import RunData
+from .load import RunData, shared_start_note
 from .paper import PAPER_REPEATS, PAPER_STEP2_GAIN_PCT
 from .reproduce import pipeline_command
 from .render import Bullets, Code, Document, Heading, Para, Table
@@ -340,6 +340,10 @@ def _routes_section(doc: Document, routes: dict[str, Any]) -> None:
 
 def _problems(run: RunData) -> list[str]:
     out = list(run.notes)
+    if run.manifest is not None and not run.finished:
+        out.insert(0, "the run has not finished (manifest has no end time): this report covers the stages done so far")
+    if run.shared_starts and not run.sources:  # a combined report says it under "How they combine"
+        out.append(shared_start_note(run.shared_starts))
     for path, reason in run.corrupted:
         out.append(f"corrupted part file `{path}` was skipped ({reason}); run the same `ncframe pipeline` command "
                    "again: it moves unreadable parts to `corrupt/` and reruns their stages")

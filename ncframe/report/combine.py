@@ -19,7 +19,7 @@ from typing import Any
 import pandas as pd
 
 from ..errors import ReportError
-from ..pipeline.dataset import MANIFEST, holds_single_run
+from ..pipeline.dataset import MANIFEST, REPORT_FILES, REPORT_FOLDERS, holds_single_run
 from .load import ArmInfo, RunData, load_run, shared_start_note
 from .reproduce import pipeline_command
 
@@ -28,8 +28,7 @@ SHARED = ("task", "simulator", "trainer", "trainer_settings")
 #: The stage columns that must agree for an arm found in two folders to count as one set of results.
 RESULT_COLUMNS = ("repeat", "step", "final_fitness", "training_best_fitness", "evaluations", "network_json")
 #: Everything a report writes into its folder (so a combined report's folder holds nothing else).
-REPORT_FILES = ("report.md", "report.html", "report.json", "table1.csv", "table1.tex", "tests.csv", "figures",
-                "routes")
+REPORT_ENTRIES = (*REPORT_FILES, *REPORT_FOLDERS)
 
 
 @dataclass
@@ -65,7 +64,7 @@ def combine_runs(dirs: Sequence[str | Path], out: str | Path) -> RunData:
 def report_files(out: Path) -> dict[Path, tuple[int, int]]:
     """Every file a report wrote into ``out``, with its inode and modification time (to tell a rewritten one)."""
     found = {}
-    for name in REPORT_FILES:
+    for name in REPORT_ENTRIES:
         path = out / name
         for file in [path] if path.is_file() else sorted(path.rglob("*")) if path.is_dir() else []:
             if file.is_file():
@@ -79,7 +78,7 @@ def remove_stale_report_files(out: Path, before: dict[Path, tuple[int, int]]) ->
     for file, stamp in before.items():
         if file.is_file() and (file.stat().st_ino, file.stat().st_mtime_ns) == stamp:
             file.unlink()
-    for name in ("figures", "routes"):
+    for name in REPORT_FOLDERS:
         if (out / name).is_dir() and not any((out / name).iterdir()):
             (out / name).rmdir()
 
@@ -109,15 +108,12 @@ def _only(run: RunData, arms: tuple[str, ...] | None) -> RunData:
 
     parts = re.compile(r"(?:^|/)(" + "|".join(map(re.escape, arms)) + r")-r\d+-s\d+\.parquet$")
     missing = [m for m in run.missing_stages if m[0] in arms]
-    notes = [n for n in run.notes if n != shared_start_note(run.shared_starts)]
-    if not missing and not run.finished:  # the arms taken are complete: the rest of the run does not matter here
-        notes = [n for n in notes if not n.startswith("the run has not finished")]
     return replace(run, arms=[a for a in run.arms if a.name in arms], stages=keep(run.stages),
                    generations=keep(run.generations), growth=keep(run.growth), missing_stages=missing,
                    missing_arms=[a for a in run.missing_arms if a in arms],
                    corrupted=[(path, why) for path, why in run.corrupted if parts.search(path)],
                    shared_starts=[s for s in run.shared_starts if s[0] in arms],
-                   compare=run.compare if run.compare and set(run.compare) <= set(arms) else None, notes=notes)
+                   compare=run.compare if run.compare and set(run.compare) <= set(arms) else None)
 
 
 def _check_report_folder(out: Path, roots: Sequence[Path]) -> None:
@@ -131,7 +127,7 @@ def _check_report_folder(out: Path, roots: Sequence[Path]) -> None:
     if out.is_dir():
         if holds_single_run(out) or (out / "stages").exists():
             raise ReportError(f"--out {out} holds a run; give a folder of its own for the combined report")
-        other = sorted(p.name for p in out.iterdir() if p.name not in REPORT_FILES)
+        other = sorted(p.name for p in out.iterdir() if p.name not in REPORT_ENTRIES)
         if other:
             raise ReportError(f"--out {out} holds files a report does not write ({', '.join(other[:5])}); give an "
                               "empty or new folder, or one an earlier combined report wrote")
@@ -263,8 +259,7 @@ def _merged(folders: list[Folder], notes: list[str], out: Path) -> RunData:
         corrupted=[(str(f.run.root / path), why) for f in folders for path, why in f.run.corrupted],
         missing_stages=[m for f in folders for m in f.run.missing_stages if m[0] in f.kept],
         missing_arms=[a for f in folders for a in f.run.missing_arms if a in f.kept],
-        notes=[f"`{f.run.root}`: {note}" for f in folders for note in f.run.notes
-               if note != shared_start_note(f.run.shared_starts)],
+        notes=[f"`{f.run.root}`: {note}" for f in folders for note in f.run.notes],
         compare=next((run.compare for run in runs if run.compare), None),
         shared_starts=shared,
         sources=sources,

@@ -156,8 +156,6 @@ def load_run(root: str | Path) -> RunData:
                          "start_from, their step 0 is a fixed arm's stage, which only the missing manifest names, so "
                          "their C_N increases and step-0 rows are left out")
     stages, frames["generations"], shared = _with_shared_starts(arms, stages, frames["generations"])
-    if shared:
-        notes.append(shared_start_note(shared))
     unlisted = sorted({str(a) for a in stages["arm"]} - listed) if listed else []
     if unlisted:
         notes.append(f"arm(s) {', '.join(unlisted)} are in the data but not in the manifest's config: shown with "
@@ -230,10 +228,7 @@ def _manifest(root: Path) -> tuple[dict[str, Any] | None, list[str]]:
     if not isinstance(doc.get("config", {}), dict):
         return None, [f"{path.name} has no valid 'config' object: ignored; arm labels and expected stages are "
                       "inferred from the data"]
-    notes = []
-    if not doc.get("finished"):
-        notes.append("the run has not finished (manifest has no end time): this report covers the stages done so far")
-    return doc, notes
+    return doc, []
 
 
 def _read_parts(root: Path, table: str, schema: pa.Schema) -> tuple[pd.DataFrame, list[tuple[str, str]]]:
