@@ -5,7 +5,7 @@ with other ncframe or plugin code would give other results without a word. The d
 code the process loaded, not the files on disk now: ncframe's is taken when ``ncframe`` is imported
 (this module is imported by ``ncframe/__init__``), a plugin's when the plugin registry loads it, so a
 worker left running across a ``git pull`` still reports its old code. Every file of a package counts
-(the shipped topologies and pipelines too), compiled caches aside.
+(the shipped topologies too, and in a wheel the pipeline files), compiled caches aside.
 """
 
 from __future__ import annotations

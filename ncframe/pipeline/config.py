@@ -22,8 +22,9 @@ from ..api import GrowthStrategy, TopologyEvolver
 from ..errors import ConfigError, NcframeError, NetworkFormatError
 from ..network import Network
 from ..plugins import get_growth_strategy, get_simulator, get_trainer
+from ..shipped import shipped_path
 
-PIPELINE_DIR = Path(__file__).resolve().parents[2] / "pipelines"
+PIPELINE_DIR = shipped_path("pipelines")  # the checkout's pipelines/, or the copy a wheel carries
 
 PIPELINE_KEYS = {"name", "description", "task", "trainer", "repeats", "seed", "default_preset"}
 ARM_KEYS = {"name", "label", "topology", "strategy", "steps", "strategy_settings", "evaluations", "paper_label",

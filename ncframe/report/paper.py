@@ -10,7 +10,10 @@ from pathlib import Path
 
 import pandas as pd
 
-PAPER_TABLE1 = Path(__file__).resolve().parents[2] / "data" / "paper_table1.csv"
+from ..errors import NcframeError
+from ..shipped import shipped_path
+
+PAPER_TABLE1 = shipped_path("data/paper_table1.csv")
 PAPER_REPEATS = 15
 #: C_N of the starting network and the mean increase (percent of it) after steps 1-3 ("Complexified Networks").
 PAPER_START_COMPLEXITY = 6.89
@@ -20,10 +23,14 @@ PAPER_STEP2_GAIN_PCT = 26.0
 PAPER_SIGNIFICANT = {1: False, 2: True, 3: False}  # complexification vs random, t-test at 5 %
 
 
-def paper_table1(path: Path = PAPER_TABLE1) -> pd.DataFrame | None:
-    """Table 1 as (arm, step, paper_label, min, mean, max, sd); None when the file is not shipped."""
+def paper_table1(path: Path = PAPER_TABLE1) -> pd.DataFrame:
+    """Table 1 as (arm, step, paper_label, min, mean, max, sd).
+
+    Every install ships the file (ncframe/shipped.py), so its absence is a broken install, not an empty column.
+    """
     if not path.is_file():
-        return None
+        raise NcframeError(f"the paper's Table 1 ({path}) is missing: this ncframe install is incomplete; "
+                           "reinstall it (pip install -e . from the checkout, or pip install . / the wheel)")
     frame = pd.read_csv(path)
     frame["step"] = frame["step"].astype(int)
     return frame

@@ -190,8 +190,6 @@ def holm(comparisons: list[Comparison]) -> None:
 def paper_test(a_key: tuple[str, int], b_key: tuple[str, int]) -> dict[str, Any] | None:
     """The test the paper's Table 1 summary numbers imply (n = 15 each), for the report's 'paper' column."""
     paper = paper_table1()
-    if paper is None:
-        return None
     rows = {(r.arm, int(r.step)): r for r in paper.itertuples()}
     if a_key not in rows or b_key not in rows:
         return None
