@@ -337,6 +337,13 @@ steps = 2
     assert "paper Student p" not in md and "The paper used 15 repeats" not in md and "(the paper: 15)" not in md
     assert "made by ncframe commit" in md and "in 1 session" in md  # which code and machine made it
     assert "steps 1-2" in md and "steps 1-3" not in md and "Route recordings:" not in md  # 2 steps, no track
+    # Every file the report wrote is one the run folder counts as a report file (--fresh and rewrites remove them).
+    from ncframe.pipeline.dataset import REPORT_FILES, REPORT_FOLDERS, TABLES
+    written = {p.name for p in out.iterdir() if p.is_file() and p.name != "manifest.json" and not p.name.startswith(".")}
+    assert written == set(REPORT_FILES), written ^ set(REPORT_FILES)
+    for folder in (p for p in out.iterdir() if p.is_dir() and p.name not in TABLES):
+        assert folder.name in REPORT_FOLDERS, folder
+        assert all(f.match(REPORT_FOLDERS[folder.name]) for f in folder.iterdir()), folder
 
 
 def test_report_compare_names_the_growth_arms_tested_step_by_step(tmp_path):
