@@ -5,7 +5,8 @@ with other ncframe or plugin code would give other results without a word. The d
 code the process loaded, not the files on disk now: ncframe's is taken when ``ncframe`` is imported
 (this module is imported by ``ncframe/__init__``), a plugin's when the plugin registry loads it, so a
 worker left running across a ``git pull`` still reports its old code. Every file of a package counts
-(the shipped topologies too, and in a wheel the pipeline files), compiled caches aside.
+(the shipped topologies too), compiled caches and a wheel's copy of the pipeline files (``_shipped/``) aside, so
+that a wheel and a checkout of the same code give the same digest.
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ def package_digest(module_name: str) -> str:
 def _digest(root: Path) -> str:
     if root.is_dir():
         files = sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts
-                       and p.suffix not in (".pyc", ".nbi", ".nbc"))
+                       and "_shipped" not in p.relative_to(root).parts and p.suffix not in (".pyc", ".nbi", ".nbc"))
     else:
         files = [root]
     digest = hashlib.sha256()

@@ -21,6 +21,7 @@ from click.testing import CliRunner
 from ncframe import hookimpl, layered_network, plugins
 from ncframe.api import GrowthResult, GrowthStrategy
 from ncframe.cli import main
+from ncframe.fingerprint import NCFRAME_SOURCE
 from ncframe.errors import ConfigError
 from ncframe.dask_executor import DaskExecutor
 from ncframe.executors import LocalExecutor
@@ -128,7 +129,8 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
     out = tmp_path / "out"
     run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=io.StringIO())
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["code"].keys() == {"commit", "dirty"} and len(manifest["sessions"]) == 1
+    assert manifest["code"].keys() == {"commit", "dirty", "source"} and len(manifest["sessions"]) == 1
+    assert manifest["code"]["source"] == NCFRAME_SOURCE  # names the code without git too
     here = manifest["sessions"][0]
     assert here["processor"] == manifest["platform"]["processor"] and here["blas"] == manifest["platform"]["blas"]
     done = io.StringIO()  # a finished run: nothing to run, no session added
@@ -138,8 +140,7 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
     quiet = io.StringIO()
     _drop_one_stage(out)  # each resume below has a stage to run
     run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=quiet)
-    if not here["code"]["dirty"]:  # same clean code, same machine (a checkout with edits is warned about)
-        assert "warning" not in quiet.getvalue()
+    assert "warning" not in quiet.getvalue()  # the same source files (edited or not), the same machine
     # As if the first session had run from other code on another CPU:
     manifest = json.loads((out / "manifest.json").read_text())
     manifest["sessions"][-1].update(code={"commit": "0" * 40, "dirty": False}, processor="Some Other CPU")
@@ -162,6 +163,15 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
         assert "ncframe commit 000000000000 ->" in loud.getvalue()
     sessions = json.loads((out / "manifest.json").read_text())["sessions"]
     assert len(sessions) == 4 and sessions[1]["processor"] == "Some Other CPU"
+    # As if the last session had run from a wheel install of other code (no git commit, another source digest):
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["sessions"][-1]["code"] = {"commit": None, "dirty": None, "source": "feedfacefeedface"}
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    other = io.StringIO()
+    _drop_one_stage(out)
+    run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=other)
+    assert "ncframe source `feedfacefeedface` (installed, no git commit) -> " in other.getvalue()
+    assert f"source files feedfacefeedface -> {here['code']['source']}" in other.getvalue()
     # A manifest from before sessions were recorded cannot tell: said so.
     manifest = json.loads((out / "manifest.json").read_text())
     del manifest["sessions"]

@@ -560,13 +560,14 @@ def test_route_drives_say_when_other_code_made_the_run():
     from ncframe.pipeline.dataset import code_info
     from ncframe.report.figures import _drive_caveat
 
-    here = code_info()["commit"]
-    same = SimpleNamespace(manifest={"sessions": [{"code": {"commit": here, "dirty": False}}]})
+    same = SimpleNamespace(manifest={"sessions": [{"code": code_info()}]})
     other = SimpleNamespace(manifest={"sessions": [{"code": {"commit": "f" * 40, "dirty": False}}]})
-    assert "the run on `ffffffffffff`" in _drive_caveat(other)
+    installed = SimpleNamespace(manifest={"sessions": [{"code": {"commit": None, "dirty": None,
+                                                                 "source": "feedfacefeedface"}}]})
+    assert "the run on commit `ffffffffffff`" in _drive_caveat(other)
+    assert "the run on source `feedfacefeedface` (installed, no git commit)" in _drive_caveat(installed)
     assert "unrecorded code" in _drive_caveat(SimpleNamespace(manifest={}))
-    if here:  # in ncframe's own git checkout (CI's clone is one)
-        assert _drive_caveat(same) == ""
+    assert _drive_caveat(same) == ""  # the same source files, edited or not
 
 
 def test_non_finite_final_fitness_is_left_out_everywhere_and_said(tmp_path):

@@ -398,11 +398,15 @@ def versions() -> dict[str, str | None]:
 
 @cache
 def code_info() -> dict[str, Any]:
-    """The git commit ncframe runs from, and whether tracked files differ from it (null outside its checkout).
+    """The git commit ncframe runs from, whether tracked files differ from it, and the digest of its source files.
 
-    The package version alone does not say which code produced a dataset. Asked once per process,
-    at the run's start: that is the code the process imported, whatever HEAD does later.
+    The package version alone does not say which code produced a dataset. ``commit`` and ``dirty`` are null
+    outside ncframe's own checkout (a wheel install); ``source`` (``fingerprint.NCFRAME_SOURCE``) names the code
+    there too. Asked once per process, at the run's start: that is the code the process imported, whatever HEAD
+    does later.
     """
+    from ..fingerprint import NCFRAME_SOURCE
+
     root = Path(__file__).resolve().parents[2]  # the checkout holding ncframe/, when it is one
 
     def git(*args: str) -> str | None:
@@ -415,9 +419,28 @@ def code_info() -> dict[str, Any]:
 
     top = git("rev-parse", "--show-toplevel")
     if top is None or Path(top).resolve() != root:  # not ncframe's own checkout (e.g. a venv inside a project)
-        return {"commit": None, "dirty": None}
+        return {"commit": None, "dirty": None, "source": NCFRAME_SOURCE}
     status = git("status", "--porcelain", "--untracked-files=no")
-    return {"commit": git("rev-parse", "HEAD"), "dirty": None if status is None else bool(status)}
+    return {"commit": git("rev-parse", "HEAD"), "dirty": None if status is None else bool(status),
+            "source": NCFRAME_SOURCE}
+
+
+def describe_code(code: dict[str, Any] | None) -> str:
+    """A session's code in words: its git commit, else (installed from a wheel) the digest of its source."""
+    code = code or {}
+    if code.get("commit"):
+        return f"commit `{code['commit'][:12]}`" + (" with uncommitted changes" if code.get("dirty") else "")
+    if code.get("source"):
+        return f"source `{code['source']}` (installed, no git commit)"
+    return "unrecorded code"
+
+
+def same_code(a: dict[str, Any] | None, b: dict[str, Any] | None) -> bool:
+    """Whether two sessions ran the same ncframe code, as far as their records tell (unknown counts as not)."""
+    a, b = a or {}, b or {}
+    if a.get("source") and b.get("source"):
+        return a["source"] == b["source"]
+    return bool(a.get("commit")) and a.get("commit") == b.get("commit") and not a.get("dirty") and not b.get("dirty")
 
 
 def session_entry(started: str) -> dict[str, Any]:

@@ -20,7 +20,7 @@ from typing import Any, TextIO
 
 from ..api import Executor
 from .config import PipelineConfig
-from .dataset import RunFolder, now, session_entry
+from .dataset import RunFolder, describe_code, now, session_entry
 from .stage import StageOutput, StageTask, run_stage
 
 
@@ -212,8 +212,13 @@ def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: Text
     changes = []
     old_code, new_code = earlier.get("code") or {}, current["code"]
     old_commit, new_commit = old_code.get("commit"), new_code["commit"]
+    old_source, new_source = old_code.get("source"), new_code.get("source")
     if old_commit and new_commit and old_commit != new_commit:
         changes.append(f"ncframe commit {old_commit[:12]} -> {new_commit[:12]}")
+    elif old_source and new_source:  # the digest of the files themselves: uncommitted edits, or an install
+        if old_source != new_source:
+            changes.append(f"ncframe {describe_code(old_code)} -> {describe_code(new_code)}, source files "
+                           f"{old_source} -> {new_source}")
     elif old_code.get("dirty") or new_code["dirty"]:  # same commit, but uncommitted edits on one side
         changes.append(f"ncframe commit {str(new_commit)[:12]} with uncommitted changes")
     for key in ("processor", "numpy_simd", "blas", "libc"):

@@ -14,6 +14,7 @@ from typing import Any
 import pandas as pd
 
 from .. import __version__
+from ..pipeline.dataset import describe_code
 from .complexity import ComplexitySummary, complexity_summary
 from .load import RunData, shared_start_note
 from .paper import PAPER_REPEATS, PAPER_STEP2_GAIN_PCT
@@ -91,13 +92,9 @@ def _made_by(manifest: dict) -> str | None:
     sessions = manifest.get("sessions") or []
     if not sessions:
         return None
-    commits = list(dict.fromkeys(
-        (s.get("code") or {}).get("commit") or "unknown" for s in sessions
-    ))
-    dirty = any((s.get("code") or {}).get("dirty") for s in sessions)
+    codes = list(dict.fromkeys(describe_code(s.get("code")) for s in sessions))
     machines = list(dict.fromkeys(s.get("processor") or "an unrecorded CPU" for s in sessions))
-    return (f"made by ncframe commit{'s' if len(commits) > 1 else ''} "
-            + ", ".join(f"`{c[:12]}`" for c in commits) + (" (with uncommitted changes)" if dirty else "")
+    return (f"made by ncframe {', '.join(codes)}"
             + f" on {', '.join(machines)}, in {len(sessions)} session{'s' if len(sessions) > 1 else ''}")
 
 
@@ -107,10 +104,9 @@ def _source_line(source: dict[str, Any]) -> str:
     again = source["taken_from_an_earlier_folder"]
     if again:
         arms += f" ({', '.join(again)} the same as in an earlier folder, used once)"
-    commits = ", ".join(f"`{c[:12]}`" for c in source["commits"]) or "unrecorded code"
     made = [f"{source['pipeline']} ({source['preset']})", f"{source['repeats']} repeats",
             f"root seed {source['root_seed']}", f"config hash `{str(source['config_hash'])[:12]}`",
-            f"commit{'s' if len(source['commits']) > 1 else ''} {commits}",
+            ", ".join(source["code"]) or "unrecorded code",
             f"finished {source['finished']}" if source["finished"] else "not finished"]
     return f"`{source['given_as']}`: {arms}; " + ", ".join(made)
 

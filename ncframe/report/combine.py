@@ -19,7 +19,7 @@ from typing import Any
 import pandas as pd
 
 from ..errors import ReportError
-from ..pipeline.dataset import MANIFEST, REPORT_FILES, REPORT_FOLDERS, holds_single_run
+from ..pipeline.dataset import MANIFEST, REPORT_FILES, REPORT_FOLDERS, describe_code, holds_single_run
 from .load import ArmInfo, RunData, load_run, shared_start_note
 from .reproduce import pipeline_command
 
@@ -282,9 +282,9 @@ def _design_differences(arms: list[ArmInfo]) -> list[str]:
 def _code_differences(sources: list[dict[str, Any]]) -> list[str]:
     """Said when the folders were made by different code or libraries: their arms may differ for that reason too."""
     notes = []
-    commits = {tuple(s["commits"]) for s in sources}
-    if len(commits) > 1:
-        notes.append("the folders were made by different ncframe commits (listed above): where the code changed in "
+    codes = {tuple(s["code"]) for s in sources}
+    if len(codes) > 1:
+        notes.append("the folders were made by different ncframe code (listed above): where the code changed in "
                      "between, arms from different folders differ for that reason as well as by their method")
     for library in ("mujoco", "numpy"):
         versions = {s["versions"].get(library) for s in sources if s["versions"].get(library)}
@@ -347,11 +347,13 @@ def _agreed(values: list[Any]) -> Any:
 
 def _source(f: Folder) -> dict[str, Any]:
     m = f.run.manifest
-    commits = list(dict.fromkeys((s.get("code") or {}).get("commit") or "unknown" for s in m.get("sessions") or []))
+    sessions = m.get("sessions") or []
+    commits = list(dict.fromkeys((s.get("code") or {}).get("commit") or "unknown" for s in sessions))
+    code = list(dict.fromkeys(describe_code(s.get("code")) for s in sessions))
     versions = m.get("versions") or {}
     return {"folder": str(f.run.root), "given_as": f.given, "arms": [a.name for a in f.run.arms],
             "taken_from_an_earlier_folder": [a.name for a in f.run.arms if a.name not in f.kept],
             "pipeline": m.get("pipeline"), "preset": m.get("preset"), "root_seed": m.get("root_seed"),
-            "repeats": f.run.repeats, "config_hash": m.get("config_hash"), "commits": commits,
+            "repeats": f.run.repeats, "config_hash": m.get("config_hash"), "commits": commits, "code": code,
             "versions": {k: versions.get(k) for k in ("ncframe", "mujoco", "numpy") if k in versions},
             "finished": m.get("finished"), "command": pipeline_command(m, f.run.root)}

@@ -147,16 +147,15 @@ def _off_track(good: dict, poor: dict) -> str:
 
 def _drive_caveat(run: RunData) -> str:
     """Said when the drives run on other code than the run did: their episodes may then differ."""
-    from ..pipeline.dataset import code_info
+    from ..pipeline.dataset import code_info, describe_code, same_code
 
-    here = code_info()["commit"]
-    made = {(s.get("code") or {}).get("commit") for s in (run.manifest or {}).get("sessions") or []}
-    if here and made == {here}:
+    here = code_info()
+    made = [s.get("code") for s in (run.manifest or {}).get("sessions") or []]
+    if made and all(same_code(here, code) for code in made):
         return ""
-    by = ", ".join(f"`{c[:12]}`" for c in sorted(c for c in made if c)) or "unrecorded code"
-    drives = f"ncframe commit `{here[:12]}`" if here else "an ncframe of unknown commit"
-    return (f"; these drives ran on {drives}, the run on {by}: where the code's arithmetic changed in "
-            "between, a drive can differ from the run's episodes")
+    by = ", ".join(dict.fromkeys(describe_code(code) for code in made)) or "unrecorded code"
+    return (f"; these drives ran on ncframe {describe_code(here)}, the run on {by}: where the code's arithmetic "
+            "changed in between, a drive can differ from the run's episodes")
 
 
 def _ov(t: dict[str, Any] | None) -> str:
