@@ -1,7 +1,7 @@
 """The built-in genetic-algorithm trainer ``ga``: real-valued weights and biases of one fixed topology.
 
 The paper trains every network with a GA (population 25, 500 generations, crossover 0.8,
-mutation 0.05 per gene) and says little more, so the rest is ours and documented in
+mutation 0.05, which we read as per gene) and says little more, so the rest is ours and documented in
 ``docs/ga.md``: tournament selection, uniform crossover, Gaussian mutation clipped to
 bounds, elitism with re-evaluation under fresh noise. The operators are module-level
 functions so their rates can be tested statistically.
@@ -134,7 +134,7 @@ def final_seeds(root: np.random.SeedSequence, n: int) -> list[np.random.SeedSequ
 
 # ------------------------------------------------------------------ trainer
 class GATrainer(Trainer):
-    """The paper's GA: population 25, 500 generations, crossover 0.8, mutation 0.05 per gene."""
+    """The paper's GA: population 25, 500 generations, crossover 0.8, mutation 0.05 (per gene: our reading)."""
 
     name: ClassVar[str] = "ga"
     description: ClassVar[str] = (

@@ -18,9 +18,9 @@ from ..errors import SimulationError
 from . import kernels
 from .track import TRACK, Track
 
-#: Front sensor range (paper units, 1.8 m): longer than the longest straight plus the track width.
+#: Front sensor range (paper units; 1.5 m at the 0.05 m scale): longer than the longest straight plus the track width.
 FRONT_RANGE = 30.0
-#: Side sensors' range (paper units): one track width (0.3 m).
+#: Side sensors' range (paper units): one track width (4 units, 0.2 m).
 SIDE_RANGE = TRACK.width
 
 
