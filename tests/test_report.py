@@ -40,7 +40,8 @@ MEANS = {("start", 0): 0.1, ("benchmark1", 0): 10.0, ("random", 0): 0.1, ("rando
          ("complexity", 3): 10.5}
 
 
-def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=(), task: str = "racecar") -> Path:
+def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=(), task: str = "racecar",
+             means=MEANS, attempts: int = 2) -> Path:
     """A run folder in the pipeline's exact schema with known fitness values (no simulator needed)."""
     rng = np.random.default_rng(seed)
     base = layered_network(5, [2], 2)
@@ -51,7 +52,7 @@ def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=(),
                     continue
                 key = {"arm": arm["name"], "step": step, "repeat": repeat}
                 net = base.with_parameters(rng.normal(0, 1.5, len(base.parameters()))).to_json(indent=None)
-                fit = float(MEANS[(arm["name"], step)] + rng.normal(0, 1.0 if MEANS[(arm["name"], step)] > 1 else 0.05))
+                fit = float(means[(arm["name"], step)] + rng.normal(0, 1.0 if means[(arm["name"], step)] > 1 else 0.05))
                 row = {**key, "label": arm["label"], "kind": arm["kind"], "strategy": arm["strategy"], "seed": "0:0",
                        "final_fitness": fit, "final_fitness_sd": 0.1, "training_best_fitness": fit + 0.1,
                        "sections": 10.0, "laps": 0.0, "time": 120.0, "reason": "timeout", "neurons": 7 + step,
@@ -64,7 +65,7 @@ def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=(),
                 write_table(pa.Table.from_pylist(gens, schema=TABLES["generations"]), root / "generations" / name)
                 if step > 0:
                     grow = [{**key, "strategy": arm["strategy"], "accepted": True, "complexity_before": 2.0,
-                             "complexity_after": 2.4, "increase_pct": 20.0, "attempts": 2,
+                             "complexity_after": 2.4, "increase_pct": 20.0, "attempts": attempts,
                              "operators": json.dumps([{"op": "split_connection"}]), "record_json": "{}"}]
                     write_table(pa.Table.from_pylist(grow, schema=TABLES["growth"]), root / "growth" / name)
                 write_table(pa.Table.from_pylist([row], schema=TABLES["stages"]), root / "stages" / name)
@@ -286,6 +287,45 @@ def test_report_words_and_json(tmp_path):
         assert word in text
 
 
+def test_an_inert_complexity_criterion_and_a_direction_only_result_are_said(tmp_path):
+    """Every complexification step kept at its first draw: the two growth arms ran one process, and a step-2 mean
+    above random's that is not significant holds 'in direction only', never plainly."""
+    close = {**MEANS, ("complexity", 2): 8.3}  # above random's 8.0, well within the noise of 6 repeats
+    fake_run(tmp_path / "inert", means=close, attempts=1)
+    fake_run(tmp_path / "bound", attempts=2)
+    texts = {}
+    for name in ("inert", "bound"):
+        result = CliRunner().invoke(main, ["report", str(tmp_path / name), "--no-figures", "--no-routes", "--json"])
+        assert result.exit_code == 0, result.output
+        texts[name] = ((tmp_path / name / "report.md").read_text(), json.loads(result.output))
+    md, data = texts["inert"]
+    assert "**The complexity criterion never rejected a growth step in this run**: all 18 steps" in md
+    assert data["criterion_never_bound"] is True
+    step2 = next(c for c in data["shape_checks"] if "beats randomised evolution at step 2" in c["claim"])
+    assert step2["holds"] and step2["verdict"] == "holds in direction only, not significant"
+    assert "Welch p" in step2["ours"] and "ran one process" in step2["ours"]
+    md, data = texts["bound"]
+    assert "never rejected" not in md and data["criterion_never_bound"] is False
+    step2 = next(c for c in data["shape_checks"] if "beats randomised evolution at step 2" in c["claim"])
+    assert step2["verdict"] == "holds"  # 11 against 8 with sd 1: significant
+    start = next(c for c in data["shape_checks"] if "cannot learn" in c["claim"])
+    assert start["holds"]  # the fake start stays near 0.1
+    assert "## Protocol and versions" in md and "Episodes spent per repeat, mean:" in md
+
+
+def test_the_drop_after_a_growth_step_averages_a_window_of_generations():
+    from types import SimpleNamespace
+
+    from ncframe.report.figures import _drops
+
+    rows = [{"step": step, "generation": g, "repeat": r, "best": 10.0 * step + (g == 0) * 5.0 + r}
+            for step in (0, 1) for g in range(40) for r in range(2)]  # generation 0 of each step: a lucky spike
+    (drop,) = _drops(SimpleNamespace(name="a", label="A", steps=1), pd.DataFrame(rows))
+    assert drop["window"] == 4  # a tenth of 40 generations
+    assert drop["before"] == pytest.approx(0.5)  # the last 4 generations of step 0: 0 + mean repeat 0.5
+    assert drop["after"] == pytest.approx(10.5 + 5.0 / 4)  # the first 4 of step 1, one of them the spike
+
+
 def test_xor_pipeline_report_with_figures_and_html(tmp_path):
     from ncframe.executors import LocalExecutor
     from ncframe.pipeline import load_pipeline, run_pipeline
@@ -337,6 +377,8 @@ steps = 2
     assert "paper Student p" not in md and "The paper used 15 repeats" not in md and "(the paper: 15)" not in md
     assert "made by ncframe commit" in md and "in 1 session" in md  # which code and machine made it
     assert "steps 1-2" in md and "steps 1-3" not in md and "Route recordings:" not in md  # 2 steps, no track
+    assert "- trainer `ga`: bound 10.0, crossover 0.8," in md and "- software: Python " in md  # protocol, resolved
+    assert "- final fitness (Table 1 and every test): each trained network re-evaluated on fresh episodes" in md
     # Every file the report wrote is one the run folder counts as a report file (--fresh and rewrites remove them).
     from ncframe.pipeline.dataset import REPORT_FILES, REPORT_FOLDERS, TABLES
     written = {p.name for p in out.iterdir() if p.is_file() and p.name != "manifest.json" and not p.name.startswith(".")}

@@ -50,7 +50,7 @@ def build_report(run: RunData, *, figures: dict[str, Any] | None = None,
     cx = complexity_summary(run)
     problems = _problems(run)
     _intro(doc, run)
-    _table1_section(doc, run, t1)
+    _table1_section(doc, run, t1, tests)
     _tests_section(doc, run, tests, paper=run.is_paper_task)
     _power_section(doc, tests, paper=run.is_paper_task)
     _complexity_section(doc, cx, paper=run.is_paper_task)
@@ -60,6 +60,7 @@ def build_report(run: RunData, *, figures: dict[str, Any] | None = None,
         _routes_section(doc, routes)
     if problems:
         doc.add(Heading(1, "What this report could not use"), Bullets(problems))
+    _protocol(doc, run)
     _reproduce(doc, run)
     data = {
         "ncframe": __version__,
@@ -76,6 +77,7 @@ def build_report(run: RunData, *, figures: dict[str, Any] | None = None,
         "tests": tests.to_dict(),
         "complexity": cx.to_dict(),
         "shape_checks": _shape_checks(run, t1, tests),
+        "criterion_never_bound": _criterion_never_bound(run, tests.treatment, tests.baseline) is not None,
         "problems": problems,
         "corrupted": [{"path": p, "reason": r} for p, r in run.corrupted],
         "missing_arms": run.missing_arms,
@@ -161,7 +163,7 @@ def _intro(doc: Document, run: RunData) -> None:
         doc.add(Para("**This is a partial dataset**: see *What this report could not use* at the end."))
 
 
-def _table1_section(doc: Document, run: RunData, t1: pd.DataFrame) -> None:
+def _table1_section(doc: Document, run: RunData, t1: pd.DataFrame, tests: Tests) -> None:
     paper = run.is_paper_task
     doc.add(Heading(1, "Table 1: final fitness over repeats" + (", beside the paper" if paper else "")))
     rows = []
@@ -177,30 +179,46 @@ def _table1_section(doc: Document, run: RunData, t1: pd.DataFrame) -> None:
     else:
         doc.add(Para(f"Fitness is task `{run.task}`'s own. sd is the sample standard deviation (n - 1). The paper's "
                      "numbers are for its racecar, so no paper cells are filled in. Full precision in `table1.csv`."))
-    checks = _shape_checks(run, t1, None)
+    checks = _shape_checks(run, t1, tests)
     if checks:
         fewest = int(t1["n"].min())
         caveat = (f" These compare means of as few as {fewest} repeat{'' if fewest == 1 else 's'} (the paper: "
                   f"{PAPER_REPEATS}), too few to tell most of these apart: read them as the direction of this run, "
                   "not as a finding." if fewest < 5 else "")
-        doc.add(Para("The shape of the paper's result, checked on ours (means only; the tests below say what is "
-                     f"significant):{caveat}"),
-                Bullets([f"{'**holds**' if c['holds'] else '**does not hold**'}: {c['claim']} ({c['ours']})"
-                         for c in checks]))
+        doc.add(Para("The shape of the paper's result, checked on ours (means; \"far below\" means less than half; "
+                     "where the paper's claim rests on a significance test, ours is quoted, and a claim that holds "
+                     f"only in the direction of the means says so):{caveat}"),
+                Bullets([f"**{c['verdict']}**: {c['claim']} ({c['ours']})" for c in checks]))
 
 
 def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[dict[str, Any]]:
     means = {(r.arm, int(r.step)): r.mean for r in t1.itertuples()}
+    maxima = {(r.arm, int(r.step)): r.max for r in t1.itertuples()}
     checks: list[dict[str, Any]] = []
     if not run.is_paper_task:  # the paper's claims are about its racecar
         return checks
 
-    def add(claim: str, keys: list[tuple[str, int]], test) -> None:
+    def add(claim: str, keys: list[tuple[str, int]], test, *, significant_in_paper: bool = False) -> None:
         if all(k in means and math.isfinite(means[k]) for k in keys):
             values = [means[k] for k in keys]
             ours = ", ".join(f"{run.label(*k)} {v:.3g}" for k, v in zip(keys, values))
-            checks.append({"claim": claim, "holds": bool(test(*values)), "ours": ours})
+            holds = bool(test(*values))
+            verdict = "holds" if holds else "does not hold"
+            found = _step_test(tests, keys) if significant_in_paper else None
+            if found is not None and found.tested:
+                ours += f"; Welch p {_p(found.welch.p)}"
+                if holds and found.welch.p >= ALPHA:
+                    verdict = "holds in direction only, not significant"
+            if holds and significant_in_paper and _criterion_never_bound(run, *(k[0] for k in keys)):
+                ours += "; here the two arms ran one process (see the tests below)"
+            checks.append({"claim": claim, "holds": holds, "verdict": verdict, "ours": ours})
 
+    if ("start", 0) in maxima and math.isfinite(maxima[("start", 0)]):
+        best = maxima[("start", 0)]
+        checks.append({"claim": "the starting topology cannot learn the task: no repeat reaches fitness 1 "
+                                "(paper: best of 15 runs 0.13)", "holds": best < 1.0,
+                       "verdict": "holds" if best < 1.0 else "does not hold",
+                       "ours": f"{run.label('start', 0)} best repeat {best:.3g}"})
     add("the starting topology is far worse than benchmark network 1 (paper 0.10 vs 10.45)",
         [("start", 0), ("benchmark1", 0)], lambda s, b: s < 0.5 * b)
     add("benchmark network 1 beats the larger benchmark network 2 (paper 10.45 vs 9.61)",
@@ -209,12 +227,52 @@ def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[d
         add(f"{run.label(arm, 1).lower()} is still inadequate, far below step 2 (paper 0.18 vs "
             f"{'8.26' if arm == 'random' else '11.23'})", [(arm, 1), (arm, 2)], lambda a, b: a < 0.5 * b)
     add("complexification beats randomised evolution at step 2 (paper 11.23 vs 8.26, significant)",
-        [("complexity", 2), ("random", 2)], lambda c, r: c > r)
+        [("complexity", 2), ("random", 2)], lambda c, r: c > r, significant_in_paper=True)
     add("complexification at step 3 is slightly below step 2 (paper 10.73 vs 11.23, not significant)",
         [("complexity", 3), ("complexity", 2)], lambda a, b: a <= b)
     add("randomised evolution keeps improving from step 2 to step 3 (paper 8.26 -> 10.17)",
         [("random", 3), ("random", 2)], lambda a, b: a > b)
     return checks
+
+
+def _step_test(tests: Tests | None, keys: list[tuple[str, int]]) -> Comparison | None:
+    """The report's test of ``keys[0]`` against ``keys[1]``, if it made one."""
+    for c in (tests.all() if tests is not None else []):
+        if (c.a, c.b) == tuple(keys):
+            return c
+    return None
+
+
+def _criterion_never_bound(run: RunData, treatment: str | None, baseline: str | None) -> str | None:
+    """Said when complexification's acceptance test never rejected a step: its arm then grew as random growth does.
+
+    Under ncframe's C_N convention a random step from a small feed-forward network always raises C_N
+    (docs/growth.md), so in `random` mode the criterion can be inert; comparing the arms then compares two samples
+    of one process, and a reader must not take a difference for the criterion's effect.
+    """
+    t, b = run.arm(treatment or ""), run.arm(baseline or "")
+    if t is None or b is None or t.kind != "growth" or t.strategy != "complexity" or b.strategy != "random":
+        return None
+    growth = run.growth[run.growth["arm"] == t.name]
+    if growth.empty or not (growth["attempts"] == 1).all() or not growth["accepted"].all():
+        return None
+    resolved = ((run.manifest or {}).get("resolved_settings") or {})
+    strategies = resolved.get("strategies") if isinstance(resolved, dict) else None
+    mine = (strategies or {}).get(t.name) or {}
+    theirs = (strategies or {}).get(b.name) or {}
+    if mine.get("mode", "random") != "random":  # greedy mode chooses where to grow: C_N decided every addition
+        return None
+    differing = sorted(k for k in set(mine) & set(theirs) if mine[k] != theirs[k])
+    alike = (f"the two arms' growth settings differ only in {', '.join(differing)}" if differing else
+             "with the same growth settings" if mine and theirs else "(their growth settings are not recorded)")
+    return (f"**The complexity criterion never rejected a growth step in this run**: all {len(growth)} steps of "
+            f"{t.label} were kept at their first draw (C_N rose every time). Its lineages therefore grew as "
+            f"{b.label[:1].lower() + b.label[1:]}'s do, {alike}, from other seeds: the differences below are "
+            f"chance{' (and those settings)' if differing else ''}, not the criterion, and this run does not test "
+            "the paper's claim that "
+            "complexification beats random growth. Under ncframe's C_N convention a random step from these small "
+            "feed-forward networks raises C_N (docs/growth.md, \"What this means\"); `mode = \"greedy\"` "
+            "(`pipelines/greedy.toml`) or a `min_increase` make the criterion decide.")
 
 
 def _tests_section(doc: Document, run: RunData, tests: Tests, *, paper: bool = True) -> None:
@@ -223,6 +281,9 @@ def _tests_section(doc: Document, run: RunData, tests: Tests, *, paper: bool = T
     baseline_label = names[1] if run.arm(tests.baseline) is None or names[1][1:2].isupper() else \
         names[1][:1].lower() + names[1][1:]  # "randomised evolution", but "NEAT" as it is
     doc.add(Heading(1, f"{names[0]} against {baseline_label} (two-sample t-tests, 5 % level)"))
+    inert = _criterion_never_bound(run, tests.treatment, tests.baseline)
+    if inert:
+        doc.add(Para(inert))
     if tests.steps:
         doc.add(_comparison_table(tests.steps, paper=paper))
         doc.add(Bullets([significance_sentence(c) for c in tests.steps]))
@@ -243,11 +304,31 @@ def _tests_section(doc: Document, run: RunData, tests: Tests, *, paper: bool = T
     if tests.best is not None and tests.versus_best:
         best = tests.versus_best[0].b_label
         doc.add(Para(f"The best growth step of this run (highest mean final fitness of any growth step after the "
-                     f"first training, step 0) is **{best}**."),
+                     f"first training, step 0) is **{best}**. It is chosen after the fact, as the highest of "
+                     f"{_growth_steps(run)} growth-step means, which favours it: a test against it leans towards "
+                     "finding the other arm worse, so a p near 5 % is weak evidence. " + _budgets(run, tests)),
                 _comparison_table(tests.versus_best, paper=paper),
                 Bullets([significance_sentence(c) for c in tests.versus_best]))
     else:
         doc.add(Para("No comparison: the run lacks either a finished growth step or a NEAT/benchmark arm."))
+
+
+def _growth_steps(run: RunData) -> int:
+    return int(run.stages.loc[run.stages["step"] >= 1, ["arm", "step"]].drop_duplicates().shape[0])
+
+
+def _budgets(run: RunData, tests: Tests) -> str:
+    """Episodes behind each compared network: a lineage's step k has spent its steps 0..k, a fixed arm one stage."""
+    st = run.stages
+
+    def spent(arm: str, step: int) -> float:
+        mine = st[(st["arm"] == arm) & (st["step"] <= step)]
+        return float(mine.groupby("repeat")["evaluations"].sum().mean()) if not mine.empty else math.nan
+
+    best = tests.versus_best[0].b
+    parts = [f"{run.label(*best)} {spent(*best):,.0f} (its lineage's steps 0-{best[1]})"]
+    parts += [f"{c.a_label} {spent(*c.a):,.0f}" for c in tests.versus_best]
+    return "Episodes spent per repeat, mean: " + ", ".join(parts) + "."
 
 
 def _comparison_table(comparisons: list[Comparison], *, paper: bool = True) -> Table:
@@ -312,7 +393,8 @@ def _complexity_section(doc: Document, cx: ComplexitySummary, *, paper: bool = T
                  "paper does not say how its covariance was obtained, so the absolute values need not agree. The "
                  "increases are each lineage's C_N at step k over its own step 0, averaged over lineages."))
     if cx.rows:
-        doc.add(Table(["arm, step", "n", "mean C_N", "mean increase", "sd", "paper increase", "hidden", "connections",
+        doc.add(Table(["arm, step", "n", "mean C_N", "mean increase", "sd of increase (points)", "paper increase",
+                       "hidden", "connections",
                        "attempts per step", "accepted"],
                       [[r.label, str(r.n), _f(r.mean_cn), _pct(r.mean_increase_pct), _f(r.sd_increase_pct),
                         _pct(r.paper_increase_pct) if r.paper_increase_pct is not None else "-",
@@ -363,6 +445,45 @@ def _problems(run: RunData) -> list[str]:
     return out
 
 
+def _protocol(doc: Document, run: RunData) -> None:
+    """What a reader citing the run needs and would otherwise dig out of manifest.json."""
+    m = run.manifest or {}
+    resolved = m.get("resolved_settings") if isinstance(m.get("resolved_settings"), dict) else {}
+    config = m.get("config") if isinstance(m.get("config"), dict) else {}
+
+    def settings(values: Any) -> str:
+        if not isinstance(values, dict) or not values:
+            return "not recorded"
+        return ", ".join(f"{k} {v if v != '' else chr(34) * 2}" for k, v in sorted(values.items()))
+
+    items = ["final fitness (Table 1 and every test): each trained network re-evaluated on fresh episodes never "
+             "used in training (the trainer's or evolver's `final_episodes`), averaged; the GA's trained network is "
+             "the best individual of its last generation, NEAT's its champion (docs/ga.md, docs/neat.md). Fig. 7 "
+             "plots training fitness instead: the best single noisy episode of each generation's population"]
+    items.append(f"simulator `{run.task or '?'}`: {settings(resolved.get('simulator'))}")
+    items.append(f"trainer `{config.get('trainer', '?')}`: {settings(resolved.get('trainer'))}")
+    strategies = resolved.get("strategies") if isinstance(resolved.get("strategies"), dict) else {}
+    for arm in run.arms:
+        if arm.name in strategies:
+            items.append(f"arm `{arm.name}` ({arm.label}), strategy `{arm.strategy}`: {settings(strategies[arm.name])}")
+    versions = m.get("versions") if isinstance(m.get("versions"), dict) else {}
+    platform = m.get("platform") if isinstance(m.get("platform"), dict) else {}
+    if versions:
+        items.append(f"software: Python {platform.get('python', '?')}, "
+                     + ", ".join(f"{k} {v}" for k, v in sorted(versions.items()) if v))
+    if platform:
+        items.append("machine: " + ", ".join(f"{k} {platform[k]}" for k in ("processor", "cpus", "system", "libc",
+                                                                           "blas") if platform.get(k)))
+    if run.sources and not (versions and platform):
+        items.append("software and machine: they differ between the folders; each folder's `manifest.json` holds its own")
+    doc.add(Heading(1, "Protocol and versions"),
+            Para("As resolved when the run started (defaults filled in; `manifest.json` holds the same):"
+                 if not run.sources else
+                 "As resolved when the runs started (simulator and trainer: the first folder's; differences are "
+                 "listed under *How they combine*):"),
+            Bullets(items))
+
+
 def _reproduce(doc: Document, run: RunData) -> None:
     doc.add(Heading(1, "Reproduce"))
     if run.sources:
@@ -372,6 +493,10 @@ def _reproduce(doc: Document, run: RunData) -> None:
     else:
         lines = [pipeline_command(run.manifest or {}, run.root),
                  shlex.join(["ncframe", "report", str(run.root), "--format", "html"])]
+    commits = {((s.get("code") or {}).get("commit")) for s in (run.manifest or {}).get("sessions") or []}
+    if len(commits) == 1 and None not in commits and not run.sources:
+        doc.add(Para(f"The code that made this run: `git checkout {commits.pop()}` in an ncframe checkout, with the "
+                     "versions under *Protocol and versions*; then:"))
     doc.add(Code("\n".join(lines)))
 
 

@@ -336,8 +336,23 @@ def _manifest(folders: list[Folder]) -> dict[str, Any]:
         "started": min((run.manifest.get("started") or "" for run in runs)) or None,
         "finished": (max(ends) or None) if complete else None,
         "sessions": [s for run in runs for s in run.manifest.get("sessions") or []],
-        "resolved_settings": first.get("resolved_settings"),
+        "resolved_settings": _resolved(folders),
+        "versions": _agreed([run.manifest.get("versions") for run in runs]),
+        "platform": _agreed([run.manifest.get("platform") for run in runs]),
     }
+
+
+def _resolved(folders: list[Folder]) -> dict[str, Any] | None:
+    """The first folder's resolved simulator and trainer (differences are noted), each used arm's strategy from its
+    own folder."""
+    first = folders[0].run.manifest.get("resolved_settings")
+    if not isinstance(first, dict):
+        return None
+    strategies = {}
+    for f in folders:
+        theirs = (f.run.manifest.get("resolved_settings") or {}).get("strategies") or {}
+        strategies.update({arm: settings for arm, settings in theirs.items() if arm in f.kept})
+    return {**first, "strategies": strategies}
 
 
 def _agreed(values: list[Any]) -> Any:

@@ -44,14 +44,22 @@ def make_figures(run: RunData, drives: dict[str, Any] | None = None) -> dict[str
         path, drops = fig7
         data["fig7"] = {"path": str(path), "drop_after_growth": drops}
         blocks.append(Image(path, "Fig. 7: learning curves",
-                            "Fig. 7 (ours): mean best fitness per generation over repeats, band = one standard "
-                            "deviation; growth lineages continue across their steps (dotted lines mark a structural "
-                            "change). Right: the same against episodes spent, where NEAT is comparable."))
+                            "Fig. 7 (ours): training fitness, the best single noisy episode of each generation's "
+                            "population, mean over repeats (so above Table 1's final fitness, which re-drives one "
+                            "network on fresh episodes); band = one standard deviation across repeats, clipped to the "
+                            "range the repeats reached. Growth lineages continue across their steps (dotted lines mark "
+                            "a structural change) and begin where the starting topology's curve ends when they grow "
+                            "its trained networks. Right: the same against episodes spent, where NEAT (150 episodes "
+                            "per generation) is comparable."))
         if drops:
+            window = drops[0]["window"]
+            span = "generation" if window == 1 else f"{window} generations"
             blocks.append(Para("Fitness right after each structural change (the paper: every network loses fitness "
-                               "immediately after an elaboration): " + "; ".join(
-                                   f"{d['label']}: mean best {d['before']:.3g} at the end of step {d['step'] - 1}, "
-                                   f"{d['after']:.3g} in the first generation of step {d['step']} "
+                               f"immediately after an elaboration), as the mean best training fitness over the last "
+                               f"{span} before the change and the first {span} after it (single generations are "
+                               "noisy maxima): " + "; ".join(
+                                   f"{d['label']}: {d['before']:.3g} at the end of step {d['step'] - 1}, "
+                                   f"{d['after']:.3g} at the start of step {d['step']} "
                                    f"({'a drop' if d['after'] < d['before'] else 'no drop'})" for d in drops) + "."))
     else:
         blocks.append(Para("Fig. 7: no generation records in this run, so no learning curves."))
@@ -109,8 +117,8 @@ def route_section(run: RunData, drives: dict[str, Any], folder: Path) -> tuple[l
         if _finite(gm) and _finite(pm) and gm > 0:
             ratio = pm / gm
             data["overshoot_ratio"] = ratio
-            verdict = ("more than twice, as in the paper" if ratio > 2 else
-                       "more, but not twice as much as the paper found" if ratio > 1 else
+            verdict = ("more than twice, as the paper found" if ratio > 2 else
+                       "more, but less than the twice the paper found" if ratio > 1 else
                        "no more than the good one: the paper's finding does not hold here")
             blocks.append(Para(
                 f"Overshoot after a turn ({good['overshoot']['definition']}): the good controller "
@@ -186,9 +194,11 @@ def learning_curves(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any]
         if g.empty:
             continue
         label = arm.label
+        # A lineage growing another arm's trained networks shares that arm's step 0: drawn once, by that arm.
+        drawn = g[g["step"] >= 1] if arm.start_from and run.arm(arm.start_from) is not None else g
         for ax, xcol in zip(axes, ("lineage_generation", "episodes")):
             # x per (step, generation) is the mean over repeats (episodes differ slightly between NEAT repeats)
-            curve = g.groupby(["step", "generation"]).agg(x=(xcol, "mean"), m=("best", "mean"), s=("best", "std"),
+            curve = drawn.groupby(["step", "generation"]).agg(x=(xcol, "mean"), m=("best", "mean"), s=("best", "std"),
                                                           lo=("best", "min"), hi=("best", "max")).reset_index()
             curve = curve.sort_values("x")
             s = curve["s"].fillna(0.0)
@@ -199,29 +209,43 @@ def learning_curves(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any]
                     marker="o" if len(curve) == 1 else None)  # one generation: a point, not an invisible line
             ax.fill_between(curve["x"], low, high, color=colours[arm.name], alpha=0.15, lw=0)
             if arm.kind == "growth":
-                for step in sorted(curve["step"].unique())[1:]:
+                for step in sorted(set(curve["step"].unique()) - {0}):
                     x0 = curve.loc[curve["step"] == step, "x"].min()
                     ax.axvline(x0, color=colours[arm.name], ls=":", lw=0.8, alpha=0.7)
         if arm.kind == "growth":
-            per = g.groupby(["step", "generation"])["best"].mean()
-            for step in range(1, arm.steps + 1):
-                if step in per.index.get_level_values(0) and step - 1 in per.index.get_level_values(0):
-                    before = float(per.loc[step - 1].iloc[-1])
-                    after = float(per.loc[step].iloc[0])
-                    drops.append({"arm": arm.name, "label": arm.label, "step": step, "before": before,
-                                  "after": after})
+            drops += _drops(arm, g)
     axes[0].set_xlabel("generation (growth lineages: generations since the lineage began)")
     axes[1].set_xlabel("episodes spent by the lineage")
-    axes[0].set_ylabel("best fitness in the population (mean over repeats)")
+    axes[0].set_ylabel("best training fitness in the population, sections/s (mean over repeats)")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
+    if any(a.kind == "growth" for a in run.arms):
+        axes[0].plot([], [], color="0.4", ls=":", lw=0.8, label="structural change (growth step)")
     axes[0].legend(loc="upper left", fontsize=8)
     fig.suptitle("Fig. 7: learning speed of the different networks")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
     return path, drops
+
+
+def _drops(arm: Any, g: pd.DataFrame) -> list[dict[str, Any]]:
+    """Mean best fitness just before and just after each growth step of one arm, over a window of generations.
+
+    One generation's best is a noisy maximum (one episode per individual), so a window of up to 10 generations
+    (a tenth of a stage) is averaged on each side; a stage of few generations uses one.
+    """
+    per = g.groupby(["step", "generation"])["best"].mean()
+    steps = set(per.index.get_level_values(0))
+    out = []
+    for step in range(1, arm.steps + 1):
+        if step in steps and step - 1 in steps:
+            before, after = per.loc[step - 1], per.loc[step]
+            window = max(1, min(10, len(before) // 10, len(after) // 10))
+            out.append({"arm": arm.name, "label": arm.label, "step": step, "window": window,
+                        "before": float(before.iloc[-window:].mean()), "after": float(after.iloc[:window].mean())})
+    return out
 
 
 # ------------------------------------------------------------------ Fig. 6
