@@ -277,6 +277,10 @@ def test_report_words_and_json(tmp_path):
     b = raw[(raw.arm == "random") & (raw.step == 2)].final_fitness
     assert steps[2]["welch"]["p"] == pytest.approx(sps.ttest_ind(a, b, equal_var=False).pvalue)
     assert steps[2]["paper"]["student_p"] < 0.05 < steps[3]["paper"]["student_p"]
+    # Our design's power for the paper's own step-2 difference (11.23 - 8.26), in our pooled sd:
+    from ncframe.report.stats import power_of
+    pooled = math.sqrt((a.var(ddof=1) * (a.size - 1) + b.var(ddof=1) * (b.size - 1)) / (a.size + b.size - 2))
+    assert steps[2]["power_for_paper_difference"] == pytest.approx(power_of((11.23 - 8.26) / pooled, a.size, b.size))
     assert data["table1"][0]["arm"] == "start" and data["files"]["md"].endswith("report.md")
     text = (tmp_path / "report.md").read_text()
     assert text.startswith("# Report: fake (test)")

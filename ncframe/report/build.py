@@ -367,19 +367,24 @@ def _power_section(doc: Document, tests: Tests, *, paper: bool = True) -> None:
     rows = []
     for c in tests.all():
         theirs = c.paper or {}
-        extra = [(f"d {_f(theirs.get('cohen_d'))}, n {theirs.get('n_for_power') or '-'}") if theirs else "-"]
+        extra = [(f"d {_f(theirs.get('cohen_d'))}, n {theirs.get('n_for_power') or '-'}") if theirs else "-",
+                 _f(c.power_for_paper_difference)]
         if not c.tested:
-            rows.append([f"{c.a_label} vs {c.b_label}", "-", "-", "-", "-"] + (["-"] if paper else []))
+            rows.append([f"{c.a_label} vs {c.b_label}", "-", "-", "-", "-"] + (["-", "-"] if paper else []))
             continue
         rows.append([f"{c.a_label} vs {c.b_label}", _f(c.cohen_d), str(c.n_a if c.n_a == c.n_b else f"{c.n_a}/{c.n_b}"),
                      _f(c.achieved_power), str(c.n_for_power) if c.n_for_power else "no effect"]
                     + (extra if paper else []))
     if rows:
         doc.add(Para("Two-sided two-sample t-test at alpha 5 %, 80 % power (from the noncentral t distribution), for "
-                     "the standardised difference (Cohen's d) we observed."
+                     "the standardised difference (Cohen's d) we observed. Power for an observed effect follows from "
+                     "its p-value and adds little; what says whether a non-significant result could have shown the "
+                     "paper's effect is the last column: our design's power for the paper's own difference of means, "
+                     "measured in our (pooled) spread."
                      + (f" The paper used {PAPER_REPEATS} repeats per arm." if paper else "")),
                 Table(["comparison", "observed d", "our repeats", "power of our design", "repeats for 80 % power"]
-                      + (["paper's d and repeats needed"] if paper else []), rows))
+                      + (["paper's d and repeats needed", "our power for the paper's difference"] if paper else []),
+                      rows))
     else:
         doc.add(Para("No comparison could be tested, so there is no effect to size."))
 

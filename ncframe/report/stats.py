@@ -72,6 +72,9 @@ class Comparison:
     n_pairs: int | None = None
     paired_by: str | None = None  # the fixed arm whose trained network both lineages of a repeat grow
     paper: dict[str, Any] | None = None  # the same test on the paper's Table 1 summary numbers
+    #: power of this design (n_a, n_b, our pooled sd) to detect the paper's own difference of means: whether a
+    #: non-significant result here could have shown the paper's effect at all (power for the observed effect cannot)
+    power_for_paper_difference: float | None = None
 
     @property
     def tested(self) -> bool:
@@ -256,6 +259,7 @@ def run_tests(run: RunData) -> Tests:
             c = compare(a, b, family="steps", a_key=(treatment, step), b_key=(baseline, step),
                         a_label=run.label(treatment, step), b_label=run.label(baseline, step))
             c.paper = paper_test((treatment, step), (baseline, step)) if run.is_paper_task else None
+            _power_for_paper_difference(c)
             if shared and c.tested:
                 add_paired(c, by_repeat.loc[(treatment, step)], by_repeat.loc[(baseline, step)], shared)
             out.steps.append(c)
@@ -271,11 +275,21 @@ def run_tests(run: RunData) -> Tests:
             c = compare(fitness[(arm.name, 0)], fitness[best], family="versus_best", a_key=(arm.name, 0), b_key=best,
                         a_label=run.label(arm.name, 0), b_label=run.label(*best))
             c.paper = paper_test((arm.name, 0), best) if run.is_paper_task else None
+            _power_for_paper_difference(c)
             out.versus_best.append(c)
         holm(out.versus_best)
     else:
         out.notes.append("no growth step finished: no comparison against the best growth step")
     return out
+
+
+def _power_for_paper_difference(c: Comparison) -> None:
+    """The paper's difference of means in units of our pooled sd, and our design's power to detect it."""
+    if not c.paper or not c.tested:
+        return
+    pooled = math.sqrt(((c.n_a - 1) * c.sd_a**2 + (c.n_b - 1) * c.sd_b**2) / (c.n_a + c.n_b - 2))
+    if pooled > 0:
+        c.power_for_paper_difference = power_of((c.paper["mean_a"] - c.paper["mean_b"]) / pooled, c.n_a, c.n_b)
 
 
 def significance_sentence(c: Comparison) -> str:
@@ -340,7 +354,7 @@ def frame(comparisons: list[Comparison]) -> pd.DataFrame:
         row = {"family": c.family, "a": f"{c.a[0]}:{c.a[1]}", "b": f"{c.b[0]}:{c.b[1]}", "n_a": c.n_a, "n_b": c.n_b,
                "mean_a": c.mean_a, "mean_b": c.mean_b, "diff": c.diff, "pct_of_b": c.pct_of_b,
                "cohen_d": c.cohen_d, "mann_whitney_p": c.mann_whitney_p, "n_for_power": c.n_for_power,
-               "achieved_power": c.achieved_power,
+               "achieved_power": c.achieved_power, "power_for_paper_difference": c.power_for_paper_difference,
                "skipped": c.skipped}
         row["n_pairs"] = c.n_pairs
         for name in ("welch", "student", "paired"):
