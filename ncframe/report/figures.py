@@ -375,7 +375,7 @@ def draw_track(ax, track) -> None:
             ax.add_patch(Polygon(np.asarray(polygon), closed=True, facecolor=colour, edgecolor="#999999", lw=0.3,
                                  zorder=1))
     c = np.asarray(track.centreline)
-    ax.plot(c[:, 0], c[:, 1], color="#555555", lw=0.8, ls="--", zorder=2)
+    ax.plot(c[:, 0], c[:, 1], color="#555555", lw=0.8, ls="--", zorder=2, label="centreline (the paper's lap)")
     (olo, ohi) = track.outer
     ax.set_xlim(olo[0] - 1, ohi[0] + 1)
     ax.set_ylim(olo[1] - 1, ohi[1] + 1)
@@ -410,10 +410,11 @@ def route_figure(path: Path, track, drive: dict[str, Any], title: str) -> Path:
     mean = "n/a" if ov["mean"] is None else f"{ov['mean']:.2f}"
     t = np.asarray(drive["trajectory"].get("time", []), dtype=float)
     drove = float(t[-1]) if len(t) else 0.0
+    ended = ("finished the laps" if drive["reason"] == "finished" else
+             f"stopped after {drove:.1f} s ({drive['reason'].replace('_', ' ')}), time counted as {drive['time']:.0f} s")
     ax.set_title(f"{title}\n{drive['label']} (repeat {drive['repeat']}, final fitness {drive['stored_fitness']:.3g}): "
                  f"this drive {drive['fitness']:.3g} = ({drive['laps']:.0f} x 32 + {drive['sections']:.0f} sections)"
-                 f" / {drive['time']:.1f} s;\ndrove {drove:.1f} s, {drive['reason']}; mean overshoot {mean}",
-                 fontsize=9)
+                 f" / {drive['time']:.1f} s;\n{ended}; mean overshoot {mean}", fontsize=9)
     ax.set_xlabel("x (paper units)")
     ax.set_ylabel("y (paper units)")
     ax.legend(loc="center", fontsize=8)
