@@ -281,6 +281,17 @@ def test_report_words_and_json(tmp_path):
     from ncframe.report.stats import power_of
     pooled = math.sqrt((a.var(ddof=1) * (a.size - 1) + b.var(ddof=1) * (b.size - 1)) / (a.size + b.size - 2))
     assert steps[2]["power_for_paper_difference"] == pytest.approx(power_of((11.23 - 8.26) / pooled, a.size, b.size))
+    # Each growth step against the lineage's step before, paired by repeat (scipy as the reference):
+    within = {(c["a"][0], c["a"][1]): c for c in data["tests"]["within"]}
+    assert set(within) == {(arm, k) for arm in ("random", "complexity") for k in (1, 2, 3)}
+    for (arm, k), c in within.items():
+        now = raw[(raw.arm == arm) & (raw.step == k)].set_index("repeat").final_fitness.sort_index()
+        before = raw[(raw.arm == arm) & (raw.step == k - 1)].set_index("repeat").final_fitness.sort_index()
+        assert c["paired"]["p"] == pytest.approx(sps.ttest_rel(now, before).pvalue)
+        assert c["wilcoxon_p"] == pytest.approx(sps.wilcoxon(now, before).pvalue)
+        assert c["n_pairs"] == 8 and c["b"] == [arm, k - 1]
+    holm_adjusted = sorted(c["paired"]["p_holm"] for c in within.values())
+    assert holm_adjusted[0] == pytest.approx(min(1.0, 6 * min(c["paired"]["p"] for c in within.values())))
     assert data["table1"][0]["arm"] == "start" and data["files"]["md"].endswith("report.md")
     text = (tmp_path / "report.md").read_text()
     assert text.startswith("# Report: fake (test)")
@@ -315,6 +326,10 @@ def test_an_inert_complexity_criterion_and_a_direction_only_result_are_said(tmp_
     start = next(c for c in data["shape_checks"] if "cannot learn" in c["claim"])
     assert start["holds"]  # the fake start stays near 0.1
     assert "## Protocol and versions" in md and "Episodes spent per repeat, mean:" in md
+    assert "## Each growth step against the step before (paired by lineage)" in md
+    assert "From step 1 to step 2 of randomised evolution, final fitness rises by" in md
+    tests_csv = pd.read_csv(tmp_path / "bound" / "tests.csv")
+    assert (tests_csv["family"] == "within").sum() == 6 and tests_csv["wilcoxon_p"].notna().sum() == 6
 
 
 def test_the_drop_after_a_growth_step_averages_a_window_of_generations():

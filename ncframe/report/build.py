@@ -20,7 +20,7 @@ from .load import RunData, shared_start_note
 from .paper import PAPER_REPEATS, PAPER_STEP2_GAIN_PCT
 from .reproduce import pipeline_command
 from .render import Bullets, Code, Document, Heading, Para, Table
-from .stats import ALPHA, Comparison, Tests, run_tests, significance_sentence
+from .stats import ALPHA, Comparison, Tests, run_tests, significance_sentence, within_sentence
 from .tables import table1
 
 
@@ -52,6 +52,7 @@ def build_report(run: RunData, *, figures: dict[str, Any] | None = None,
     _intro(doc, run)
     _table1_section(doc, run, t1, tests)
     _tests_section(doc, run, tests, paper=run.is_paper_task)
+    _within_section(doc, tests)
     _power_section(doc, tests, paper=run.is_paper_task)
     _complexity_section(doc, cx, paper=run.is_paper_task)
     if figures is not None:
@@ -204,10 +205,10 @@ def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[d
             ours = ", ".join(f"{run.label(*k)} {v:.3g}" for k, v in zip(keys, values))
             holds = bool(test(*values))
             verdict = "holds" if holds else "does not hold"
-            found = _step_test(tests, keys) if significant_in_paper else None
-            if found is not None and found.tested:
-                ours += f"; Welch p {_p(found.welch.p)}"
-                if holds and found.welch.p >= ALPHA:
+            found, p, test = _step_test(tests, keys)
+            if found is not None:
+                ours += f"; {test} p {_p(p)}"
+                if holds and significant_in_paper and p >= ALPHA:
                     verdict = "holds in direction only, not significant"
             if holds and significant_in_paper and _criterion_never_bound(run, *(k[0] for k in keys)):
                 ours += "; here the two arms ran one process (see the tests below)"
@@ -235,12 +236,16 @@ def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[d
     return checks
 
 
-def _step_test(tests: Tests | None, keys: list[tuple[str, int]]) -> Comparison | None:
-    """The report's test of ``keys[0]`` against ``keys[1]``, if it made one."""
+def _step_test(tests: Tests | None, keys: list[tuple[str, int]]) -> tuple[Comparison | None, float, str]:
+    """The report's test of the two ``keys`` (either way round), its p and its name: the paired test for two
+    steps of one lineage, Welch's for two arms."""
     for c in (tests.all() if tests is not None else []):
-        if (c.a, c.b) == tuple(keys):
-            return c
-    return None
+        if {c.a, c.b} == set(keys):
+            if c.family == "within" and c.paired is not None:
+                return c, c.paired.p, "paired"
+            if c.family != "within" and c.tested:
+                return c, c.welch.p, "Welch"
+    return None, math.nan, ""
 
 
 def _criterion_never_bound(run: RunData, treatment: str | None, baseline: str | None) -> str | None:
@@ -313,6 +318,30 @@ def _tests_section(doc: Document, run: RunData, tests: Tests, *, paper: bool = T
         doc.add(Para("No comparison: the run lacks either a finished growth step or a NEAT/benchmark arm."))
 
 
+def _within_section(doc: Document, tests: Tests) -> None:
+    """Does each growth step help? Every lineage against its own previous step, paired."""
+    if not tests.within:
+        return
+    doc.add(Heading(1, "Each growth step against the step before (paired by lineage)"))
+    rows = []
+    for c in tests.within:
+        d = c.paired
+        rows.append([f"{c.a_label} vs step {c.b[1]}", str(c.n_pairs or 0), f"{_f(c.mean_a)} / {_f(c.mean_b)}",
+                     f"{_f((d.ci_low + d.ci_high) / 2)} ({_f(d.ci_low)} to {_f(d.ci_high)})" if d else "-",
+                     f"{d.t:.2f} ({d.df:.0f})" if d else "-", _p(d.p) if d else "-",
+                     _p(d.p_holm) if d and d.p_holm is not None else "-",
+                     _p(c.wilcoxon_p) if c.wilcoxon_p is not None else "-",
+                     ("yes" + ("" if d.p_holm is None or d.p_holm < ALPHA else " (not after Holm)")) if d and d.p < ALPHA
+                     else "no" if d else "no test"])
+    doc.add(Para("Step k retrains step k - 1's grown network of the same lineage, so the two are paired by repeat: "
+                 "paired t-test of the per-lineage change (statsmodels), Wilcoxon signed-rank test beside it (ranks, "
+                 "no normality), Holm across this table. This is what the paper's \"step 1 still inadequate\" and "
+                 "\"keeps improving\" are about."),
+            Table(["comparison", "pairs", "mean step k / k - 1", "mean change (95 % CI)", "paired t (df)", "paired p",
+                   "Holm", "Wilcoxon p", "significant at 5 % (paired)"], rows),
+            Bullets([within_sentence(c) for c in tests.within]))
+
+
 def _growth_steps(run: RunData) -> int:
     return int(run.stages.loc[run.stages["step"] >= 1, ["arm", "step"]].drop_duplicates().shape[0])
 
@@ -365,7 +394,7 @@ def _sig(c: Comparison) -> str:
 def _power_section(doc: Document, tests: Tests, *, paper: bool = True) -> None:
     doc.add(Heading(1, "Power: how many repeats would detect the observed effect"))
     rows = []
-    for c in tests.all():
+    for c in tests.between_arms():  # two-sample power; the paired within-lineage family is not sized here
         theirs = c.paper or {}
         extra = [(f"d {_f(theirs.get('cohen_d'))}, n {theirs.get('n_for_power') or '-'}") if theirs else "-",
                  _f(c.power_for_paper_difference)]

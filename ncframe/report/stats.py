@@ -75,6 +75,7 @@ class Comparison:
     #: power of this design (n_a, n_b, our pooled sd) to detect the paper's own difference of means: whether a
     #: non-significant result here could have shown the paper's effect at all (power for the observed effect cannot)
     power_for_paper_difference: float | None = None
+    wilcoxon_p: float | None = None  # Wilcoxon signed-rank test of the pairs (the "within" family: ranks, no normality)
 
     @property
     def tested(self) -> bool:
@@ -217,16 +218,22 @@ class Tests:
 
     steps: list[Comparison] = field(default_factory=list)  # complexification vs randomised, per step
     versus_best: list[Comparison] = field(default_factory=list)  # NEAT, benchmarks vs the best growth step
+    within: list[Comparison] = field(default_factory=list)  # each growth step against the lineage's step before
     best: tuple[str, int] | None = None
     notes: list[str] = field(default_factory=list)
     treatment: str = DEFAULT_COMPARE[0]  # the arms compared step by step
     baseline: str = DEFAULT_COMPARE[1]
 
     def all(self) -> list[Comparison]:
+        return self.steps + self.versus_best + self.within
+
+    def between_arms(self) -> list[Comparison]:
+        """The two-sample comparisons (independent groups); ``within`` pairs a lineage with itself."""
         return self.steps + self.versus_best
 
     def to_dict(self) -> dict[str, Any]:
         return {"steps": [c.to_dict() for c in self.steps], "versus_best": [c.to_dict() for c in self.versus_best],
+                "within": [c.to_dict() for c in self.within],
                 "best_growth_step": list(self.best) if self.best else None, "notes": self.notes}
 
 
@@ -239,6 +246,7 @@ def run_tests(run: RunData) -> Tests:
     fitness = {(str(a), int(s)): v[np.isfinite(v)] for (a, s), v in fitness.items()}  # non-finite: noted by load
     treatment, baseline = run.compare or DEFAULT_COMPARE
     out.treatment, out.baseline = treatment, baseline
+    by_repeat = run.stages.set_index(["arm", "step", "repeat"])["final_fitness"].astype(float).sort_index()
     t_arm, b_arm = run.arm(treatment), run.arm(baseline)
     if t_arm is None or b_arm is None:
         missing = [n for n, a in ((treatment, t_arm), (baseline, b_arm)) if a is None]
@@ -249,7 +257,6 @@ def run_tests(run: RunData) -> Tests:
         out.notes.append(note)
     else:
         shared = t_arm.start_from if t_arm.start_from and t_arm.start_from == b_arm.start_from else None
-        by_repeat = run.stages.set_index(["arm", "step", "repeat"])["final_fitness"].astype(float).sort_index()
         for step in range(1, max(t_arm.steps, b_arm.steps) + 1):
             a, b = fitness.get((treatment, step)), fitness.get((baseline, step))
             if a is None or b is None:
@@ -280,7 +287,56 @@ def run_tests(run: RunData) -> Tests:
         holm(out.versus_best)
     else:
         out.notes.append("no growth step finished: no comparison against the best growth step")
+    out.within = _within_lineages(run, fitness, by_repeat)
     return out
+
+
+def _within_lineages(run: RunData, fitness: dict[tuple[str, int], np.ndarray], by_repeat: pd.Series) -> list[Comparison]:
+    """Each growth arm's step k against its step k - 1, paired by repeat: step k retrains step k - 1's network.
+
+    The paper's narrative is about these (step 1 "still inadequate", random growth "keeps improving" to step 3);
+    a two-sample test would treat one lineage's two stages as independent, so the paired test and the
+    Wilcoxon signed-rank test are the ones read, Holm-adjusted across the family.
+    """
+    out = []
+    for arm in run.arms:
+        if arm.kind != "growth":
+            continue
+        for step in range(1, arm.steps + 1):
+            if (arm.name, step) not in fitness or (arm.name, step - 1) not in fitness:
+                continue
+            c = compare(fitness[(arm.name, step)], fitness[(arm.name, step - 1)], family="within",
+                        a_key=(arm.name, step), b_key=(arm.name, step - 1), a_label=run.label(arm.name, step),
+                        b_label=run.label(arm.name, step - 1))
+            add_paired(c, by_repeat.loc[(arm.name, step)], by_repeat.loc[(arm.name, step - 1)], arm.name)
+            if c.paired is not None:
+                both = pd.concat([by_repeat.loc[(arm.name, step)].rename("a"),
+                                  by_repeat.loc[(arm.name, step - 1)].rename("b")], axis=1, join="inner").dropna()
+                c.wilcoxon_p = float(sps.wilcoxon(both["a"], both["b"]).pvalue)
+            out.append(c)
+    holm(out)
+    return out
+
+
+def within_sentence(c: Comparison) -> str:
+    """One within-lineage comparison in words: the paired change from the step before."""
+    d = c.paired
+    if d is None:
+        return f"{c.a_label} vs {c.b_label}: no paired test ({c.n_pairs or 0} pairs, or no spread in the changes)."
+    change = (d.ci_low + d.ci_high) / 2  # the mean paired difference: its t interval is symmetric about it
+    direction = "rises" if change > 0 else "falls" if change < 0 else "stays"
+    holm_text = (f", Holm-adjusted {_p(d.p_holm)} ({'significant' if d.p_holm < ALPHA else 'not significant'})"
+                 if d.p_holm is not None else "")
+    return (f"From step {c.b[1]} to step {c.a[1]} of {run_arm_label(c)}, final fitness {direction} by "
+            f"{abs(change):.3g} on average over {c.n_pairs} lineages (95 % CI of the change {d.ci_low:.3g} to "
+            f"{d.ci_high:.3g}): {'significant' if d.p < ALPHA else 'not significant'} at 5 % by the paired t-test "
+            f"(p = {_p(d.p)}{holm_text}); Wilcoxon signed-rank p = {_p(c.wilcoxon_p)}.")
+
+
+def run_arm_label(c: Comparison) -> str:
+    """'Randomised evolution' from 'Randomised evolution step 2': the arm's label, lower-cased as in a sentence."""
+    label = c.a_label.rsplit(" step ", 1)[0]
+    return label if label[1:2].isupper() else label[:1].lower() + label[1:]
 
 
 def _power_for_paper_difference(c: Comparison) -> None:
@@ -355,6 +411,7 @@ def frame(comparisons: list[Comparison]) -> pd.DataFrame:
                "mean_a": c.mean_a, "mean_b": c.mean_b, "diff": c.diff, "pct_of_b": c.pct_of_b,
                "cohen_d": c.cohen_d, "mann_whitney_p": c.mann_whitney_p, "n_for_power": c.n_for_power,
                "achieved_power": c.achieved_power, "power_for_paper_difference": c.power_for_paper_difference,
+               "wilcoxon_p": c.wilcoxon_p,
                "skipped": c.skipped}
         row["n_pairs"] = c.n_pairs
         for name in ("welch", "student", "paired"):
