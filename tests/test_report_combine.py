@@ -186,3 +186,19 @@ def test_what_other_arms_lack_is_not_said_of_the_arms_taken(runs, tmp_path):
     assert whole.exit_code == 0, whole.output
     assert [c["path"] for c in json.loads(whole.stdout)["corrupted"]] == [
         str(broken / "stages" / part_name("complexity", 0, 1))]
+
+
+def test_an_arms_strategy_settings_are_compared_only_where_the_arm_is_taken(runs, tmp_path):
+    other = tmp_path / "b"
+    shutil.copytree(runs["b"], other)
+    manifest = json.loads((other / "manifest.json").read_text())
+    manifest["resolved_settings"]["strategies"]["complexity"]["max_attempts"] = 7  # as if its default had changed
+    (other / "manifest.json").write_text(json.dumps(manifest))
+    start_only = report(f"{other}:start", str(runs["a"]), "--out", str(tmp_path / "start-only"))
+    assert start_only.exit_code == 0, start_only.output
+    assert not any("resolved settings differ" in n for n in json.loads(start_only.stdout)["combination"]), \
+        json.loads(start_only.stdout)["combination"]
+    both = report(str(other), f"{runs['whole']}:start,complexity", "--out", str(tmp_path / "both"))
+    assert both.exit_code == 0, both.output
+    assert any(n.startswith("arm complexity's strategy's resolved settings differ") and "max_attempts 7" in n
+               for n in json.loads(both.stdout)["combination"])

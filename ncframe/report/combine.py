@@ -301,12 +301,13 @@ def _setting_differences(runs: list[RunData]) -> list[str]:
         one = len(unrecorded) == 1
         notes.append(f"{', '.join(unrecorded)} record{'s' if one else ''} no resolved settings (made before manifests "
                      f"had them): {'its' if one else 'their'} defaults cannot be compared with the other folders'")
-    resolved = [(run.root, run.manifest.get("resolved_settings") or {}) for run in runs]
-    parts = [("simulator", "the simulator"), ("trainer", "the trainer")] + [
-        (f"strategies.{name}", f"strategy {name}")
-        for name in sorted({n for _, r in resolved for n in (r.get("strategies") or {})})]
-    for key, what in parts:
-        found = [(root, _lookup(r, key)) for root, r in resolved if _lookup(r, key) is not None]
+    resolved = [(run.root, run.manifest.get("resolved_settings") or {}, {a.name for a in run.arms}) for run in runs]
+    parts = [("simulator", "the simulator", None), ("trainer", "the trainer", None)] + [
+        (f"strategies.{name}", f"arm {name}'s strategy", name)
+        for name in sorted({n for _, r, _ in resolved for n in (r.get("strategies") or {})})]
+    for key, what, arm in parts:  # an arm's strategy only where the arm is taken from (DIR:ARM leaves others out)
+        found = [(root, _lookup(r, key)) for root, r, arms in resolved
+                 if _lookup(r, key) is not None and (arm is None or arm in arms)]
         differing = sorted({k for _, s in found for k in {*s, *found[0][1]} if s.get(k) != found[0][1].get(k)})
         if differing:
             notes.append(f"{what}'s resolved settings differ between the folders although their configs agree (a "
