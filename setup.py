@@ -19,6 +19,7 @@ class BuildPyWithShippedFiles(build_py):
     def run(self):
         super().run()
         target = Path(self.build_lib) / "ncframe" / "_shipped"
+        shutil.rmtree(target, ignore_errors=True)  # an in-tree build reuses build/lib: no file deleted since may stay
         for pattern in SHIPPED:
             files = sorted(HERE.glob(pattern))
             if not files:

@@ -12,6 +12,7 @@ import sys
 import zipfile
 from pathlib import Path
 
+from ncframe.fingerprint import NCFRAME_SOURCE
 from ncframe.shipped import CHECKOUT, SHIPPED
 
 SOURCE_FILES = ("pyproject.toml", "setup.py", "MANIFEST.in", "README.md")
@@ -61,9 +62,11 @@ def test_wheel_ships_pipelines_and_paper_table_and_uses_them(tmp_path):
         "print(sorted(name for name, *_ in list_pipelines()))\n"
         "config = load_pipeline('table1', preset='smoke')\n"
         "print(Path(config.source).is_relative_to(sys.argv[1]), len(paper_table1()))\n"
+        "from ncframe.fingerprint import NCFRAME_SOURCE; print(NCFRAME_SOURCE)\n"
     )
     done = subprocess.run([sys.executable, "-c", probe, str(installed)], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
     assert lines[0] == str(sorted(p.stem for p in (CHECKOUT / "pipelines").glob("*.toml")))
     assert lines[1] == "True 9"  # Table 1's nine rows
+    assert lines[2] == NCFRAME_SOURCE  # a wheel and the checkout it was built from name the same code

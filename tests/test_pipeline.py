@@ -131,6 +131,9 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["code"].keys() == {"commit", "dirty", "source"} and len(manifest["sessions"]) == 1
     assert manifest["code"]["source"] == NCFRAME_SOURCE  # names the code without git too
+    from ncframe.pipeline.dataset import describe_code
+    assert describe_code({"commit": "a" * 40, "dirty": True, "source": "0123456789abcdef"}) == (
+        "commit `aaaaaaaaaaaa` with uncommitted changes (source `0123456789abcdef`)")  # edits told apart
     here = manifest["sessions"][0]
     assert here["processor"] == manifest["platform"]["processor"] and here["blas"] == manifest["platform"]["blas"]
     done = io.StringIO()  # a finished run: nothing to run, no session added

@@ -290,6 +290,7 @@ def test_report_words_and_json(tmp_path):
         assert c["paired"]["p"] == pytest.approx(sps.ttest_rel(now, before).pvalue)
         assert c["wilcoxon_p"] == pytest.approx(sps.wilcoxon(now, before).pvalue)
         assert c["n_pairs"] == 8 and c["b"] == [arm, k - 1]
+        assert c["welch"] is None and c["mann_whitney_p"] is None  # one lineage's stages: paired statistics only
     holm_adjusted = sorted(c["paired"]["p_holm"] for c in within.values())
     assert holm_adjusted[0] == pytest.approx(min(1.0, 6 * min(c["paired"]["p"] for c in within.values())))
     assert data["table1"][0]["arm"] == "start" and data["files"]["md"].endswith("report.md")
@@ -330,6 +331,44 @@ def test_an_inert_complexity_criterion_and_a_direction_only_result_are_said(tmp_
     assert "From step 1 to step 2 of randomised evolution, final fitness rises by" in md
     tests_csv = pd.read_csv(tmp_path / "bound" / "tests.csv")
     assert (tests_csv["family"] == "within").sum() == 6 and tests_csv["wilcoxon_p"].notna().sum() == 6
+
+
+def test_the_criterion_note_reads_the_arms_settings_and_either_order(tmp_path):
+    from ncframe.report.build import _criterion_never_bound
+
+    fake_run(tmp_path, attempts=1)
+    run = load_run(tmp_path)
+    assert _criterion_never_bound(run, "complexity", "random") and _criterion_never_bound(run, "random", "complexity")
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    for arm in manifest["config"]["arms"]:  # greedy mode records one attempt per step too: C_N chose every addition
+        if arm["name"] == "complexity":
+            arm["strategy_settings"] = {"mode": "greedy"}
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    assert _criterion_never_bound(load_run(tmp_path), "complexity", "random") is None
+    manifest["resolved_settings"] = {"strategies": {"random": {"weight_sd": 0.1}}}  # complexity's mode unknown
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest | {"config": {**manifest["config"], "arms": [
+        {k: v for k, v in a.items() if k != "strategy_settings"} for a in manifest["config"]["arms"]]}}))
+    assert _criterion_never_bound(load_run(tmp_path), "complexity", "random") is None  # cannot tell: not said
+
+
+def test_changes_equal_up_to_rounding_get_no_paired_test():
+    from ncframe.report.stats import add_paired, compare
+
+    a = pd.Series([16.6 / 120, 16.2 / 120, 15.0 / 120])  # fitness is quantised: sections / 120 s
+    b = pd.Series([14.6 / 120, 14.2 / 120, 13.0 / 120])  # every lineage lost exactly 2 sections
+    assert float(np.std(a - b)) > 0  # the last bits differ, which a t statistic would blow up
+    c = compare(a.to_numpy(), b.to_numpy(), family="within", a_key=("x", 1), b_key=("x", 0), a_label="X step 1",
+                b_label="X step 0")
+    add_paired(c, a, b, "x")
+    assert c.paired is None and c.n_pairs == 3
+
+
+def test_one_repeat_says_no_test_for_a_claim_the_paper_tested(tmp_path):
+    fake_run(tmp_path, repeats=1, attempts=1)
+    result = CliRunner().invoke(main, ["report", str(tmp_path), "--no-figures", "--no-routes", "--json"])
+    assert result.exit_code == 0, result.output
+    step2 = next(c for c in json.loads(result.output)["shape_checks"] if "at step 2" in c["claim"])
+    assert step2["verdict"] == "holds in direction only (no test: too few repeats or no spread)"
 
 
 def test_the_drop_after_a_growth_step_averages_a_window_of_generations():

@@ -429,7 +429,9 @@ def describe_code(code: dict[str, Any] | None) -> str:
     """A session's code in words: its git commit, else (installed from a wheel) the digest of its source."""
     code = code or {}
     if code.get("commit"):
-        return f"commit `{code['commit'][:12]}`" + (" with uncommitted changes" if code.get("dirty") else "")
+        edits = (f" with uncommitted changes (source `{code['source']}`)" if code.get("source") else
+                 " with uncommitted changes")
+        return f"commit `{code['commit'][:12]}`" + (edits if code.get("dirty") else "")
     if code.get("source"):
         return f"source `{code['source']}` (installed, no git commit)"
     return "unrecorded code"

@@ -41,7 +41,7 @@ def build_report(run: RunData, *, figures: dict[str, Any] | None = None,
     """``figures`` / ``routes``: what :mod:`figures` and :mod:`routes` produced (None: not made)."""
     manifest = run.manifest or {}
     title = (f"Report: {manifest.get('pipeline', run.root.name)} ({manifest.get('preset', 'unknown preset')})"
-             if not run.sources else
+             if len(run.sources) <= 1 else
              f"Report: {manifest.get('pipeline') or 'pipeline runs'}, {len(run.sources)} run folder"
              f"{'s' if len(run.sources) > 1 else ''} combined")
     doc = Document(title)
@@ -199,17 +199,23 @@ def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[d
     if not run.is_paper_task:  # the paper's claims are about its racecar
         return checks
 
-    def add(claim: str, keys: list[tuple[str, int]], test, *, significant_in_paper: bool = False) -> None:
+    def add(claim: str, keys: list[tuple[str, int]], test, *, significant_in_paper: bool | None = None) -> None:
+        """``significant_in_paper``: True / False where the paper says the difference is (not) significant."""
         if all(k in means and math.isfinite(means[k]) for k in keys):
             values = [means[k] for k in keys]
             ours = ", ".join(f"{run.label(*k)} {v:.3g}" for k, v in zip(keys, values))
             holds = bool(test(*values))
             verdict = "holds" if holds else "does not hold"
-            found, p, test = _step_test(tests, keys)
+            found, p, name = _step_test(tests, keys)
             if found is not None:
-                ours += f"; {test} p {_p(p)}"
-                if holds and significant_in_paper and p >= ALPHA:
+                ours += f"; {name} p {_p(p)}"
+            if holds and significant_in_paper:
+                if found is None:
+                    verdict = "holds in direction only (no test: too few repeats or no spread)"
+                elif p >= ALPHA:
                     verdict = "holds in direction only, not significant"
+            elif holds and significant_in_paper is False and found is not None and p < ALPHA:
+                verdict = "holds, but ours is significant"
             if holds and significant_in_paper and _criterion_never_bound(run, *(k[0] for k in keys)):
                 ours += "; here the two arms ran one process (see the tests below)"
             checks.append({"claim": claim, "holds": holds, "verdict": verdict, "ours": ours})
@@ -230,7 +236,7 @@ def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[d
     add("complexification beats randomised evolution at step 2 (paper 11.23 vs 8.26, significant)",
         [("complexity", 2), ("random", 2)], lambda c, r: c > r, significant_in_paper=True)
     add("complexification at step 3 is slightly below step 2 (paper 10.73 vs 11.23, not significant)",
-        [("complexity", 3), ("complexity", 2)], lambda a, b: a <= b)
+        [("complexity", 3), ("complexity", 2)], lambda a, b: a <= b, significant_in_paper=False)
     add("randomised evolution keeps improving from step 2 to step 3 (paper 8.26 -> 10.17)",
         [("random", 3), ("random", 2)], lambda a, b: a > b)
     return checks
@@ -253,31 +259,50 @@ def _criterion_never_bound(run: RunData, treatment: str | None, baseline: str | 
 
     Under ncframe's C_N convention a random step from a small feed-forward network always raises C_N
     (docs/growth.md), so in `random` mode the criterion can be inert; comparing the arms then compares two samples
-    of one process, and a reader must not take a difference for the criterion's effect.
+    of one process, and a reader must not take a difference for the criterion's effect. The two arms may be given
+    either way round (``--compare random:complexity``).
     """
     t, b = run.arm(treatment or ""), run.arm(baseline or "")
+    if t is not None and b is not None and t.strategy == "random" and b.strategy == "complexity":
+        t, b = b, t
     if t is None or b is None or t.kind != "growth" or t.strategy != "complexity" or b.strategy != "random":
         return None
     growth = run.growth[run.growth["arm"] == t.name]
     if growth.empty or not (growth["attempts"] == 1).all() or not growth["accepted"].all():
         return None
-    resolved = ((run.manifest or {}).get("resolved_settings") or {})
-    strategies = resolved.get("strategies") if isinstance(resolved, dict) else None
-    mine = (strategies or {}).get(t.name) or {}
-    theirs = (strategies or {}).get(b.name) or {}
-    if mine.get("mode", "random") != "random":  # greedy mode chooses where to grow: C_N decided every addition
+    mine, theirs = _strategy_settings(run, t.name), _strategy_settings(run, b.name)
+    if mine.get("mode") != "random":  # greedy chooses where to grow (C_N decides every addition); unknown: cannot tell
         return None
     differing = sorted(k for k in set(mine) & set(theirs) if mine[k] != theirs[k])
-    alike = (f"the two arms' growth settings differ only in {', '.join(differing)}" if differing else
-             "with the same growth settings" if mine and theirs else "(their growth settings are not recorded)")
+    alike = (f", with growth settings that differ only in {', '.join(differing)}" if differing else
+             ", with the same growth settings" if len(theirs) > 1 else
+             " (whether their growth settings agree, the run does not record)")
     return (f"**The complexity criterion never rejected a growth step in this run**: all {len(growth)} steps of "
             f"{t.label} were kept at their first draw (C_N rose every time). Its lineages therefore grew as "
-            f"{b.label[:1].lower() + b.label[1:]}'s do, {alike}, from other seeds: the differences below are "
-            f"chance{' (and those settings)' if differing else ''}, not the criterion, and this run does not test "
-            "the paper's claim that "
-            "complexification beats random growth. Under ncframe's C_N convention a random step from these small "
-            "feed-forward networks raises C_N (docs/growth.md, \"What this means\"); `mode = \"greedy\"` "
-            "(`pipelines/greedy.toml`) or a `min_increase` make the criterion decide.")
+            f"{b.label[:1].lower() + b.label[1:]}'s do{alike}, from other seeds: differences between the two arms "
+            f"are chance{' (and those settings)' if differing else ''}, not the criterion, and this run does not "
+            "test the paper's claim that complexification beats random growth. Under ncframe's C_N convention a "
+            "random step from these small feed-forward networks raises C_N (docs/growth.md, \"What this means\"); "
+            "`mode = \"greedy\"` (`pipelines/greedy.toml`) or a `min_increase` make the criterion decide.")
+
+
+def _strategy_settings(run: RunData, arm: str) -> dict[str, Any]:
+    """An arm's strategy settings as resolved (defaults filled in); else as its pipeline file gave them (older
+    manifests), with the complexity strategy's default mode, "random", only where the file names no mode and the
+    manifest records no resolved settings at all."""
+    m = run.manifest or {}
+    resolved = m.get("resolved_settings") if isinstance(m.get("resolved_settings"), dict) else {}
+    strategies = resolved.get("strategies") if isinstance(resolved.get("strategies"), dict) else {}
+    if isinstance(strategies.get(arm), dict):
+        return strategies[arm]
+    arms = (m.get("config") or {}).get("arms") if isinstance(m.get("config"), dict) else None
+    for entry in arms or []:
+        if isinstance(entry, dict) and entry.get("name") == arm:
+            given = entry.get("strategy_settings") if isinstance(entry.get("strategy_settings"), dict) else {}
+            if entry.get("strategy") == "complexity" and "mode" not in given and not resolved:
+                return {**given, "mode": "random"}
+            return dict(given)
+    return {}
 
 
 def _tests_section(doc: Document, run: RunData, tests: Tests, *, paper: bool = True) -> None:
@@ -490,10 +515,14 @@ def _protocol(doc: Document, run: RunData) -> None:
             return "not recorded"
         return ", ".join(f"{k} {v if v != '' else chr(34) * 2}" for k, v in sorted(values.items()))
 
+    trainer = resolved.get("trainer") if isinstance(resolved.get("trainer"), dict) else {}
+    candidates = trainer.get("final_candidates") or 1
+    picked = ("the best individual of its last generation" if candidates == 1 else
+              f"the best of its last generation's {candidates} fittest on separate selection episodes")
     items = ["final fitness (Table 1 and every test): each trained network re-evaluated on fresh episodes never "
-             "used in training (the trainer's or evolver's `final_episodes`), averaged; the GA's trained network is "
-             "the best individual of its last generation, NEAT's its champion (docs/ga.md, docs/neat.md). Fig. 7 "
-             "plots training fitness instead: the best single noisy episode of each generation's population"]
+             f"used in training (the trainer's or evolver's `final_episodes`), averaged; the GA's trained network is "
+             f"{picked}, NEAT's its champion (docs/ga.md, docs/neat.md). Fig. 7 plots training fitness instead: the "
+             "best single noisy episode of each generation's population"]
     items.append(f"simulator `{run.task or '?'}`: {settings(resolved.get('simulator'))}")
     items.append(f"trainer `{config.get('trainer', '?')}`: {settings(resolved.get('trainer'))}")
     strategies = resolved.get("strategies") if isinstance(resolved.get("strategies"), dict) else {}
@@ -508,11 +537,13 @@ def _protocol(doc: Document, run: RunData) -> None:
     if platform:
         items.append("machine: " + ", ".join(f"{k} {platform[k]}" for k in ("processor", "cpus", "system", "libc",
                                                                            "blas") if platform.get(k)))
-    if run.sources and not (versions and platform):
-        items.append("software and machine: they differ between the folders; each folder's `manifest.json` holds its own")
+    differing = [*(m.get("versions_differing") or []), *(m.get("platform_differing") or [])]
+    if differing:
+        items.append(f"differing between the folders (each folder's `manifest.json` holds its own): "
+                     f"{', '.join(differing)}")
     doc.add(Heading(1, "Protocol and versions"),
             Para("As resolved when the run started (defaults filled in; `manifest.json` holds the same):"
-                 if not run.sources else
+                 if len(run.sources) <= 1 else
                  "As resolved when the runs started (simulator and trainer: the first folder's; differences are "
                  "listed under *How they combine*):"),
             Bullets(items))
@@ -527,10 +558,13 @@ def _reproduce(doc: Document, run: RunData) -> None:
     else:
         lines = [pipeline_command(run.manifest or {}, run.root),
                  shlex.join(["ncframe", "report", str(run.root), "--format", "html"])]
-    commits = {((s.get("code") or {}).get("commit")) for s in (run.manifest or {}).get("sessions") or []}
-    if len(commits) == 1 and None not in commits and not run.sources:
-        doc.add(Para(f"The code that made this run: `git checkout {commits.pop()}` in an ncframe checkout, with the "
-                     "versions under *Protocol and versions*; then:"))
+    codes = [s.get("code") or {} for s in (run.manifest or {}).get("sessions") or []]
+    commits = {code.get("commit") for code in codes}
+    if len(commits) == 1 and None not in commits and len(run.sources) <= 1:
+        edited = any(code.get("dirty") for code in codes)
+        doc.add(Para(f"The code that made this run: `git checkout {commits.pop()}` in an ncframe checkout"
+                     + (" (the run had uncommitted changes on top of it, so this is not exactly its code)"
+                        if edited else "") + ", with the versions under *Protocol and versions*; then:"))
     doc.add(Code("\n".join(lines)))
 
 

@@ -338,22 +338,30 @@ def _manifest(folders: list[Folder]) -> dict[str, Any]:
         "finished": (max(ends) or None) if complete else None,
         "sessions": [s for run in runs for s in run.manifest.get("sessions") or []],
         "resolved_settings": _resolved(folders),
-        "versions": _agreed([run.manifest.get("versions") for run in runs]),
-        "platform": _agreed([run.manifest.get("platform") for run in runs]),
+        **_agreed_entries(runs, "versions"),
+        **_agreed_entries(runs, "platform"),
     }
+
+
+def _agreed_entries(runs: list[RunData], key: str) -> dict[str, Any]:
+    """``{key: entries all folders agree on, key_differing: names of the others}`` of a manifest's dict ``key``."""
+    tables = [run.manifest.get(key) if isinstance(run.manifest.get(key), dict) else {} for run in runs]
+    names = sorted({name for table in tables for name in table})
+    agreed = {n: tables[0].get(n) for n in names if all(t.get(n) == tables[0].get(n) for t in tables)}
+    return {key: agreed, f"{key}_differing": [n for n in names if n not in agreed]}
 
 
 def _resolved(folders: list[Folder]) -> dict[str, Any] | None:
     """The first folder's resolved simulator and trainer (differences are noted), each used arm's strategy from its
     own folder."""
     first = folders[0].run.manifest.get("resolved_settings")
-    if not isinstance(first, dict):
-        return None
     strategies = {}
-    for f in folders:
+    for f in folders:  # also when the first folder predates resolved settings: the others' still count
         theirs = (f.run.manifest.get("resolved_settings") or {}).get("strategies") or {}
         strategies.update({arm: settings for arm, settings in theirs.items() if arm in f.kept})
-    return {**first, "strategies": strategies}
+    if not isinstance(first, dict) and not strategies:
+        return None
+    return {**(first if isinstance(first, dict) else {}), "strategies": strategies}
 
 
 def _agreed(values: list[Any]) -> Any:

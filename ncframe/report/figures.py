@@ -43,14 +43,17 @@ def make_figures(run: RunData, drives: dict[str, Any] | None = None) -> dict[str
     if fig7 is not None:
         path, drops = fig7
         data["fig7"] = {"path": str(path), "drop_after_growth": drops}
+        evolvers = [a.label for a in run.arms if a.kind not in ("fixed", "growth")]
         blocks.append(Image(path, "Fig. 7: learning curves",
                             "Fig. 7 (ours): training fitness, the best single noisy episode of each generation's "
-                            "population, mean over repeats (so above Table 1's final fitness, which re-drives one "
-                            "network on fresh episodes); band = one standard deviation across repeats, clipped to the "
-                            "range the repeats reached. Growth lineages continue across their steps (dotted lines mark "
-                            "a structural change) and begin where the starting topology's curve ends when they grow "
-                            "its trained networks. Right: the same against episodes spent, where NEAT (150 episodes "
-                            "per generation) is comparable."))
+                            "population, mean over repeats (for a GA-trained network usually above Table 1's final "
+                            "fitness, which re-evaluates the trained network on fresh episodes); band = one standard "
+                            "deviation across repeats, clipped to the range the repeats reached. Growth lineages "
+                            "continue across their steps (dotted lines mark a structural change); a lineage that grows "
+                            "another arm's trained networks begins where that arm's curve ends. Right: the same "
+                            "against episodes spent"
+                            + (f", where {' and '.join(evolvers)} (whose generations are not GA generations) "
+                               "is comparable." if evolvers else ".")))
         if drops:
             window = drops[0]["window"]
             span = "generation" if window == 1 else f"{window} generations"
@@ -118,7 +121,7 @@ def route_section(run: RunData, drives: dict[str, Any], folder: Path) -> tuple[l
             ratio = pm / gm
             data["overshoot_ratio"] = ratio
             verdict = ("more than twice, as the paper found" if ratio > 2 else
-                       "more, but less than the twice the paper found" if ratio > 1 else
+                       "more, but not twice as much, as the paper found" if ratio > 1 else
                        "no more than the good one: the paper's finding does not hold here")
             blocks.append(Para(
                 f"Overshoot after a turn ({good['overshoot']['definition']}): the good controller "
@@ -216,7 +219,8 @@ def learning_curves(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any]
             drops += _drops(arm, g)
     axes[0].set_xlabel("generation (growth lineages: generations since the lineage began)")
     axes[1].set_xlabel("episodes spent by the lineage")
-    axes[0].set_ylabel("best training fitness in the population, sections/s (mean over repeats)")
+    unit = ", sections/s" if run.task == "racecar" else ""
+    axes[0].set_ylabel(f"best training fitness in the population{unit} (mean over repeats)")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
@@ -233,8 +237,8 @@ def learning_curves(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any]
 def _drops(arm: Any, g: pd.DataFrame) -> list[dict[str, Any]]:
     """Mean best fitness just before and just after each growth step of one arm, over a window of generations.
 
-    One generation's best is a noisy maximum (one episode per individual), so a window of up to 10 generations
-    (a tenth of a stage) is averaged on each side; a stage of few generations uses one.
+    One generation's best is a noisy maximum (one episode per individual), so a window of a tenth of a stage, at
+    most 10 generations (10 at the paper's 501), is averaged on each side; a stage of few generations uses one.
     """
     per = g.groupby(["step", "generation"])["best"].mean()
     steps = set(per.index.get_level_values(0))

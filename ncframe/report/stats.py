@@ -108,7 +108,7 @@ def compare(a: np.ndarray, b: np.ndarray, *, family: str, a_key: tuple[str, int]
                if n < 2]
         result.skipped = "no t-test: " + " and ".join(few) + " (a two-sample t-test needs at least two per group)"
         return result
-    if sd_a == 0 and sd_b == 0:
+    if _no_spread(a) and _no_spread(b):
         result.skipped = ("no t-test: both groups have zero spread (every repeat gave the same fitness), "
                           "so the t statistic is undefined")
         return result
@@ -123,12 +123,18 @@ def compare(a: np.ndarray, b: np.ndarray, *, family: str, a_key: tuple[str, int]
     return result
 
 
+def _no_spread(x: np.ndarray) -> bool:
+    """All values equal up to rounding: fitness is quantised (sections / 120 s), so two lineages can change by
+    exactly the same amount and differ only in the last bit, which a t statistic turns into p = 1e-16."""
+    return x.size == 0 or float(np.ptp(x)) <= 1e-9 * max(1.0, float(np.abs(x).max()))
+
+
 def add_paired(c: Comparison, a: pd.Series, b: pd.Series, source: str) -> None:
     """The paired t-test of ``c`` on the repeats both series hold (index: repeat), mean of a - b."""
     both = pd.concat([a.rename("a"), b.rename("b")], axis=1, join="inner").dropna()
     d = (both["a"] - both["b"]).to_numpy(float)
     c.n_pairs, c.paired_by = int(d.size), source
-    if d.size < 2 or float(np.std(d)) == 0.0:
+    if d.size < 2 or _no_spread(d):
         return
     stats = DescrStatsW(d)
     t, p, df = stats.ttest_mean(0.0, alternative="two-sided")
@@ -179,7 +185,7 @@ def repeats_for_power(effect: float, *, alpha: float = ALPHA, power: float = POW
 
 def holm(comparisons: list[Comparison]) -> None:
     """Fill ``p_holm`` of both tests across the tested comparisons of one family."""
-    tested = [c for c in comparisons if c.tested]
+    tested = [c for c in comparisons if c.tested or c.paired is not None]
     if not tested:
         return
     for attr in ("welch", "student", "paired"):
@@ -308,6 +314,9 @@ def _within_lineages(run: RunData, fitness: dict[tuple[str, int], np.ndarray], b
             c = compare(fitness[(arm.name, step)], fitness[(arm.name, step - 1)], family="within",
                         a_key=(arm.name, step), b_key=(arm.name, step - 1), a_label=run.label(arm.name, step),
                         b_label=run.label(arm.name, step - 1))
+            # one lineage's two stages are not independent groups: no two-sample statistics for this family
+            c.welch = c.student = None
+            c.mann_whitney_p = c.cohen_d = c.n_for_power = c.achieved_power = None
             add_paired(c, by_repeat.loc[(arm.name, step)], by_repeat.loc[(arm.name, step - 1)], arm.name)
             if c.paired is not None:
                 both = pd.concat([by_repeat.loc[(arm.name, step)].rename("a"),
@@ -322,7 +331,10 @@ def within_sentence(c: Comparison) -> str:
     """One within-lineage comparison in words: the paired change from the step before."""
     d = c.paired
     if d is None:
-        return f"{c.a_label} vs {c.b_label}: no paired test ({c.n_pairs or 0} pairs, or no spread in the changes)."
+        pairs = c.n_pairs or 0
+        why = (f"{pairs} lineage{'' if pairs == 1 else 's'} with both steps, at least 2 needed" if pairs < 2 else
+               "every lineage changed by the same amount, so there is no spread to test")
+        return f"{c.a_label} vs {c.b_label}: no paired test ({why})."
     change = (d.ci_low + d.ci_high) / 2  # the mean paired difference: its t interval is symmetric about it
     direction = "rises" if change > 0 else "falls" if change < 0 else "stays"
     holm_text = (f", Holm-adjusted {_p(d.p_holm)} ({'significant' if d.p_holm < ALPHA else 'not significant'})"
