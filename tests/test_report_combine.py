@@ -123,6 +123,9 @@ def test_lineages_must_grow_the_same_start_networks(runs, tmp_path):
     assert start_first.exit_code != 0 and "are different start networks" in start_first.output, start_first.output
     same = report(f"{runs['a']}:start", f"{runs['b']}:complexity", "--out", str(out))
     assert same.exit_code == 0, same.output
+    # A folder with more repeats (or a partial run) shares the repeats both have: those start networks agree.
+    more = report(f"{runs['a_more_repeats']}:random", f"{runs['b']}:start,complexity", "--out", str(tmp_path / "more"))
+    assert more.exit_code == 0, more.output
 
 
 @pytest.mark.parametrize("case, message", [

@@ -183,7 +183,9 @@ def _check_shared_starts(folders: list[Folder]) -> None:
     for source, found in starts.items():
         for what, f, rows in found[1:]:
             first_what, first, first_rows = found[0]
-            difference = _difference(first_rows, rows)
+            common = set(first_rows["repeat"]) & set(rows["repeat"])  # a partial run lacks repeats; they pair nothing
+            difference = _difference(first_rows[first_rows["repeat"].isin(common)].reset_index(drop=True),
+                                     rows[rows["repeat"].isin(common)].reset_index(drop=True))
             if difference:
                 raise ReportError(
                     f"{what} in {f.run.root} ({_seed_and_repeats(f.run)}) and {first_what} in {first.run.root} "
