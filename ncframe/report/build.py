@@ -339,8 +339,11 @@ def _tests_section(doc: Document, run: RunData, tests: Tests, *, paper: bool = T
                      "finding the other arm worse, so a p near 5 % is weak evidence. " + _budgets(run, tests)),
                 _comparison_table(tests.versus_best, paper=paper),
                 Bullets([significance_sentence(c) for c in tests.versus_best]))
+    elif tests.best is None:
+        doc.add(Para("No comparison: no growth step (step 1 or later) has finished."))
     else:
-        doc.add(Para("No comparison: the run lacks either a finished growth step or a NEAT/benchmark arm."))
+        doc.add(Para(f"No comparison: the run has no NEAT, benchmark or other arm to set beside its best growth step "
+                     f"({run.label(*tests.best)})."))
 
 
 def _within_section(doc: Document, tests: Tests) -> None:
