@@ -431,4 +431,8 @@ def frame(comparisons: list[Comparison]) -> pd.DataFrame:
             for key in ("t", "df", "p", "ci_low", "ci_high", "p_holm"):
                 row[f"{name}_{key}"] = getattr(test, key) if test else math.nan
         rows.append(row)
-    return pd.DataFrame(rows)
+    out = pd.DataFrame(rows)
+    for counted in ("n_pairs", "n_for_power"):  # counts stay integers in the CSV ("15", not "15.0"), empty if none
+        if counted in out:
+            out[counted] = out[counted].astype("Int64")
+    return out
