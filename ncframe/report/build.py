@@ -160,6 +160,8 @@ def _intro(doc: Document, run: RunData) -> None:
         doc.add(Bullets([_source_line(source) for source in run.sources]))
         if run.combination:
             doc.add(Para("How they combine:"), Bullets(run.combination))
+    elif run.shared_starts:  # how the arms relate, not a problem: said where the run is described
+        doc.add(Para(f"How the lineages start: {shared_start_note(run.shared_starts)}."))
     if not run.finished or run.missing_stages or run.missing_arms or run.corrupted:
         doc.add(Para("**This is a partial dataset**: see *What this report could not use* at the end."))
 
@@ -482,8 +484,6 @@ def _problems(run: RunData) -> list[str]:
     out = list(run.notes)
     if run.manifest is not None and not run.finished:
         out.insert(0, "the run has not finished (manifest has no end time): this report covers the stages done so far")
-    if run.shared_starts and not run.sources:  # a combined report says it under "How they combine"
-        out.append(shared_start_note(run.shared_starts))
     for path, reason in run.corrupted:
         out.append(f"corrupted part file `{path}` was skipped ({reason}); run the same `ncframe pipeline` command "
                    "again: it moves unreadable parts to `corrupt/` and reruns their stages")
