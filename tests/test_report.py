@@ -41,7 +41,7 @@ MEANS = {("start", 0): 0.1, ("benchmark1", 0): 10.0, ("random", 0): 0.1, ("rando
 
 
 def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=(), task: str = "racecar",
-             means=MEANS, attempts: int = 2) -> Path:
+             means=MEANS, attempts: int = 2, cn_growth: float = 0.2) -> Path:
     """A run folder in the pipeline's exact schema with known fitness values (no simulator needed)."""
     rng = np.random.default_rng(seed)
     base = layered_network(5, [2], 2)
@@ -56,7 +56,7 @@ def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=(),
                 row = {**key, "label": arm["label"], "kind": arm["kind"], "strategy": arm["strategy"], "seed": "0:0",
                        "final_fitness": fit, "final_fitness_sd": 0.1, "training_best_fitness": fit + 0.1,
                        "sections": 10.0, "laps": 0.0, "time": 120.0, "reason": "timeout", "neurons": 7 + step,
-                       "hidden": step, "connections": 10 + 2 * step, "complexity": 2.0 * (1 + 0.2 * step),
+                       "hidden": step, "connections": 10 + 2 * step, "complexity": 2.0 * (1 + cn_growth * step),
                        "evaluations": 100, "generations": 4, "wall_seconds": 0.1, "network_json": net,
                        "extra_json": "{}", "config_hash": "x"}
                 gens = [{**key, "generation": g, "lineage_generation": step * 4 + g, "best": fit * (g + 1) / 4,
@@ -307,7 +307,7 @@ def test_an_inert_complexity_criterion_and_a_direction_only_result_are_said(tmp_
     """Every complexification step kept at its first draw: the two growth arms ran one process, and a step-2 mean
     above random's that is not significant holds 'in direction only', never plainly."""
     close = {**MEANS, ("complexity", 2): 8.3}  # above random's 8.0, well within the noise of 6 repeats
-    fake_run(tmp_path / "inert", means=close, attempts=1)
+    fake_run(tmp_path / "inert", means=close, attempts=1, cn_growth=1.0)  # C_N +100/200/300 %: the paper's x4-6
     fake_run(tmp_path / "bound", attempts=2)
     texts = {}
     for name in ("inert", "bound"):
@@ -317,11 +317,13 @@ def test_an_inert_complexity_criterion_and_a_direction_only_result_are_said(tmp_
     md, data = texts["inert"]
     assert "**The complexity criterion never rejected a growth step in this run**: all 18 steps" in md
     assert data["criterion_never_bound"] is True
+    assert "Our increases are at least 4.2 times the paper's at 3 of the steps it reports" in md
     step2 = next(c for c in data["shape_checks"] if "beats randomised evolution at step 2" in c["claim"])
     assert step2["holds"] and step2["verdict"] == "holds in direction only, not significant"
     assert "Welch p" in step2["ours"] and "ran one process" in step2["ours"]
     md, data = texts["bound"]
     assert "never rejected" not in md and data["criterion_never_bound"] is False
+    assert "times the paper's" not in md  # +20/40/60 % against the paper's 15/38/71 %
     step2 = next(c for c in data["shape_checks"] if "beats randomised evolution at step 2" in c["claim"])
     assert step2["verdict"] == "holds"  # 11 against 8 with sd 1: significant
     start = next(c for c in data["shape_checks"] if "cannot learn" in c["claim"])

@@ -81,6 +81,14 @@ def complexity_summary(run: RunData) -> ComplexitySummary:
                 paper_increase_pct=(PAPER_COMPLEXITY_INCREASE.get(step)
                                     if arm.strategy == "complexity" and run.is_paper_task else None),
             ))
+    far = [r for r in out.rows if r.paper_increase_pct and math.isfinite(r.mean_increase_pct)
+           and r.mean_increase_pct > 2 * r.paper_increase_pct]
+    if far:
+        ratio = min(r.mean_increase_pct / r.paper_increase_pct for r in far)
+        out.notes.append(f"Our increases are at least {ratio:.1f} times the paper's at {len(far)} of the steps it "
+                         "reports: under ncframe's convention even a single split raises C_N by about a third "
+                         "(docs/growth.md, \"What this means\"); the paper's convention and step sizes are not stated, "
+                         "so which of the two differs cannot be told from its text.")
     return out
 
 
