@@ -72,8 +72,10 @@ def make_figures(run: RunData, drives: dict[str, Any] | None = None) -> dict[str
         data["fig6"] = {"path": str(path), "lineages": chosen}
         blocks.append(Image(path, "Fig. 6: grown networks",
                             "Fig. 6 (ours): a typical lineage (final fitness nearest the median of its arm's last "
-                            f"step) of each growth strategy after {_steps_text(run)}. Blue connections are positive, "
-                            "red negative, width proportional to |weight|."))
+                            f"step) of each growth strategy after {_steps_text(run)}: inputs left, outputs right"
+                            + (" (the inputs `speed` and `steering` are the car's actual speed and wheel angle, the "
+                               "outputs of the same names its commands)" if run.task == "racecar" else "")
+                            + ". Blue connections are positive, red negative, width proportional to |weight|."))
     if drives is not None:
         route_blocks, route_data = route_section(run, drives, folder)
         blocks += route_blocks
@@ -361,9 +363,9 @@ def draw_network(ax, net: Network) -> None:
         if n.kind == "hidden" or not n.label:
             ax.text(x, y, str(n.id), ha="center", va="center", fontsize=6, zorder=4)
         else:  # inputs labelled on the left, outputs on the right
-            side = -1 if n.kind == "input" else 1
-            ax.text(x + side * 0.12, y, n.label, ha="right" if side < 0 else "left", va="center", fontsize=7,
-                    zorder=4)
+            side = -1 if n.kind == "input" else 1  # offset in points, clear of the marker whatever the x range
+            ax.annotate(n.label, (x, y), xytext=(side * 10, 0), textcoords="offset points",
+                        ha="right" if side < 0 else "left", va="center", fontsize=7, zorder=4)
     xmax = max(depth.values()) if depth else 1
     ax.set_xlim(-0.9, xmax + 0.9)
     ax.set_ylim(0, 1)
