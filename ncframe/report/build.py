@@ -339,7 +339,7 @@ def _tests_section(doc: Document, run: RunData, tests: Tests, *, paper: bool = T
                      f"first training, step 0) is **{best}**. It is chosen after the fact, as the highest of "
                      f"{_growth_steps(run)} growth-step means, which favours it: a test against it leans towards "
                      "finding the other arm worse, so a p near 5 % is weak evidence. " + _budgets(run, tests)),
-                _comparison_table(tests.versus_best, paper=paper),
+                _comparison_table(tests.versus_best, paper=paper, pct_of_a=False),
                 Bullets([significance_sentence(c) for c in tests.versus_best]))
     elif tests.best is None:
         doc.add(Para("No comparison: no growth step (step 1 or later) has finished."))
@@ -390,14 +390,16 @@ def _budgets(run: RunData, tests: Tests) -> str:
     return "Episodes spent per repeat, mean: " + ", ".join(parts) + "."
 
 
-def _comparison_table(comparisons: list[Comparison], *, paper: bool = True) -> Table:
+def _comparison_table(comparisons: list[Comparison], *, paper: bool = True, pct_of_a: bool = True) -> Table:
+    """``pct_of_a``: the difference as a share of a's mean too, the paper's "26 %" convention (its step tests only;
+    against the best growth step it would measure a small mean by itself: NEAT's -161 %)."""
     rows = []
     paired = any(c.paired is not None for c in comparisons)  # lineages sharing their start: paired by repeat
     for c in comparisons:
         w, s, d = c.welch, c.student, c.paired
         rows.append([
             f"{c.a_label} vs {c.b_label}", f"{c.n_a} / {c.n_b}", f"{_f(c.mean_a)} / {_f(c.mean_b)}", _f(c.diff),
-            _pct(c.pct_of_b), _pct(c.pct_of_a),
+            _pct(c.pct_of_b)] + ([_pct(c.pct_of_a)] if pct_of_a else []) + [
             f"{_f(w.ci_low)} to {_f(w.ci_high)}" if w else "-",
             f"{w.t:.2f} ({w.df:.1f})" if w else "-", _p(w.p) if w else "-",
             _p(w.p_holm) if w and w.p_holm is not None else "-",
@@ -406,7 +408,8 @@ def _comparison_table(comparisons: list[Comparison], *, paper: bool = True) -> T
         ] + ([f"{_p(d.p)} ({_p(d.p_holm)})" if d else "-"] if paired else []) + [
             _f(c.cohen_d), _sig(c),
         ] + ([_p(c.paper["student_p"]) if c.paper else "-"] if paper else []))
-    return Table(["comparison (a vs b)", "n", "mean a / b", "a - b", "% of b", "% of a", "95 % CI (Welch)",
+    return Table(["comparison (a vs b)", "n", "mean a / b", "a - b", "% of b"] + (["% of a"] if pct_of_a else []) + [
+                  "95 % CI (Welch)",
                   "Welch t (df)", "Welch p", "Holm", "Student p", "Holm", "Mann-Whitney p"]
                  + (["paired p (Holm)"] if paired else []) + ["Cohen's d",
                   "significant at 5 %"] + (["paper Student p"] if paper else []), rows)
