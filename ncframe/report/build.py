@@ -159,7 +159,8 @@ def _intro(doc: Document, run: RunData) -> None:
     if run.sources:
         doc.add(Bullets([_source_line(source) for source in run.sources]))
         if run.combination:
-            doc.add(Para("How they combine:"), Bullets(run.combination))
+            doc.add(Para("How they combine:" if len(run.sources) > 1 else "How its arms relate:"),
+                    Bullets(run.combination))
     elif run.shared_starts:  # how the arms relate, not a problem: said where the run is described
         doc.add(Para(f"How the lineages start: {shared_start_note(run.shared_starts)}."))
     if not run.finished or run.missing_stages or run.missing_arms or run.corrupted:
