@@ -134,8 +134,8 @@ def _intro(doc: Document, run: RunData) -> None:
     seed = m.get("root_seed") if m.get("root_seed") is not None else ("per folder" if run.sources else "?")
     when = f"started {m.get('started', '?')}, " + (f"finished {m['finished']}" if m.get("finished") else "not finished")
     if run.sources:  # a combined report: each folder's hash, commits and machine follow, one line each
-        read = (f"{run.stages_read} finished stages read from {len(run.sources)} run folder"
-                f"{'s' if len(run.sources) > 1 else ''}, combined into one report:")
+        read = (f"{run.stages_read} finished stages read from {len(run.sources)} run folders, combined into one "
+                "report:" if len(run.sources) > 1 else f"{run.stages_read} finished stages read from 1 run folder:")
     else:
         when = f"config hash `{str(m.get('config_hash', '?'))[:12]}`, {when}"
         read = f"{run.stages_read} finished stages read from `{run.root}`"
