@@ -20,7 +20,7 @@ from .load import RunData, shared_start_note
 from .paper import PAPER_REPEATS, PAPER_STEP2_GAIN_PCT
 from .reproduce import pipeline_command
 from .render import Bullets, Code, Document, Heading, Para, Table
-from .stats import ALPHA, Comparison, Tests, run_tests, significance_sentence, within_sentence
+from .stats import ALPHA, Comparison, Tests, paired_mean, run_tests, significance_sentence, within_sentence
 from .tables import table1
 
 
@@ -358,7 +358,7 @@ def _within_section(doc: Document, tests: Tests) -> None:
     for c in tests.within:
         d = c.paired
         rows.append([f"{c.a_label} vs step {c.b[1]}", str(c.n_pairs or 0), f"{_f(c.mean_a)} / {_f(c.mean_b)}",
-                     f"{_f((d.ci_low + d.ci_high) / 2)} ({_f(d.ci_low)} to {_f(d.ci_high)})" if d else "-",
+                     f"{_f(paired_mean(d))} ({_f(d.ci_low)} to {_f(d.ci_high)})" if d else "-",
                      f"{d.t:.2f} ({d.df:.0f})" if d else "-", _p(d.p) if d else "-",
                      _p(d.p_holm) if d and d.p_holm is not None else "-",
                      _p(c.wilcoxon_p) if c.wilcoxon_p is not None else "-",

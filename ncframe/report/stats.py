@@ -88,8 +88,12 @@ class Comparison:
 
 
 def compare(a: np.ndarray, b: np.ndarray, *, family: str, a_key: tuple[str, int], b_key: tuple[str, int],
-            a_label: str, b_label: str) -> Comparison:
-    """Welch and Student t-tests of a vs b, difference of means in %, 95 % CI, Cohen's d, power."""
+            a_label: str, b_label: str, two_sample: bool = True) -> Comparison:
+    """Welch and Student t-tests of a vs b, difference of means in %, 95 % CI, Cohen's d, power.
+
+    ``two_sample=False``: the descriptive numbers only, for groups that are not independent (two steps of one
+    lineage), whose test :func:`add_paired` adds.
+    """
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     a, b = a[np.isfinite(a)], b[np.isfinite(b)]
@@ -112,15 +116,27 @@ def compare(a: np.ndarray, b: np.ndarray, *, family: str, a_key: tuple[str, int]
         result.skipped = ("no t-test: both groups have zero spread (every repeat gave the same fitness), "
                           "so the t statistic is undefined")
         return result
+    if not two_sample:
+        return result
     result.welch = _ttest(a, b, "unequal")
     result.student = _ttest(a, b, "pooled")
     result.mann_whitney_p = float(sps.mannwhitneyu(a, b, alternative="two-sided").pvalue)
-    pooled = math.sqrt(((a.size - 1) * sd_a**2 + (b.size - 1) * sd_b**2) / (a.size + b.size - 2))
+    pooled = pooled_sd(result)
     result.cohen_d = diff / pooled if pooled > 0 else None
     if result.cohen_d is not None:
         result.n_for_power = repeats_for_power(abs(result.cohen_d))
         result.achieved_power = power_of(result.cohen_d, a.size, b.size)
     return result
+
+
+def pooled_sd(c: Comparison) -> float:
+    """The pooled standard deviation of a comparison's two groups (Cohen's d's denominator)."""
+    return math.sqrt(((c.n_a - 1) * c.sd_a**2 + (c.n_b - 1) * c.sd_b**2) / (c.n_a + c.n_b - 2))
+
+
+def paired_mean(test: TTest) -> float:
+    """The mean paired difference of a paired test: its t interval is symmetric about it."""
+    return (test.ci_low + test.ci_high) / 2
 
 
 def _no_spread(x: np.ndarray) -> bool:
@@ -129,17 +145,19 @@ def _no_spread(x: np.ndarray) -> bool:
     return x.size == 0 or float(np.ptp(x)) <= 1e-9 * max(1.0, float(np.abs(x).max()))
 
 
-def add_paired(c: Comparison, a: pd.Series, b: pd.Series, source: str) -> None:
-    """The paired t-test of ``c`` on the repeats both series hold (index: repeat), mean of a - b."""
+def add_paired(c: Comparison, a: pd.Series, b: pd.Series, source: str) -> np.ndarray:
+    """The paired t-test of ``c`` on the repeats both series hold (index: repeat), mean of a - b; returns the
+    differences a - b it tested."""
     both = pd.concat([a.rename("a"), b.rename("b")], axis=1, join="inner").dropna()
     d = (both["a"] - both["b"]).to_numpy(float)
     c.n_pairs, c.paired_by = int(d.size), source
     if d.size < 2 or _no_spread(d):
-        return
+        return d
     stats = DescrStatsW(d)
     t, p, df = stats.ttest_mean(0.0, alternative="two-sided")
     low, high = stats.tconfint_mean(alpha=ALPHA)
     c.paired = TTest(float(t), float(df), float(p), float(low), float(high))
+    return d
 
 
 def _ttest(a: np.ndarray, b: np.ndarray, usevar: str) -> TTest:
@@ -311,17 +329,13 @@ def _within_lineages(run: RunData, fitness: dict[tuple[str, int], np.ndarray], b
         for step in range(1, arm.steps + 1):
             if (arm.name, step) not in fitness or (arm.name, step - 1) not in fitness:
                 continue
+            # one lineage's two stages are not independent groups: no two-sample statistics for this family
             c = compare(fitness[(arm.name, step)], fitness[(arm.name, step - 1)], family="within",
                         a_key=(arm.name, step), b_key=(arm.name, step - 1), a_label=run.label(arm.name, step),
-                        b_label=run.label(arm.name, step - 1))
-            # one lineage's two stages are not independent groups: no two-sample statistics for this family
-            c.welch = c.student = None
-            c.mann_whitney_p = c.cohen_d = c.n_for_power = c.achieved_power = None
-            add_paired(c, by_repeat.loc[(arm.name, step)], by_repeat.loc[(arm.name, step - 1)], arm.name)
+                        b_label=run.label(arm.name, step - 1), two_sample=False)
+            changes = add_paired(c, by_repeat.loc[(arm.name, step)], by_repeat.loc[(arm.name, step - 1)], arm.name)
             if c.paired is not None:
-                both = pd.concat([by_repeat.loc[(arm.name, step)].rename("a"),
-                                  by_repeat.loc[(arm.name, step - 1)].rename("b")], axis=1, join="inner").dropna()
-                c.wilcoxon_p = float(sps.wilcoxon(both["a"], both["b"]).pvalue)
+                c.wilcoxon_p = float(sps.wilcoxon(changes).pvalue)
             out.append(c)
     holm(out)
     return out
@@ -335,7 +349,7 @@ def within_sentence(c: Comparison) -> str:
         why = (f"{pairs} lineage{'' if pairs == 1 else 's'} with both steps, at least 2 needed" if pairs < 2 else
                "every lineage changed by the same amount, so there is no spread to test")
         return f"{c.a_label} vs {c.b_label}: no paired test ({why})."
-    change = (d.ci_low + d.ci_high) / 2  # the mean paired difference: its t interval is symmetric about it
+    change = paired_mean(d)
     direction = "rises" if change > 0 else "falls" if change < 0 else "stays"
     holm_text = (f", Holm-adjusted {_p(d.p_holm)} ({'significant' if d.p_holm < ALPHA else 'not significant'})"
                  if d.p_holm is not None else "")
@@ -355,7 +369,7 @@ def _power_for_paper_difference(c: Comparison) -> None:
     """The paper's difference of means in units of our pooled sd, and our design's power to detect it."""
     if not c.paper or not c.tested:
         return
-    pooled = math.sqrt(((c.n_a - 1) * c.sd_a**2 + (c.n_b - 1) * c.sd_b**2) / (c.n_a + c.n_b - 2))
+    pooled = pooled_sd(c)
     if pooled > 0:
         c.power_for_paper_difference = power_of((c.paper["mean_a"] - c.paper["mean_b"]) / pooled, c.n_a, c.n_b)
 
