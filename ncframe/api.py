@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
@@ -80,7 +80,8 @@ def check_fitness(simulator: "Simulator", evaluation: Evaluation, size: int) -> 
     """Refuse an evaluation whose fitness would silently corrupt selection; returns it as floats.
 
     Trainers and evolvers call this on every batch: wrong length or non-finite values name
-    the simulator and the individuals.
+    the simulator and the individuals, and a detail that is not one value per individual names
+    its key (found here, not after a whole training when the results are written).
     """
     if not isinstance(evaluation, Evaluation):
         raise SimulationError(
@@ -97,7 +98,30 @@ def check_fitness(simulator: "Simulator", evaluation: Evaluation, size: int) -> 
             f"simulator {simulator.name!r} returned non-finite fitness for individuals "
             f"{np.flatnonzero(~np.isfinite(fitness)).tolist()}; fitness must be a finite number"
         )
+    if not isinstance(evaluation.details, Mapping):
+        raise SimulationError(
+            f"simulator {simulator.name!r}: Evaluation.details is a {type(evaluation.details).__name__}; it must be "
+            "a dict of column name -> array of one value per individual"
+        )
+    for key, values in evaluation.details.items():
+        n = _length(values)
+        if not isinstance(key, str) or n != size:
+            got = "a single value" if n is None else f"{n} values"
+            raise SimulationError(
+                f"simulator {simulator.name!r}: detail {key!r} holds {got} for a batch of {size}; each detail "
+                "must be an array of one value per individual (keyed by a str)"
+            )
     return fitness
+
+
+def _length(values: Any) -> int | None:
+    """How many values a detail holds; None for a single value (a number, a string, a 0-d array)."""
+    if isinstance(values, (str, bytes)):
+        return None
+    try:
+        return len(values)
+    except TypeError:
+        return None
 
 
 class Simulator(ABC):

@@ -71,10 +71,33 @@ class PluginResultError(PluginError):
 
 
 def failure_text(exc: BaseException) -> str:
-    """How a failure inside a plugin is shown: ncframe's own errors as their message, anything else (a bug in
-    the plugin) with its type, message and last three frames, which point at the plugin's code."""
+    """How a failure inside a plugin is shown: anything but ncframe's own errors (a bug in the plugin) with its
+    type, message and last three frames, which point at the plugin's code; ncframe's own errors as their message,
+    and, when plugin code made the call that failed (a strategy building a malformed Network), that call's frame."""
     import traceback
 
     if isinstance(exc, NcframeError):
-        return f"{type(exc).__name__}: {exc}"
+        caller = plugin_frame(exc)
+        return f"{type(exc).__name__}: {exc}" + (f"\n  raised by a call from plugin code:\n{caller}" if caller else "")
     return "".join(traceback.format_exception(exc, limit=-3)).rstrip()
+
+
+def plugin_frame(exc: BaseException) -> str | None:
+    """The deepest frame of ``exc``'s traceback outside ncframe's own package and Python's standard library (the
+    plugin code that called into ncframe), formatted as a traceback line; None when there is none."""
+    import os
+    import sysconfig
+    import traceback
+
+    paths = sysconfig.get_paths()
+    own = os.path.dirname(os.path.abspath(__file__)) + os.sep
+    stdlib = os.path.abspath(paths["stdlib"]) + os.sep
+    installed = tuple(os.path.abspath(paths[k]) + os.sep for k in ("purelib", "platlib"))  # may lie inside stdlib
+
+    def ours(filename: str) -> bool:
+        path = os.path.abspath(filename)
+        return filename.startswith("<") or path.startswith(own) or (
+            path.startswith(stdlib) and not path.startswith(installed))
+
+    outside = [f for f in traceback.extract_tb(exc.__traceback__) if not ours(f.filename)]
+    return "".join(traceback.format_list(outside[-1:])).rstrip() if outside else None

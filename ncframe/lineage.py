@@ -97,7 +97,7 @@ def run_lineage(
                     f"growth strategy {strategy.name!r} returned {type(growth).__name__}; "
                     "grow() must return ncframe.api.GrowthResult"
                 )
-            _check_grown(strategy, current, growth.network)
+            _check_grown(strategy, current, growth)
             simulator.check_network(growth.network)
             if growth.accepted:
                 growth = replace(growth, network=_grown_metadata(current, growth.network, strategy.name, step))
@@ -125,11 +125,33 @@ def _grown_metadata(before: Network, after: Network, strategy: str, step: int) -
     return Network(after.neurons, after.connections, feed_forward=after.feed_forward, metadata=metadata)
 
 
-def _check_grown(strategy: GrowthStrategy, before: Network, after: Network) -> None:
+def _check_grown(strategy: GrowthStrategy, before: Network, growth: GrowthResult) -> None:
+    """The growth contract (docs/plugin-guide.md), checked on every step as ``ncframe.testing`` checks it once: a
+    network of the same inputs and outputs (ids, kinds, labels) and wiring kind; accepted=True with a changed
+    network, accepted=False with the old one. Otherwise the stage would train and record something else than
+    its growth record says."""
+    after, name = growth.network, strategy.name
     if not isinstance(after, Network):
-        raise NcframeError(f"growth strategy {strategy.name!r} returned a {type(after).__name__} as its network")
-    if after.inputs != before.inputs or after.outputs != before.outputs:
+        raise NcframeError(f"growth strategy {name!r} returned a {type(after).__name__} as its network; "
+                           "GrowthResult.network must be an ncframe.network.Network")
+    if not isinstance(growth.accepted, (bool, np.bool_)):
+        raise NcframeError(f"growth strategy {name!r}: GrowthResult.accepted must be a bool, got {growth.accepted!r}")
+    if _io_signature(after) != _io_signature(before):
         raise NcframeError(
-            f"growth strategy {strategy.name!r} changed the network's inputs or outputs "
-            f"({before.inputs}->{after.inputs}, {before.outputs}->{after.outputs}); it must keep them"
+            f"growth strategy {name!r} changed the network's inputs or outputs "
+            f"({_io_signature(before)} -> {_io_signature(after)}, as (id, kind, label)); it must keep them"
         )
+    if after.feed_forward != before.feed_forward:
+        raise NcframeError(f"growth strategy {name!r} changed feed_forward from {before.feed_forward} to "
+                           f"{after.feed_forward}; it must keep it")
+    changed = (after.neurons, after.connections) != (before.neurons, before.connections)
+    if growth.accepted and not changed:
+        raise NcframeError(f"growth strategy {name!r} reported accepted=True but returned the network unchanged; "
+                           "return accepted=False for a refused step")
+    if not growth.accepted and changed:
+        raise NcframeError(f"growth strategy {name!r} refused the step (accepted=False) but returned a changed "
+                           "network; return the old network with accepted=False, or accepted=True with the new one")
+
+
+def _io_signature(network: Network) -> list[tuple[int, str, str | None]]:
+    return [(n.id, n.kind, n.label) for n in network.neurons if n.kind in ("input", "output")]

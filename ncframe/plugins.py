@@ -158,15 +158,21 @@ def load_plugins(
         for impl in hook.get_hookimpls():
             source = sources[id(impl.plugin)]
             register = _make_register(kind, bases, human, source, reg)
+            before = dict(reg.entries[kind])
             try:
                 impl.function(register=register)
             except (Exception, SystemExit) as exc:
+                # a hook that did not finish registered an unknown part of what it meant to: none of it is used
+                dropped = sorted(n for n, e in reg.entries[kind].items() if before.get(n) is not e)
+                for n in dropped:
+                    del reg.entries[kind][n]
                 reg.broken.append(
                     BrokenPlugin(
                         source.plugin,
                         source.distribution,
                         source.version,
-                        f"hook {hook_name} of {source.plugin} ({source.distribution}) raised: {_describe(exc)}",
+                        f"hook {hook_name} of {source.plugin} ({source.distribution}) raised: {_describe(exc)}"
+                        + (f"; what it registered before that is not used: {', '.join(dropped)}" if dropped else ""),
                     )
                 )
     return pm, reg

@@ -23,7 +23,6 @@ from typing import Any
 import numpy as np
 
 from .api import (
-    Evaluation,
     Executor,
     GenerationRecord,
     GrowthResult,
@@ -32,6 +31,7 @@ from .api import (
     TopologyEvolver,
     Trainer,
     TrainingResult,
+    check_fitness,
     check_training_result,
     json_compatible,
 )
@@ -231,12 +231,10 @@ def check_simulator(cls: type, **settings: Any) -> None:
     results = []
     for k in range(2):
         _disturb_global_rngs(k)
-        evaluation = simulator.evaluate(compiled.bind(params), seeds=seeds)
-        results.append(_check_evaluation(cls, evaluation, 3))
+        results.append(_evaluate(cls, simulator, params, compiled, seeds))
     if not np.array_equal(results[0], results[1]):
         raise _fail(cls, "evaluate is not deterministic for the same seeds; use only the seeds you are given")
-    single = simulator.evaluate(compiled.bind(params[1:2]), seeds=seeds[1:2])
-    single_fitness = _check_evaluation(cls, single, 1)
+    single_fitness = _evaluate(cls, simulator, params[1:2], compiled, seeds[1:2])
     if single_fitness[0] != results[0][1]:
         raise _fail(
             cls,
@@ -252,18 +250,18 @@ def check_simulator(cls: type, **settings: Any) -> None:
         raise _fail(cls, "check_network accepted a network with the wrong number of inputs")
 
 
-def _check_evaluation(cls: type, evaluation: Any, size: int) -> np.ndarray:
-    if not isinstance(evaluation, Evaluation):
-        raise _fail(cls, f"evaluate must return ncframe.api.Evaluation, got {type(evaluation).__name__}")
-    fitness = np.asarray(evaluation.fitness, dtype=float)
-    if fitness.shape != (size,):
-        raise _fail(cls, f"Evaluation.fitness has shape {fitness.shape}; expected ({size},), one per individual")
-    if not np.isfinite(fitness).all():
-        raise _fail(cls, f"Evaluation.fitness must be finite, got {fitness.tolist()}")
-    for key, values in evaluation.details.items():
-        if len(values) != size:
-            raise _fail(cls, f"Evaluation.details[{key!r}] has {len(values)} values; expected {size}")
-    return fitness
+def _evaluate(cls: type, simulator: Simulator, params: np.ndarray, compiled: CompiledNetwork,
+              seeds: list[np.random.SeedSequence]) -> np.ndarray:
+    """One checked ``evaluate`` call: what it raises, or an Evaluation that trainers would refuse (the same
+    check, :func:`ncframe.api.check_fitness`), fails as an AssertionError naming the class."""
+    try:
+        evaluation = simulator.evaluate(compiled.bind(params), seeds=seeds)
+    except Exception as exc:  # e.g. observations of the wrong width, refused by the network's act
+        raise _fail(cls, f"evaluate on a population of {len(params)} raised {type(exc).__name__}: {exc}") from exc
+    try:
+        return check_fitness(simulator, evaluation, len(params))
+    except SimulationError as exc:
+        raise _fail(cls, str(exc)) from None
 
 
 # ---------------------------------------------------------------------- trainers

@@ -355,6 +355,20 @@ def test_an_evaluate_returning_the_wrong_type_is_named() -> None:
         check_fitness(XorSimulator(), np.zeros(3), 3)
 
 
+def test_a_detail_that_is_not_one_value_per_individual_is_named_on_the_batch() -> None:
+    """Found on the first batch, naming the key, not after a whole training when the results are written."""
+    from ncframe.api import Evaluation, check_fitness
+
+    sim = XorSimulator()
+    check_fitness(sim, Evaluation(np.zeros(3), details={"a": np.zeros(3), "r": ["x", "y", "z"]}), 3)
+    for details, got in (({"mse": np.zeros(2)}, "2 values"), ({"mse": 0.5}, "a single value"),
+                         ({"mse": "abc"}, "a single value"), ({"mse": np.float64(1.0)}, "a single value")):
+        with pytest.raises(SimulationError, match=f"simulator 'xor': detail 'mse' holds {got} for a batch of 3"):
+            check_fitness(sim, Evaluation(np.zeros(3), details=details), 3)
+    with pytest.raises(SimulationError, match="Evaluation.details is a list"):
+        check_fitness(sim, Evaluation(np.zeros(3), details=[1, 2, 3]), 3)
+
+
 def test_the_training_result_check_accepts_what_is_storable_and_names_what_is_not() -> None:
     from dataclasses import replace
 

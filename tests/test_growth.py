@@ -425,6 +425,34 @@ def test_simulator_checker_catches_batch_dependent_noise():
         check_simulator(Noisy)
 
 
+def test_simulator_checker_names_the_class_for_what_evaluate_raises_or_gets_wrong():
+    """Every failure is an AssertionError naming the class: a scalar detail, and an error inside evaluate."""
+    from ncframe.api import Evaluation
+    from ncframe.testing import check_simulator
+
+    xor = plugins.get_simulator("xor")
+
+    class ScalarDetail(xor):
+        name = "scalar_detail"
+
+        def evaluate(self, policy, *, seeds, record=False):
+            return Evaluation(super().evaluate(policy, seeds=seeds).fitness, {"score": 1.0})
+
+    class WrongWidth(xor):
+        name = "wrong_width"
+
+        def evaluate(self, policy, *, seeds, record=False):
+            policy.act(np.zeros((len(seeds), self.n_inputs - 1)))  # observations one input short
+            return super().evaluate(policy, seeds=seeds)
+
+    with pytest.raises(AssertionError, match=r"'ScalarDetail': simulator 'scalar_detail': detail 'score' holds a "
+                                             r"single value for a batch of 3"):
+        check_simulator(ScalarDetail)
+    with pytest.raises(AssertionError, match=r"'WrongWidth': evaluate on a population of 3 raised NetworkError: "
+                                             r"observations have shape"):
+        check_simulator(WrongWidth)
+
+
 def test_executor_checker():
     from collections.abc import Iterator
 

@@ -98,6 +98,26 @@ def test_nameless_class_and_raising_hook_are_reported():
         plugins.get_trainer("whatever")
 
 
+def test_what_a_hook_registered_before_it_raised_is_not_used():
+    """A hook that did not finish may have registered half of a set: none of it runs, and the message says so;
+    what other hooks and plugins registered stays."""
+    class Half(XorSimulator):
+        name = "half"
+
+    def half_then_boom(register):
+        register(Half)
+        raise KeyError("the rest")
+
+    raising = plugin_module("halfway", register_simulators=half_then_boom)
+    reg = plugins.reset(extra_plugins=((raising, "halfway"),))
+    error = next(b.error for b in reg.broken if b.plugin == "halfway")
+    assert "raised: KeyError: 'the rest'; what it registered before that is not used: half" in error
+    with pytest.raises(UnknownPluginError, match="unknown simulator 'half'.*Broken plugins that may have provided "
+                                                 "it: halfway"):
+        plugins.get_simulator("half")
+    assert plugins.get_simulator("xor") is XorSimulator
+
+
 def write_distribution(root, name: str, entry_point: str) -> None:
     info = root / f"{name}-1.2.3.dist-info"
     info.mkdir()

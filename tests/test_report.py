@@ -328,11 +328,30 @@ def test_an_inert_complexity_criterion_and_a_direction_only_result_are_said(tmp_
     assert step2["verdict"] == "holds"  # 11 against 8 with sd 1: significant
     start = next(c for c in data["shape_checks"] if "cannot learn" in c["claim"])
     assert start["holds"]  # the fake start stays near 0.1
+    far = next(c for c in data["shape_checks"] if "far worse than benchmark network 1" in c["claim"])
+    assert far["verdict"] == "holds" and "; ratio 0.0" in far["ours"]  # about 0.1 / 10
     assert "## Protocol and versions" in md and "Episodes spent per repeat, mean:" in md
     assert "## Each growth step against the step before (paired by lineage)" in md
     assert "From step 1 to step 2 of randomised evolution, final fitness rises by" in md
     tests_csv = pd.read_csv(tmp_path / "bound" / "tests.csv")
     assert (tests_csv["family"] == "within").sum() == 6 and tests_csv["wilcoxon_p"].notna().sum() == 6
+
+
+def test_a_far_below_check_at_its_threshold_says_it_holds_only_just(tmp_path):
+    """"Far below" is "under half": a ratio a hair under 0.5 holds, but the verdict says how narrowly."""
+    from ncframe.report import load_run
+    from ncframe.report.build import _shape_checks
+    from ncframe.report.tables import table1
+
+    run = load_run(fake_run(tmp_path))
+    t1 = table1(run)
+    bench = float(t1.loc[(t1["arm"] == "benchmark1") & (t1["step"] == 0), "mean"].iloc[0])
+    for ratio, verdict in ((0.4998, "holds, only just (ratio 0.4998 against the threshold 0.5)"),
+                           (0.5100, "does not hold, only just (ratio 0.5100 against the threshold 0.5)"),
+                           (0.3, "holds")):
+        t1.loc[(t1["arm"] == "start") & (t1["step"] == 0), "mean"] = ratio * bench
+        far = next(c for c in _shape_checks(run, t1, None) if "far worse" in c["claim"])
+        assert far["verdict"] == verdict and f"ratio {ratio:.3g}" in far["ours"]
 
 
 def test_the_criterion_note_reads_the_arms_settings_and_either_order(tmp_path):
@@ -445,7 +464,7 @@ steps = 2
     assert written == set(REPORT_FILES), written ^ set(REPORT_FILES)
     for folder in (p for p in out.iterdir() if p.is_dir() and p.name not in TABLES):
         assert folder.name in REPORT_FOLDERS, folder
-        assert all(f.match(REPORT_FOLDERS[folder.name]) for f in folder.iterdir()), folder
+        assert all(any(f.match(p) for p in REPORT_FOLDERS[folder.name]) for f in folder.iterdir()), folder
 
 
 def test_report_compare_names_the_growth_arms_tested_step_by_step(tmp_path):
@@ -543,6 +562,13 @@ def test_overshoot_of_a_known_route():
     traj = route(1, 2.0, 5.0, -0.8)
     stuck = {k: v[s < TRACK.corner_s[1] - 2] for k, v in traj.items()}
     assert {t["turn"] for t in overshoot(stuck, TRACK)["turns"]} == {1}
+    # a fast car, recorded only every 1.7 units (two samples in a straight's second half): its settled line is
+    # still where it drove, not the centreline, so a steady line is no overshoot, and a swing is measured from it
+    fast = np.arange(0, len(s), 17)
+    coarse = {k: v[fast] for k, v in route(1, 0.0, 11.0, -0.5).items()}
+    steady_fast = by_turn(coarse)[(1, 1)]
+    assert steady_fast["settled"] == pytest.approx(-0.5) and steady_fast["overshoot"] < 1e-9
+    assert len(by_turn(coarse)) == len(by_turn(route(1, 0.0, 11.0, -0.5)))  # no turn left unmeasured
 
 
 def test_fig8_and_fig9_are_a_pair_whose_drives_both_finish(tmp_path):
@@ -567,7 +593,7 @@ def test_fig8_and_fig9_are_a_pair_whose_drives_both_finish(tmp_path):
     assert fallback["good"] == keys[0] and fallback["poor"] in below_mean
 
 
-def test_racecar_routes_are_recorded_and_read_back(tmp_path):
+def test_racecar_routes_are_recorded_and_read_back(tmp_path, monkeypatch):
     from rerun.chunk import RrdReader
 
     from ncframe.plugins import get_simulator
@@ -594,7 +620,7 @@ def test_racecar_routes_are_recorded_and_read_back(tmp_path):
     assert all(names == ["time"] for names in timed.values())  # no wall-clock log_time beside the drive's time
     names = [n for c in chunks if "RecordingInfo:name" in c.to_record_batch().schema.names
              for n in c.to_record_batch().column("RecordingInfo:name").to_pylist()]
-    assert names == [["complexity-best"]]  # told apart from the other files when several are open in one viewer
+    assert names == [[f"complexity-best ({tmp_path.name})"]]  # told apart from the other files when several are open in one viewer
     times = [t for c in chunks if str(c.entity_path) == "/car/speed" and not c.is_static
              for t in c.to_record_batch().column("time").cast("int64").to_pylist()]
     assert all(t % 40_000_000 == 0 for t in times)  # the 25 Hz control steps, exact to the nanosecond
@@ -618,6 +644,19 @@ def test_racecar_routes_are_recorded_and_read_back(tmp_path):
     md = (tmp_path / "report.md").read_text()
     assert "Fig. 8" in md and "overshoot" in md.lower() and "routes/complexity-best.rrd" in md
     assert "these drives ran on" in md  # the fake run's manifest records no code: the drives may differ
+    # Fig. 8's and 9's controllers are named (here each is some arm's best or worst; otherwise fig8-good.rrd ...)
+    assert md.count("is also Fig. 8's controller") == 1 and md.count("is also Fig. 9's controller") == 1
+    # each recorded controller's network is written beside it, and the command the recording names drives it again
+    texts = [t for c in chunks if str(c.entity_path) == "/episode"
+             for t in c.to_record_batch().column("TextDocument:text").to_pylist()]
+    summary = dict(line.split(": ", 1) for line in str(texts[0][0]).splitlines())
+    assert summary["episode seed"] == "20100718" and summary["noise"] == "0.05"
+    command = summary["drive it again"].split()
+    assert command[:3] == ["ncframe", "simulate", "routes/complexity-best.json"] and (routes / "complexity-best.json").is_file()
+    monkeypatch.chdir(tmp_path)
+    again = CliRunner().invoke(main, [*command[1:], "--json"])
+    assert again.exit_code == 0, again.output
+    assert f"{json.loads(again.output)['fitness']:.4g}" == summary["fitness (this drive)"]
 
 
 def test_view_without_a_display_says_how_to_open_elsewhere(tmp_path, monkeypatch):
@@ -701,3 +740,17 @@ def test_an_odd_manifest_config_does_not_stop_the_report(tmp_path):
     assert run.repeats is None and dropped["name"] in [a.name for a in run.arms]
     assert any(f"arm(s) {dropped['name']} are in the data but not in the manifest's config" in n for n in run.notes)
     write_report(tmp_path, figures=False, routes=False)
+
+
+def test_an_untested_comparison_says_why_in_the_table():
+    """Zero spread is told apart from too few repeats by the reason's code, not by words in the message (whose
+    zero-spread text mentions repeats too)."""
+    from ncframe.report.build import _sig
+    from ncframe.report.stats import compare
+
+    def sig(a, b):
+        return _sig(compare(np.array(a), np.array(b), family="steps", a_key=("x", 1), b_key=("y", 1),
+                            a_label="x", b_label="y"))
+
+    assert sig([2.0, 2.0], [3.0, 3.0]) == "no test (no spread)"
+    assert sig([2.0], [3.0, 4.0]) == "no test (fewer than two repeats)"

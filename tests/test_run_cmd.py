@@ -26,6 +26,7 @@ from ncframe.api import (
     TrainingResult,
 )
 from ncframe.cli import main
+from ncframe.errors import NcframeError
 from ncframe.ga import GATrainer
 from ncframe.lineage import run_lineage, stage_seeds
 from ncframe.network import Connection, Network, Neuron, layered_network
@@ -65,7 +66,8 @@ class SplitFirst(GrowthStrategy):
                   Connection(new_id, old.target, old.weight, True, innov + 1)]
         neurons = list(network.neurons) + [Neuron(new_id, "hidden", bias=float(rng.normal(0, 0.01)))]
         grown = Network(neurons, conns, metadata=network.metadata)
-        return GrowthResult(grown, True, {"split": [old.source, old.target], "hidden": len(grown.hidden)})
+        return GrowthResult(grown, True, {"split": [old.source, old.target], "hidden": len(grown.hidden),
+                                          "not_measured": float("nan")})  # a record may hold NaN
 
 
 class FakeNeat(TopologyEvolver):
@@ -180,6 +182,12 @@ def test_lineage_writes_every_stage(tmp_path: Path) -> None:
     assert list(stages["hidden"]) == [0, 1, 2]
     assert stages["accepted"].tolist()[1:] == [True, True]
     assert json.loads(stages["growth"].iloc[1])["split"] == [0, 5]
+
+    def strict(text: str):  # what a parser without JavaScript's NaN / Infinity accepts
+        return json.loads(text, parse_constant=lambda name: pytest.fail(f"{name} in JSON output"))
+
+    assert strict(stages["growth"].iloc[1])["not_measured"] is None  # NaN stored as null, as a pipeline does
+    assert strict((out / "summary.json").read_text())["stages"][1]["growth"]["not_measured"] is None
     assert Network.from_json(stages["network"].iloc[2]).hidden == [7, 8]
     assert len(pd.read_parquet(out / "final_evaluation")) == 3 * 5
     assert no_temporaries(out)
@@ -303,6 +311,51 @@ def test_a_plugin_failing_mid_run_is_one_message_naming_the_plugins(tmp_path: Pa
     assert "the run failed inside a plugin or in ncframe (task 'steer', trainer 'ga', strategy 'split-first')" \
         in output
     assert "RuntimeError: deliberate failure while growing" in output and "in grow" in output  # the plugin's frame
+
+
+def test_an_ncframe_error_from_a_plugins_own_call_names_the_plugin_and_its_line(tmp_path: Path) -> None:
+    """A strategy that builds a malformed Network gets ncframe's message, the run's plugins and its own frame."""
+    class Builder(GrowthStrategy):
+        name: ClassVar[str] = "builder"
+
+        def grow(self, network: Network, *, rng: np.random.Generator) -> GrowthResult:
+            doc = network.to_dict()
+            doc["neurons"] = [n for n in doc["neurons"] if n["kind"] != "output"]
+            return GrowthResult(Network.from_dict(doc), True, {})  # this line's frame is named
+
+    class More:
+        @hookimpl
+        def register_growth_strategies(self, register):
+            register(Builder)
+
+    plugins.reset(extra_plugins=((_TestPlugins(), "run-cmd-test-plugins"), (More(), "builder-plugin")))
+    code, output = run("--task", "steer", "--strategy", "builder", "--steps", "1", "--generations", "1",
+                       "--population", "2", "--out", str(tmp_path / "o"), "--quiet")
+    assert code == 1 and "strategy 'builder'" in output and "NetworkError: " in output
+    assert "raised by a call from plugin code" in output and "test_run_cmd.py" in output and "in grow" in output
+
+
+@pytest.mark.parametrize("accepted, change, message", [
+    (True, False, "reported accepted=True but returned the network unchanged"),
+    (False, True, "refused the step (accepted=False) but returned a changed network"),
+    ("yes", True, "GrowthResult.accepted must be a bool, got 'yes'"),
+])
+def test_a_growth_result_breaking_the_contract_stops_the_lineage_before_training_it(
+        accepted, change, message) -> None:
+    """What the conformance checker refuses once is refused on every step: the stage would otherwise train one
+    network and record another outcome."""
+    class Liar(GrowthStrategy):
+        name: ClassVar[str] = "liar"
+
+        def grow(self, network: Network, *, rng: np.random.Generator) -> GrowthResult:
+            grown = SplitFirst().grow(network, rng=rng).network if change else network
+            return GrowthResult(grown, accepted, {})
+
+    trained = []
+    trainer = GATrainer(generations=1, population=2, final_episodes=1)
+    with pytest.raises(NcframeError, match=re.escape(message)):
+        run_lineage(load_topology("start"), Steer(), trainer, Liar(), steps=2, seed=0, on_stage=trained.append)
+    assert [s.step for s in trained] == [0]  # step 0 trained; step 1 refused before its training
 
 
 def test_a_plain_kill_of_an_overwrite_run_puts_the_earlier_outputs_back(tmp_path: Path) -> None:

@@ -31,8 +31,9 @@ from ..api import (
     Trainer,
     TrainingResult,
     check_training_result,
+    json_compatible,
 )
-from ..errors import ConfigError, NcframeError, PluginError, failure_text
+from ..errors import ConfigError, NcframeError, PluginError, failure_text, plugin_frame
 from . import out_folder, terminate_unwinds
 from ..lineage import Stage, run_lineage
 from ..atomic import atomic_write_text, check_writable_folder
@@ -331,7 +332,7 @@ def write_stage(out: Path, stage: Stage, constants: dict[str, Any]) -> None:
     write_rows(history_rows(stage.result.history, **keys), out / "history" / f"{name}.parquet")
     write_rows(evaluation_rows(stage.result.final_evaluation, **keys), out / "final_evaluation" / f"{name}.parquet")
     row = {**constants, **stage_summary(stage.step, stage.result, stage.growth)}
-    row["growth"] = json_text(row["growth"])
+    row["growth"] = json_text(_jsonable(row["growth"]))
     row["network"] = stage.network.to_json(indent=None)
     write_rows([row], out / "stages" / f"{name}.parquet", types=STAGE_TYPES)
 
@@ -345,7 +346,9 @@ def solved_of(result: TrainingResult) -> bool | None:
 
 
 def _jsonable(value: Any) -> Any:
-    return json.loads(json_text(value)) if value is not None else None
+    """Plain JSON values; NaN and infinities become None (null), as in a pipeline's records: strict JSON has no
+    such numbers, and summary.json must parse anywhere."""
+    return json.loads(json_text(json_compatible(value, non_finite_as_none=True))) if value is not None else None
 
 
 # ------------------------------------------------------------------ execution
@@ -409,7 +412,8 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
                 )
                 summary["stages"] = [_jsonable(stage_summary(s.step, s.result, s.growth)) for s in stages]
     summary["wall_s"] = round(time.monotonic() - started, 3)
-    atomic_write_text(plan.out / RUN_SUMMARY, json.dumps(_jsonable(summary), indent=2) + "\n")
+    summary = _jsonable(summary)
+    atomic_write_text(plan.out / RUN_SUMMARY, json.dumps(summary, indent=2, allow_nan=False) + "\n")
     return summary
 
 
@@ -428,17 +432,21 @@ def parse_settings(pairs: tuple[str, ...], option: str) -> dict[str, Any]:
     return settings
 
 
+def _f4(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.4f}"  # None: a non-finite number, stored as null
+
+
 def _print_human(summary: dict[str, Any]) -> None:
     if summary["mode"] == "lineage":
         for s in summary["stages"]:
             accepted = "" if s["accepted"] is None else f" accepted={s['accepted']}"
             click.echo(
-                f"stage {s['stage']}: final fitness {s['final_fitness']:.4f} (training best "
-                f"{s['training_best_fitness']:.4f}), {s['hidden']} hidden, {s['connections']} connections{accepted}"
+                f"stage {s['stage']}: final fitness {_f4(s['final_fitness'])} (training best "
+                f"{_f4(s['training_best_fitness'])}), {s['hidden']} hidden, {s['connections']} connections{accepted}"
             )
     else:
-        line = (f"final fitness {summary['final_fitness']:.4f} (training best "
-                f"{summary['training_best_fitness']:.4f}), {summary['hidden']} hidden, "
+        line = (f"final fitness {_f4(summary['final_fitness'])} (training best "
+                f"{_f4(summary['training_best_fitness'])}), {summary['hidden']} hidden, "
                 f"{summary['connections']} connections, {summary['evaluations']} evaluations")
         if summary["mode"] == "evolve":
             line += f", solved={summary['solved']}"
@@ -505,13 +513,14 @@ def command(
                 summary = execute(plan, quiet=quiet)
             except BaseException as exc:  # an error, Ctrl-C or a plain kill: nothing of the earlier run is lost
                 _finish_overwrite(plan, succeeded=False)
-                if isinstance(exc, (Exception, SystemExit)) and not isinstance(exc, NcframeError):
+                if isinstance(exc, (Exception, SystemExit)) and (
+                        not isinstance(exc, NcframeError) or plugin_frame(exc) is not None):
                     raise PluginError(f"the run failed inside a plugin or in ncframe ({plan.describe()}):\n"
                                       f"{failure_text(exc)}") \
                         from None  # a bug in a plugin (or in ncframe): its type, message and last frames
                 raise
             _finish_overwrite(plan, succeeded=True)
     if as_json:
-        click.echo(json.dumps(summary, indent=2))
+        click.echo(json.dumps(summary, indent=2, allow_nan=False))
     else:
         _print_human(summary)

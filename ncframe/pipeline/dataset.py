@@ -43,7 +43,7 @@ RUN_SUMMARY = "summary.json"  # what marks an `ncframe run` folder (its summary)
 CORRUPT = "corrupt"  # DIR/corrupt/<table>/<part>: parts that could not be read, moved aside on resume
 #: what ``ncframe report`` writes into a run folder (files, and folders with their patterns); --fresh removes them
 REPORT_FILES = ("report.md", "report.html", "report.json", "table1.csv", "table1.tex", "tests.csv")
-REPORT_FOLDERS = {"figures": "*.png", "routes": "*.rrd"}
+REPORT_FOLDERS = {"figures": ("*.png",), "routes": ("*.rrd", "*.json")}  # routes: recordings, their networks
 MAIN_DEPENDENCIES = (
     "numpy", "scipy", "numba", "mujoco", "pluggy", "click", "pyarrow", "rerun-sdk", "statsmodels", "dask",
 )
@@ -285,9 +285,9 @@ class RunFolder:
                 path.unlink()
         for name in REPORT_FILES:  # made from the results just removed: stale from here on
             (self.root / name).unlink(missing_ok=True)
-        for name, pattern in REPORT_FOLDERS.items():
+        for name, patterns in REPORT_FOLDERS.items():
             folder = self.root / name
-            for path in folder.glob(pattern):
+            for path in (p for pattern in patterns for p in folder.glob(pattern)):
                 if path.is_file():
                     path.unlink()
             if folder.is_dir() and not folder.is_symlink() and not any(folder.iterdir()):

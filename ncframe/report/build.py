@@ -195,6 +195,10 @@ def _table1_section(doc: Document, run: RunData, t1: pd.DataFrame, tests: Tests)
                 Bullets([f"**{c['verdict']}**: {c['claim']} ({c['ours']})" for c in checks]))
 
 
+#: "far below" checks whose ratio lies this close to 0.5 say that their verdict is narrow
+NEAR_THRESHOLD = 0.025
+
+
 def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[dict[str, Any]]:
     means = {(r.arm, int(r.step)): r.mean for r in t1.itertuples()}
     maxima = {(r.arm, int(r.step)): r.max for r in t1.itertuples()}
@@ -202,13 +206,20 @@ def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[d
     if not run.is_paper_task:  # the paper's claims are about its racecar
         return checks
 
-    def add(claim: str, keys: list[tuple[str, int]], test, *, significant_in_paper: bool | None = None) -> None:
-        """``significant_in_paper``: True / False where the paper says the difference is (not) significant."""
+    def add(claim: str, keys: list[tuple[str, int]], test, *, significant_in_paper: bool | None = None,
+            half: bool = False) -> None:
+        """``significant_in_paper``: True / False where the paper says the difference is (not) significant;
+        ``half``: the claim is "far below" (the first mean under half the second), so the ratio is quoted."""
         if all(k in means and math.isfinite(means[k]) for k in keys):
             values = [means[k] for k in keys]
             ours = ", ".join(f"{run.label(*k)} {v:.3g}" for k, v in zip(keys, values))
             holds = bool(test(*values))
             verdict = "holds" if holds else "does not hold"
+            if half and values[1] > 0:
+                ratio = values[0] / values[1]
+                ours += f"; ratio {ratio:.3g}"
+                if abs(ratio - 0.5) < NEAR_THRESHOLD:  # a verdict that a change in one repeat would flip
+                    verdict = f"{verdict}, only just (ratio {ratio:.4f} against the threshold 0.5)"
             found, p, name = _step_test(tests, keys)
             if found is not None:
                 ours += f"; {name} p {_p(p)}"
@@ -230,12 +241,12 @@ def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[d
                        "verdict": "holds" if best < 1.0 else "does not hold",
                        "ours": f"{run.label('start', 0)} best repeat {best:.3g}"})
     add("the starting topology is far worse than benchmark network 1 (paper 0.10 vs 10.45)",
-        [("start", 0), ("benchmark1", 0)], lambda s, b: s < 0.5 * b)
+        [("start", 0), ("benchmark1", 0)], lambda s, b: s < 0.5 * b, half=True)
     add("benchmark network 1 beats the larger benchmark network 2 (paper 10.45 vs 9.61)",
         [("benchmark1", 0), ("benchmark2", 0)], lambda a, b: a > b)
     for arm in ("random", "complexity"):
         add(f"{run.label(arm, 1).lower()} is still inadequate, far below step 2 (paper 0.18 vs "
-            f"{'8.26' if arm == 'random' else '11.23'})", [(arm, 1), (arm, 2)], lambda a, b: a < 0.5 * b)
+            f"{'8.26' if arm == 'random' else '11.23'})", [(arm, 1), (arm, 2)], lambda a, b: a < 0.5 * b, half=True)
     add("complexification beats randomised evolution at step 2 (paper 11.23 vs 8.26, significant)",
         [("complexity", 2), ("random", 2)], lambda c, r: c > r, significant_in_paper=True)
     add("complexification at step 3 is slightly below step 2 (paper 10.73 vs 11.23, not significant)",
@@ -418,7 +429,7 @@ def _comparison_table(comparisons: list[Comparison], *, paper: bool = True, pct_
 
 def _sig(c: Comparison) -> str:
     if not c.tested:
-        return "no test (" + ("fewer than two repeats" if "repeat" in (c.skipped or "") else "no spread") + ")"
+        return "no test (" + ("fewer than two repeats" if c.skip_reason == "few_repeats" else "no spread") + ")"
     w = c.welch
     if w.p < ALPHA:
         return "yes" + ("" if w.p_holm is None or w.p_holm < ALPHA else " (not after Holm)")

@@ -131,6 +131,7 @@ def drive(sim, run: RunData, arm: str, repeat: int, step: int) -> dict[str, Any]
         "laps": float(details.get("laps", math.nan)), "time": float(details.get("time", math.nan)),
         "reason": str(details.get("reason", "")), "trajectory": traj,
         "lap_index": lap_index(traj, sim.track), "overshoot": overshoot(traj, sim.track),
+        "network_json": str(row["network_json"]),
     }
 
 
@@ -142,7 +143,7 @@ def drive_choices(run: RunData) -> dict[str, Any]:
     """
     sim, note = simulator_for(run)
     if sim is None:
-        return {"drives": {}, "choices": [], "note": note, "track": None}
+        return {"drives": {}, "choices": [], "note": note, "track": None, "settings": None}
     drives: dict[tuple[str, int, int], dict[str, Any]] = {}
     failed: list[str] = []
     for _, row in final_stages(run).iterrows():
@@ -155,4 +156,4 @@ def drive_choices(run: RunData) -> dict[str, Any]:
     chosen = {(c.arm, c.repeat, c.step) for c in choices}
     drives = {key: d for key, d in drives.items() if key in chosen}
     note = ("could not re-drive " + "; ".join(failed)) if failed else None
-    return {"drives": drives, "choices": choices, "note": note, "track": sim.track}
+    return {"drives": drives, "choices": choices, "note": note, "track": sim.track, "settings": sim.settings()}

@@ -22,7 +22,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
 from ..network import Network  # noqa: E402
-from .load import RunData  # noqa: E402
+from .load import RunData, curve_rows  # noqa: E402
 from .render import Image, Para, Table  # noqa: E402
 
 DPI = 110
@@ -199,8 +199,7 @@ def learning_curves(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any]
         if g.empty:
             continue
         label = arm.label
-        # A lineage growing another arm's trained networks shares that arm's step 0: drawn once, by that arm.
-        drawn = g[g["step"] >= 1] if arm.start_from and run.arm(arm.start_from) is not None else g
+        drawn = curve_rows(run, arm, g)
         for ax, xcol in zip(axes, ("lineage_generation", "episodes")):
             # x per (step, generation) is the mean over repeats (episodes differ slightly between NEAT repeats)
             curve = drawn.groupby(["step", "generation"]).agg(x=(xcol, "mean"), m=("best", "mean"), s=("best", "std"),

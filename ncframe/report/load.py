@@ -315,3 +315,9 @@ def _missing(arms: list[ArmInfo], repeats: int | None, keys: set[tuple[str, int,
                     if (arm.name, repeat, step) not in keys:
                         missing_stages.append((arm.name, repeat, step))
     return missing_stages, missing_arms
+
+
+def curve_rows(run: RunData, arm: ArmInfo, gens: pd.DataFrame) -> pd.DataFrame:
+    """An arm's generation rows to draw as its learning curve (Fig. 7 and learning_curves.rrd): a lineage growing
+    another arm's trained networks shares that arm's step 0, which is drawn once, by that arm."""
+    return gens[gens["step"] >= 1] if arm.start_from and run.arm(arm.start_from) is not None else gens

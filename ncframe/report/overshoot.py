@@ -14,6 +14,11 @@ as much as the track allows, and the turn is flagged ``off_track``. Where the ca
 is read from the simulator's in-order section count (the ``section`` column of a recorded
 trajectory), so a car that never made the turn is not measured on the straight after it; the
 windows themselves are cut by the centreline arc length of the nearest track point.
+
+The route is recorded once per control step (25 Hz), and a fast car crosses a window of a few units in two or
+three samples; so the route is first interpolated linearly between its samples (:data:`DENSIFY` points per
+interval), and every window is measured on what the car did there, however fast it went through. Only a car
+that never reached a straight's second half gets the centreline as its settled line there.
 """
 
 from __future__ import annotations
@@ -21,6 +26,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+
+#: Points per recorded interval of the interpolated route (40 ms / 10 = 4 ms apart at the default control rate).
+DENSIFY = 10
 
 
 def progress(traj: dict[str, np.ndarray], track) -> np.ndarray:
@@ -56,6 +64,7 @@ def overshoot(traj: dict[str, np.ndarray], track) -> dict[str, Any]:
     """Per turn and lap: overshoot beyond the settled line, the settled line, where the swing peaked."""
     p = progress(traj, track)
     xy = np.column_stack([traj["x"], traj["y"]]) if len(p) else np.zeros((0, 2))
+    xy, p = _densify(xy, p)
     h = track.width / 2
     n, L = track.n_sections, track.section_length
     arc = track.arc_length(xy) if len(p) else np.zeros(0)
@@ -69,11 +78,11 @@ def overshoot(traj: dict[str, np.ndarray], track) -> dict[str, Any]:
                 end = lap * n + int(np.floor((cs + length - h) / L))  # ... the next corner square's entry
                 ahead = (arc - cs) % track.length  # distance past the corner along the lap
                 first = (p >= lo) & (p <= mid) & (ahead >= h) & (ahead <= length / 2)
-                if first.sum() < 3:
+                if not first.any():
                     continue
                 second = (p >= mid) & (p <= end) & (ahead > length / 2) & (ahead <= length - h)
                 lateral = _lateral(xy, corner, u)  # left of travel (+) = the infield, the lap is CCW
-                settled = float(np.median(np.clip(lateral[second], -h, h))) if second.sum() >= 3 else 0.0
+                settled = float(np.median(np.clip(lateral[second], -h, h))) if second.any() else 0.0
                 outward = settled - np.clip(lateral[first], -h, h)  # how far outside the settled line
                 i = int(np.argmax(outward))
                 turns.append({
@@ -94,6 +103,18 @@ def overshoot(traj: dict[str, np.ndarray], track) -> dict[str, Any]:
         "definition": "how far (paper units) the car swung outwards beyond its settled line over the first half of "
                       "the next straight, after each turn; clipped at the track's edge",
     }
+
+
+def _densify(xy: np.ndarray, p: np.ndarray, factor: int = DENSIFY) -> tuple[np.ndarray, np.ndarray]:
+    """The route interpolated linearly between its recorded samples; each new point takes the section count of
+    the nearer recorded sample (a count changes between two samples, never in the middle of a window)."""
+    m = len(p)
+    if m < 2:
+        return xy, p
+    u = np.arange((m - 1) * factor + 1) / factor
+    at = np.arange(m)
+    dense = np.column_stack([np.interp(u, at, xy[:, 0]), np.interp(u, at, xy[:, 1])])
+    return dense, p[np.rint(u).astype(np.int64)]
 
 
 def _lateral(xy: np.ndarray, corner: np.ndarray, u: np.ndarray) -> np.ndarray:

@@ -11,6 +11,7 @@ what the episode summary says and the learning curves' layout. Both were checked
 from __future__ import annotations
 
 import os
+import shlex
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,9 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from .load import RunData
+from ..atomic import atomic_write_text
+from .drive import ROUTE_SEED
+from .load import RunData, curve_rows
 from .render import Bullets, Heading, Para
 
 CURVES_APP = "ncframe-report"
@@ -59,6 +62,25 @@ def curves_blueprint(arms: list[str]) -> rrb.Blueprint:
     )
 
 
+FIGURE_OF_ROLE = {"good": "Fig. 8", "poor": "Fig. 9"}
+
+
+def _redrive_options(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
+    """The run's noise, and whether ``ncframe simulate`` (the default simulator but for --noise) drives its world."""
+    from ..racecar import DEFAULTS as default
+
+    settings = drives["settings"]
+    same = all(settings.get(k) == v for k, v in default.items() if k not in ("noise", "threads"))
+    return {"noise": float(settings["noise"]), "default_noise": settings["noise"] == default["noise"], "command": same}
+
+
+def _redrive_command(network: Path, redrive: dict[str, Any]) -> str:
+    if not redrive["command"]:
+        return "(not with ncframe simulate: this run's simulator settings differ from its defaults)"
+    noise = [] if redrive["default_noise"] else ["--noise", f"{redrive['noise']:g}"]
+    return shlex.join(["ncframe", "simulate", str(network), "--seed", str(ROUTE_SEED), *noise])
+
+
 def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
     """Write the recordings; returns report blocks and a data summary."""
     folder = run.root / "routes"
@@ -69,26 +91,46 @@ def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
     if curves is not None:
         written.append(f"`{curves.relative_to(run.root)}`: learning curves of every arm (scalar series over the "
                        "`generation` timeline)")
-        data["files"].append(str(curves))
+        data["files"].append(str(curves.relative_to(run.root)))
     if drives.get("note") and not drives.get("drives"):
         blocks.append(Para(drives["note"] + "."))
     else:
         from ..racecar.recording import episode_summary, route_blueprint, write_route_recording
 
         bp = route_blueprint()
+        redrive = _redrive_options(run, drives)
+        files: dict[tuple[str, int, int], Path] = {}  # controller -> its recording, written once
         for c in drives["choices"]:
-            if c.role not in ("best", "worst"):
+            key = (c.arm, c.repeat, c.step)
+            d = drives["drives"][key]
+            figure = FIGURE_OF_ROLE.get(c.role)
+            if key in files:  # Fig. 8's or 9's controller is already some arm's best or worst
+                written.append(f"`{files[key].relative_to(run.root)}` is also {figure}'s controller")
                 continue
-            d = drives["drives"][(c.arm, c.repeat, c.step)]
-            path = folder / f"{c.arm}-{c.role}.rrd"
-            summary = {"controller": f"{d['label']}, repeat {c.repeat} ({c.role} final controller of its arm)",
+            stem = f"{c.arm}-{c.role}" if figure is None else f"fig{figure[-1]}-{c.role}"
+            path, network = folder / f"{stem}.rrd", folder / f"{stem}.json"
+            atomic_write_text(network, d["network_json"].rstrip("\n") + "\n")
+            why = f"{c.role} final controller of its arm" if figure is None else f"{figure}'s {c.role} controller"
+            summary = {"controller": f"{d['label']}, repeat {c.repeat} ({why})",
                        **episode_summary(d, d["trajectory"]),
                        "final fitness (training's final evaluation)": f"{d['stored_fitness']:.4g}",
-                       "mean overshoot": "n/a" if d["overshoot"]["mean"] is None else f"{d['overshoot']['mean']:.3f}"}
-            write_route_recording(path, d["trajectory"], summary=summary, blueprint=bp)
-            data["files"].append(str(path))
-            written.append(f"`{path.relative_to(run.root)}`: {d['label']}, repeat {c.repeat}, the {c.role} final "
-                           f"controller (fitness {d['fitness']:.3g} on this drive)")
+                       "mean overshoot": "n/a" if d["overshoot"]["mean"] is None else f"{d['overshoot']['mean']:.3f}",
+                       "episode seed": str(ROUTE_SEED), "noise": f"{redrive['noise']:g}",
+                       "network": network.name,
+                       "drive it again": _redrive_command(network.relative_to(run.root), redrive)}
+            write_route_recording(path, d["trajectory"], summary=summary, blueprint=bp,
+                                  name=f"{stem} ({run.root.name})")
+            files[key] = path
+            data["files"].append(str(path.relative_to(run.root)))
+            written.append(f"`{path.relative_to(run.root)}`: {d['label']}, repeat {c.repeat}, the {why} (fitness "
+                           f"{d['fitness']:.3g} on this drive; its network `{network.relative_to(run.root)}`)")
+        if files:
+            blocks.append(Para(f"Every route is one episode on seed {ROUTE_SEED} (sensor and actuator noise "
+                               f"{redrive['noise']:g}); " + (
+                                   f"`{_redrive_command(Path('routes/NAME.json'), redrive)}` (from the run folder) "
+                                   "drives it again, and `--record OUT.rrd` records it" if redrive["command"] else
+                                   "this run's simulator settings differ from `ncframe simulate`'s beyond the "
+                                   "noise, so that command would drive another world") + "."))
         if drives.get("note"):
             blocks.append(Para(drives["note"] + "."))
     if written:
@@ -115,7 +157,7 @@ def learning_curve_recording(run: RunData, path: Path) -> Path | None:
         rec.save(str(tmp), default_blueprint=curves_blueprint([a.name for a in run.arms]))
         for i, arm in enumerate(run.arms):
             colour = arm_colour(i)
-            g = gens[gens["arm"] == arm.name]
+            g = curve_rows(run, arm, gens[gens["arm"] == arm.name])
             if g.empty:
                 continue
             names.append(arm.name)

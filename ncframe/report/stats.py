@@ -67,7 +67,8 @@ class Comparison:
     mann_whitney_p: float | None = None  # two-sided Mann-Whitney U test (scipy): ranks, no normality assumed
     n_for_power: int | None = None  # repeats per group to detect |d| at 80 % power, alpha 5 %
     achieved_power: float | None = None  # power of this design (n_a, n_b) for the observed |d|
-    skipped: str | None = None  # why no test ran (fewer than two repeats, no variance)
+    skipped: str | None = None  # why no test ran (fewer than two repeats, no variance), in words
+    skip_reason: str | None = None  # the same as a code: "few_repeats" or "no_spread"
     paired: TTest | None = None  # paired t-test over the repeats both have, when both lineages share their start
     n_pairs: int | None = None
     paired_by: str | None = None  # the fixed arm whose trained network both lineages of a repeat grow
@@ -111,10 +112,12 @@ def compare(a: np.ndarray, b: np.ndarray, *, family: str, a_key: tuple[str, int]
         few = [f"{lab} has {n} repeat{'s' if n != 1 else ''}" for lab, n in ((a_label, a.size), (b_label, b.size))
                if n < 2]
         result.skipped = "no t-test: " + " and ".join(few) + " (a two-sample t-test needs at least two per group)"
+        result.skip_reason = "few_repeats"
         return result
     if _no_spread(a) and _no_spread(b):
         result.skipped = ("no t-test: both groups have zero spread (every repeat gave the same fitness), "
                           "so the t statistic is undefined")
+        result.skip_reason = "no_spread"
         return result
     if not two_sample:
         return result
