@@ -185,6 +185,25 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
     assert "does not say which code made it" in unknown.getvalue()
 
 
+def test_a_resume_on_edited_plugin_files_is_warned_about(tmp_path):
+    """A plugin's version number stays when its files are edited: each session records their digest, and a resume
+    on other files of a plugin the run uses says so."""
+    text = PIPELINE.format(repeats=1, generations=2).replace(
+        'name = "wide"', 'name = "wide"\nstrategy = "random"\nsteps = 1')
+    path = write_pipeline(tmp_path, text=text)
+    out = tmp_path / "out"
+    run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=io.StringIO())
+    manifest = json.loads((out / "manifest.json").read_text())
+    sources = manifest["sessions"][-1]["plugin_sources"]
+    assert len(sources["ncframe-growth-random"]) == 16  # the growth plugin the run uses, digested
+    sources["ncframe-growth-random"] = "0123456789abcdef"
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    loud = io.StringIO()
+    _drop_one_stage(out)
+    run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=loud)
+    assert "ncframe-growth-random's source files 0123456789abcdef ->" in loud.getvalue()
+
+
 def _drop_one_stage(out):
     sorted((out / "stages").glob("*.parquet"))[0].unlink()
 

@@ -453,11 +453,19 @@ def session_entry(started: str) -> dict[str, Any]:
         "code": code_info(),
         "ncframe": versions().get("ncframe"),
         "versions": versions(),  # plugins and dependencies of this session: a resume may run other ones
+        "plugin_sources": plugin_sources(),  # their files' digests: an edited plugin keeps its version number
         "processor": machine["processor"],
         "numpy_simd": machine["numpy_simd"],
         "blas": machine["blas"],
         "libc": machine["libc"],
     }
+
+
+def plugin_sources() -> dict[str, str]:
+    """Each plugin distribution's source digest as this process loaded it (ncframe's own is ``code.source``)."""
+    from ..fingerprint import environment_fingerprint
+
+    return {dist: info["source"] for dist, info in sorted(environment_fingerprint()["plugins"].items())}
 
 
 def platform_info() -> dict[str, Any]:

@@ -133,7 +133,7 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
              "resolved_settings": resolved_settings(config)}
     sessions = (list(previous.get("sessions") or []) if resumed else []) + [session_entry(now())]
     if resumed and previous:
-        _warn_if_code_or_machine_changed(previous, sessions[-1], stream)
+        _warn_if_code_or_machine_changed(previous, sessions[-1], stream, used=_distributions(config))
         old = previous.get("resolved_settings")
         if old is not None and old != extra["resolved_settings"]:
             changed = sorted(k for k in set(old) | set(extra["resolved_settings"])
@@ -195,7 +195,17 @@ def resolved_settings(config: PipelineConfig) -> dict[str, Any]:
     }
 
 
-def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: TextIO | None) -> None:
+def _distributions(config: PipelineConfig) -> set[str]:
+    """The distributions providing the run's simulator, trainer and growth strategies."""
+    from ..plugins import get_entry
+
+    wanted = [("simulator", config.task), ("trainer", config.trainer)]
+    wanted += [("growth_strategy", arm.strategy) for arm in config.arms if arm.strategy]
+    return {get_entry(kind, name).distribution for kind, name in wanted}
+
+
+def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: TextIO | None,
+                                     used: set[str] = frozenset()) -> None:
     """Say so when a run is resumed from other code or on another machine.
 
     Its stages then may not equal an uninterrupted run's (docs/output-schema.md, "Determinism");
@@ -224,6 +234,10 @@ def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: Text
     for key in ("processor", "numpy_simd", "blas", "libc"):
         if earlier.get(key) is not None and current[key] is not None and earlier[key] != current[key]:
             changes.append(f"{key} {earlier[key]} -> {current[key]}")
+    old_sources, new_sources = earlier.get("plugin_sources") or {}, current.get("plugin_sources") or {}
+    for dist in sorted(used & set(old_sources) & set(new_sources)):  # older sessions recorded none
+        if old_sources[dist] != new_sources[dist]:
+            changes.append(f"{dist}'s source files {old_sources[dist]} -> {new_sources[dist]}")
     old_versions, new_versions = earlier.get("versions") or {}, current.get("versions") or {}
     if old_versions:  # sessions recorded before versions were have none to compare
         for dist in sorted(set(old_versions) | set(new_versions)):
