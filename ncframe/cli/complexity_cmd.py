@@ -22,7 +22,7 @@ from ..network import Network
 PROGRESS_FROM_N = 60
 
 
-@click.command("complexity")
+@click.command("complexity", short_help="Neural complexity C_N (and n, I(X)) of a network JSON file.")
 @click.argument("network_file", metavar="NETWORK.json", type=click.Path(dir_okay=False))
 @click.option(
     "--weight",

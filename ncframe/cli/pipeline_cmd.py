@@ -18,7 +18,7 @@ DEFAULT_RUNS = Path("data") / "runs"
 
 
 
-@click.command("pipeline")
+@click.command("pipeline", short_help="Run a pipeline (the paper's Table 1: table1), resumable.")
 @click.argument("name", required=False)
 @click.option("--list", "list_only", is_flag=True, help="List the pipeline files in pipelines/ and their presets.")
 @click.option("--preset", help="Preset of the pipeline file (default: the file's default_preset).")

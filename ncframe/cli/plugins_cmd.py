@@ -9,7 +9,7 @@ import click
 from ..plugins import registry
 
 
-@click.command("plugins")
+@click.command("plugins", short_help="List every registered plugin, and broken ones.")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def command(as_json: bool) -> None:
     """List growth strategies, simulators, trainers and executors, and where each comes from."""

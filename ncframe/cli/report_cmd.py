@@ -10,7 +10,7 @@ import click
 from . import out_folder
 
 
-@click.command("report")
+@click.command("report", short_help="Table 1, t-tests, figures and recordings of run folders.")
 @click.argument("run_dirs", metavar="DIR [DIR ...]", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--out", type=str, default=None, callback=out_folder,
               help="Write the report here instead of into DIR; needed to combine several run folders of one "

@@ -454,7 +454,7 @@ def _print_human(summary: dict[str, Any]) -> None:
     click.echo(f"wrote {summary['out']} in {summary['wall_s']:.1f}s")
 
 
-@click.command("run")
+@click.command("run", short_help="Train one network, one growth lineage or one NEAT run.")
 @click.option("--task", required=True, help="Simulator name (see `ncframe plugins`), e.g. racecar or xor.")
 @click.option("--topology", default=None,
               help="start | benchmark1 | benchmark2 | path of a network JSON file (default: start).")

@@ -11,11 +11,11 @@ import click
 from ..errors import ConfigError, NcframeError
 
 
-@click.command("simulate")
+@click.command("simulate", short_help="Drive one racecar episode (optionally record it).")
 @click.argument("network", required=False, type=click.Path(dir_okay=False))
 @click.option("--reference", is_flag=True, help="Drive the built-in hand-written reference controller.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the episode's noise.")
-@click.option("--noise", type=float, default=None, help="Noise amplitude on inputs and outputs (default: the simulator's).")
+@click.option("--noise", type=float, default=None, help="Noise amplitude on inputs and outputs (default: the simulator's, 0.05).")
 @click.option("--record", "record_path", type=click.Path(dir_okay=False), default=None,
               help="Write a Rerun recording (.rrd) of the track and the car's route.")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
@@ -62,6 +62,9 @@ def command(network: str | None, reference: bool, seed: int, noise: float | None
     click.echo(f"sections  {row['sections']} beyond the full laps (fitness = (sections + 32 x laps) / time)")
     click.echo(f"time      {row['time']:.3f} s (finish time; the limit for a car that did not finish)")
     click.echo(f"reason    {row['reason']}")
+    if record_path is not None:
+        lasted = trajectory["time"][-1] if len(trajectory["time"]) else 0.0
+        click.echo(f"drive     {lasted:.2f} s recorded")
     if record_path is not None:
         click.echo(f"recording {record_path}")
 

@@ -37,7 +37,7 @@ def elsewhere_hint(path: Path) -> str:
             f"the source tree's `tools/viewer_screenshot.sh {path} out.png` renders it headlessly (software Vulkan)")
 
 
-@click.command("view")
+@click.command("view", short_help="Open a Rerun recording (.rrd) in the viewer.")
 @click.argument("path", metavar="FILE.rrd", type=click.Path(path_type=Path))
 @click.option("--wait/--no-wait", default=False, show_default=True,
               help="Wait until the viewer window is closed instead of returning at once.")
@@ -48,7 +48,7 @@ def command(path: Path, wait: bool) -> None:
                                    f"{path}/*.rrd")
     if not path.is_file():
         raise click.ClickException(f"{path} does not exist; recordings are written by `ncframe report DIR` "
-                                   "into DIR/routes/")
+                                   "into DIR/routes/, and by `ncframe simulate ... --record FILE.rrd`")
     if path.suffix != ".rrd":
         raise click.ClickException(f"{path} is not a Rerun recording (.rrd)")
     if not has_display():
