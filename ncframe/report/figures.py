@@ -42,7 +42,7 @@ def make_figures(run: RunData, drives: dict[str, Any] | None = None) -> dict[str
     fig7 = learning_curves(run, folder / "fig7_learning_curves.png")
     if fig7 is not None:
         path, drops = fig7
-        data["fig7"] = {"path": str(path), "drop_after_growth": drops}
+        data["fig7"] = {"path": str(path.relative_to(run.root)), "drop_after_growth": drops}
         evolvers = [a.label for a in run.arms if a.kind not in ("fixed", "growth")]
         blocks.append(Image(path, "Fig. 7: learning curves",
                             "Fig. 7 (ours): training fitness, the best single noisy episode of each generation's "
@@ -69,7 +69,7 @@ def make_figures(run: RunData, drives: dict[str, Any] | None = None) -> dict[str
     fig6 = network_drawings(run, folder / "fig6_networks.png")
     if fig6 is not None:
         path, chosen = fig6
-        data["fig6"] = {"path": str(path), "lineages": chosen}
+        data["fig6"] = {"path": str(path.relative_to(run.root)), "lineages": chosen}
         blocks.append(Image(path, "Fig. 6: grown networks",
                             "Fig. 6 (ours): a typical lineage (final fitness nearest the median of its arm's last "
                             f"step) of each growth strategy after {_steps_text(run)}: inputs left, outputs right"
@@ -104,7 +104,7 @@ def route_section(run: RunData, drives: dict[str, Any], folder: Path) -> tuple[l
                                          "(1: lap 1's / 2: lap 2's ...)."))
         data[role] = {k: d[k] for k in ("arm", "repeat", "step", "label", "fitness", "stored_fitness", "sections",
                                         "laps", "time", "reason", "overshoot")}
-        data[role]["path"] = str(path)
+        data[role]["path"] = str(path.relative_to(run.root))
     good, poor = by_role.get("good"), by_role.get("poor")
     if good and poor:
         rows = []
