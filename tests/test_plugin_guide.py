@@ -38,7 +38,9 @@ def test_guide_names_every_hook_and_the_example_files():
         assert hook in text
     files = guide_files()
     assert {"ncframe-growth-sprout/pyproject.toml", "ncframe-growth-sprout/ncframe_growth_sprout.py",
-            "ncframe-growth-sprout/tests/test_sprout.py", "ncframe-growth-sprout/sprout-xor.toml"} <= set(files)
+            "ncframe-growth-sprout/tests/test_sprout.py", "ncframe-growth-sprout/sprout-xor.toml",
+            "ncframe-task-lead/pyproject.toml", "ncframe-task-lead/ncframe_task_lead.py",
+            "ncframe-task-lead/tests/test_lead.py"} <= set(files)
 
 
 @pytest.fixture(scope="module")
@@ -59,8 +61,8 @@ def sprout_env(tmp_path_factory):
     env = {**os.environ, "PIP_DISABLE_PIP_VERSION_CHECK": "1", "PYTHONNOUSERSITE": "1"}
     env.pop("PYTHONPATH", None)
     install = subprocess.run(
-        [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps", "-e",
-         str(root / "ncframe-growth-sprout")],
+        [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps",
+         "-e", str(root / "ncframe-growth-sprout"), "-e", str(root / "ncframe-task-lead")],
         capture_output=True, text=True, env=env,
     )
     assert install.returncode == 0, install.stdout + install.stderr
@@ -127,3 +129,23 @@ def test_example_runs_in_the_guides_pipeline_file(sprout_env):
 
 def _first_json(text: str) -> dict:
     return json.JSONDecoder().raw_decode(text.lstrip())[0]
+
+
+def test_the_guides_task_conforms_and_trains_with_a_bundled_strategy(sprout_env):
+    """The simulator example: listed, its own conformance tests pass, and `ncframe run` grows a network on it."""
+    root, python, env = sprout_env
+    listing = json.loads(ncframe(sprout_env, "plugins", "--json").stdout)
+    lead = {(p["kind"], p["name"]): p for p in listing["plugins"]}[("simulator", "lead")]
+    assert lead["distribution"] == "ncframe-task-lead" and not listing["broken"]
+    done = subprocess.run([str(python), "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"],
+                          cwd=root / "ncframe-task-lead", capture_output=True, text=True, env=env)
+    assert done.returncode == 0 and "3 passed" in done.stdout, done.stdout + done.stderr
+    command = re.search(r"^python -c (\".*?\")\nncframe run (--task lead .*)$", GUIDE.read_text(encoding="utf-8"),
+                        re.M)
+    assert command, "the guide's commands for the task example"
+    subprocess.run([str(python), "-c", command.group(1).strip('"')], cwd=root, check=True, env=env)
+    args = command.group(2).split() + ["--population", "4", "--generations", "2", "--out", "runs/lead",
+                                       "--json", "--quiet"]  # the guide's command, at a tiny budget
+    summary = json.loads(ncframe(sprout_env, "run", *args).stdout)
+    assert summary["task"] == "lead" and summary["simulator_settings"] == {"steps": 16, "lead": 0.5}
+    assert [stage["hidden"] for stage in summary["stages"]][0] == 3 and len(summary["stages"]) == 3
