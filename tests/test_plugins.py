@@ -166,6 +166,12 @@ def test_plugins_command_lists_healthy_and_marks_broken(tmp_path, monkeypatch):
     assert any(b["distribution"] == "broken_dist" for b in doc["broken"])
     table = CliRunner().invoke(main, ["plugins"])
     assert "xor" in table.stdout and "BROKEN" in table.stderr and "broken_dist" in table.stderr
+    for args in (["plugins", "--strict"], ["plugins", "--json", "--strict"]):  # for CI: a broken plugin fails
+        strict = CliRunner().invoke(main, args)
+        assert strict.exit_code == 1 and "broken_dist" in strict.output
+    monkeypatch.setattr("ncframe.cli.plugins_cmd.registry",  # ncframe's own plugins only: none broken
+                        lambda: plugins.load_plugins(include_entry_points=False)[1])
+    assert CliRunner().invoke(main, ["plugins", "--strict"]).exit_code == 0  # nothing broken: status 0
 
 
 def test_no_hook_runs_at_import_time():

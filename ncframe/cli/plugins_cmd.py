@@ -11,7 +11,8 @@ from ..plugins import registry
 
 @click.command("plugins", short_help="List every registered plugin, and broken ones.")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
-def command(as_json: bool) -> None:
+@click.option("--strict", is_flag=True, help="Exit with status 1 when a plugin is broken (for CI).")
+def command(as_json: bool, strict: bool) -> None:
     """List growth strategies, simulators, trainers and executors, and where each comes from."""
     reg = registry()
     rows = [
@@ -31,6 +32,7 @@ def command(as_json: bool) -> None:
     ]
     if as_json:
         click.echo(json.dumps({"plugins": rows, "broken": broken}, indent=2))
+        _exit_if_broken(strict, broken)
         return
     headers = ("kind", "name", "distribution", "version", "description")
     table = [headers] + [tuple(r[h] for h in headers) for r in rows]
@@ -40,3 +42,9 @@ def command(as_json: bool) -> None:
         click.echo("  ".join(cells).rstrip())
     for b in broken:
         click.secho(f"BROKEN  {b['plugin']} ({b['distribution']} {b['version']}): {b['error']}", fg="red", err=True)
+    _exit_if_broken(strict, broken)
+
+
+def _exit_if_broken(strict: bool, broken: list) -> None:
+    if strict and broken:
+        raise SystemExit(1)
