@@ -271,6 +271,11 @@ def _positive_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and value >= 1
 
 
+def _first_line(text: str, limit: int = 200) -> str:
+    line = text.strip().splitlines()[0] if text.strip() else ""
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
 def _describe(exc: BaseException) -> str:
     return "".join(traceback.format_exception_only(type(exc), exc)).strip()
 
@@ -284,12 +289,17 @@ def get_entry(kind: str, name: str) -> PluginEntry:
     try:
         return reg.entries[kind][name]
     except KeyError:
+        import difflib
+
         human = KINDS[kind][2]
         known = ", ".join(sorted(reg.entries[kind])) or "(none)"
         message = f"unknown {human} {name!r}; known {PLURALS.get(human, human + 's')}: {known}"
+        near = difflib.get_close_matches(str(name), list(reg.entries[kind]), n=1, cutoff=0.6)
+        if near:
+            message += f" (did you mean {near[0]!r}?)"
         if reg.broken:
-            names = ", ".join(b.plugin for b in reg.broken)
-            message += f". Broken plugins that may have provided it: {names} (see `ncframe plugins`)"
+            why = "; ".join(f"{b.plugin}: {_first_line(b.error)}" for b in reg.broken)
+            message += f". Broken plugins that may have provided it: {why} (see `ncframe plugins`)"
         raise UnknownPluginError(message) from None
 
 

@@ -59,6 +59,8 @@ def test_third_party_registration_records_its_source():
 def test_unknown_name_lists_the_known_ones():
     with pytest.raises(UnknownPluginError, match=r"unknown simulator 'nope'; known simulators: .*xor"):
         plugins.get_simulator("nope")
+    with pytest.raises(UnknownPluginError, match=r"known simulators: .*xor.* \(did you mean 'racecar'\?\)"):
+        plugins.get_simulator("racecr")
 
 
 def test_a_name_two_plugins_claim_is_refused_when_asked_for_and_the_rest_works():
@@ -94,7 +96,8 @@ def test_nameless_class_and_raising_hook_are_reported():
     errors = {b.plugin: b.error for b in reg.broken}
     assert "without a non-empty string 'name'" in errors["nameless"]
     assert "raised: RuntimeError: kaput" in errors["raising"]
-    with pytest.raises(UnknownPluginError, match="Broken plugins that may have provided it"):
+    with pytest.raises(UnknownPluginError, match="Broken plugins that may have provided it: .*raising: hook "
+                                                 "register_trainers of raising .* raised: RuntimeError: kaput"):
         plugins.get_trainer("whatever")
 
 
