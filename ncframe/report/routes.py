@@ -110,7 +110,7 @@ def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
             stem = f"{c.arm}-{c.role}" if figure is None else f"fig{figure[-1]}-{c.role}"
             path, network = folder / f"{stem}.rrd", folder / f"{stem}.json"
             atomic_write_text(network, d["network_json"].rstrip("\n") + "\n")
-            why = f"{c.role} final controller of its arm" if figure is None else f"{figure}'s {c.role} controller"
+            why = f"the {c.role} final controller of its arm" if figure is None else f"{figure}'s {c.role} controller"
             summary = {"controller": f"{d['label']}, repeat {c.repeat} ({why})",
                        **episode_summary(d, d["trajectory"]),
                        "final fitness (training's final evaluation)": f"{d['stored_fitness']:.4g}",
@@ -122,7 +122,7 @@ def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
                                   name=f"{stem} ({run.root.name})")
             files[key] = path
             data["files"].append(str(path.relative_to(run.root)))
-            written.append(f"`{path.relative_to(run.root)}`: {d['label']}, repeat {c.repeat}, the {why} (fitness "
+            written.append(f"`{path.relative_to(run.root)}`: {d['label']}, repeat {c.repeat}, {why} (fitness "
                            f"{d['fitness']:.3g} on this drive; its network `{network.relative_to(run.root)}`)")
         if files:
             blocks.append(Para(f"Every route is one episode on seed {ROUTE_SEED} (sensor and actuator noise "
