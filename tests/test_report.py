@@ -754,3 +754,15 @@ def test_an_untested_comparison_says_why_in_the_table():
 
     assert sig([2.0, 2.0], [3.0, 3.0]) == "no test (no spread)"
     assert sig([2.0], [3.0, 4.0]) == "no test (fewer than two repeats)"
+
+
+def test_the_overshoot_relation_uses_finishing_drives_only():
+    """Spearman's rank correlation of drive fitness and mean overshoot over the drives that finish."""
+    from ncframe.report.figures import overshoot_relation
+
+    finished = [{"fitness": f, "overshoot": o, "reason": "finished"}
+                for f, o in ((10, 0.1), (8, 0.3), (6, 0.2), (4, 0.5), (2, 0.6))]
+    stopped = [{"fitness": 1.0, "overshoot": 0.0, "reason": "too_slow"}]  # would weaken the relation if counted
+    relation = overshoot_relation(finished + stopped)
+    assert relation["n"] == 5 and relation["spearman_rho"] == pytest.approx(-0.9)
+    assert overshoot_relation(finished[:4]) is None  # too few drives to say anything

@@ -143,7 +143,7 @@ def drive_choices(run: RunData) -> dict[str, Any]:
     """
     sim, note = simulator_for(run)
     if sim is None:
-        return {"drives": {}, "choices": [], "note": note, "track": None, "settings": None}
+        return {"drives": {}, "choices": [], "note": note, "track": None, "settings": None, "outcomes": []}
     drives: dict[tuple[str, int, int], dict[str, Any]] = {}
     failed: list[str] = []
     for _, row in final_stages(run).iterrows():
@@ -154,6 +154,10 @@ def drive_choices(run: RunData) -> dict[str, Any]:
             failed.append(f"{key}: {type(exc).__name__}: {exc}")
     choices = [c for c in choose(run, drives) if (c.arm, c.repeat, c.step) in drives]
     chosen = {(c.arm, c.repeat, c.step) for c in choices}
+    # every drive's outcome, for the overshoot-fitness relation over all of them (a pair alone is fragile)
+    outcomes = [{"arm": k[0], "repeat": k[1], "step": k[2], "fitness": d["fitness"], "reason": d["reason"],
+                 "overshoot": d["overshoot"]["mean"]} for k, d in drives.items()]
     drives = {key: d for key, d in drives.items() if key in chosen}
     note = ("could not re-drive " + "; ".join(failed)) if failed else None
-    return {"drives": drives, "choices": choices, "note": note, "track": sim.track, "settings": sim.settings()}
+    return {"drives": drives, "choices": choices, "note": note, "track": sim.track, "settings": sim.settings(),
+            "outcomes": outcomes}

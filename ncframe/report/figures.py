@@ -135,6 +135,14 @@ def route_section(run: RunData, drives: dict[str, Any], folder: Path) -> tuple[l
         else:
             blocks.append(Para("Overshoot could not be compared: one of the controllers passed no turn "
                                f"(good: {good['overshoot']['n']} turns, poor: {poor['overshoot']['n']})."))
+    relation = overshoot_relation(drives.get("outcomes") or [])
+    if relation is not None:
+        data["overshoot_relation"] = relation
+        blocks.append(Para(
+            f"Over every final controller whose drive finishes ({relation['n']} drives, the same seed), drive "
+            f"fitness and mean overshoot have Spearman's rank correlation {relation['spearman_rho']:+.2f} "
+            f"(p {relation['p']:.2g}): the paper's observation, poorer controllers overshoot more, predicts a "
+            "negative one. This uses every drive, where the pair above is one draw."))
     rows = []
     for c in drives["choices"]:
         if c.role not in ("best", "worst"):
@@ -150,6 +158,21 @@ def route_section(run: RunData, drives: dict[str, Any], folder: Path) -> tuple[l
         blocks.append(Table(["controller", "role", "repeat", "final fitness", "this drive", "laps", "end",
                              "turns", "off the track", "mean overshoot", "max overshoot"], rows))
     return blocks, data
+
+
+def overshoot_relation(outcomes: list[dict[str, Any]], minimum: int = 5) -> dict[str, Any] | None:
+    """Spearman's rank correlation of drive fitness and mean overshoot over the drives that finish (all laps:
+    the same turns for every car), or None with fewer than ``minimum`` of them."""
+    from scipy.stats import spearmanr
+
+    rows = [o for o in outcomes if o["reason"] == "finished" and o["overshoot"] is not None]
+    if len(rows) < minimum:
+        return None
+    fitness, overshoot = [o["fitness"] for o in rows], [o["overshoot"] for o in rows]
+    if len(set(fitness)) < 2 or len(set(overshoot)) < 2:
+        return None
+    rho, p = spearmanr(fitness, overshoot)
+    return {"n": len(rows), "spearman_rho": float(rho), "p": float(p)}
 
 
 def _off_track(good: dict, poor: dict) -> str:
