@@ -165,6 +165,22 @@ def test_bad_combinations_are_refused_with_what_to_do(runs, tmp_path):
     assert not (runs["a"] / "combined").exists()
 
 
+def test_a_folder_of_the_users_own_report_files_is_refused_and_left_as_it_was(runs, tmp_path):
+    """Files named like a report's, or in its figures/ and routes/, that no ncframe report wrote stay untouched."""
+    a, c = str(runs["a"]), str(runs["c"])
+    mine = tmp_path / "paper"
+    (mine / "figures").mkdir(parents=True)
+    (mine / "figures" / "diagram.pdf").write_text("mine")
+    (mine / "report.md").write_text("my draft")
+    result = report(a, c, "--out", str(mine))
+    assert result.exit_code != 0 and "holds files a report does not write (figures/diagram.pdf)" in result.output
+    (mine / "figures" / "diagram.pdf").unlink()
+    result = report(a, c, "--out", str(mine))  # only a report.md, but no report.json says a report wrote it
+    assert result.exit_code != 0 and "holds report files that no `ncframe report` wrote there" in result.output
+    assert (mine / "report.md").read_text() == "my draft" and sorted(p.name for p in mine.iterdir()) == [
+        "figures", "report.md"]
+
+
 def test_a_rewritten_combined_report_leaves_nothing_of_the_last_one(runs, tmp_path):
     out = tmp_path / "again"
     first = CliRunner().invoke(main, ["report", str(runs["a"]), str(runs["c"]), "--out", str(out), "--format", "html",

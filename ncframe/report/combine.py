@@ -66,8 +66,9 @@ def report_files(out: Path) -> dict[Path, tuple[int, int]]:
     found = {}
     for name in REPORT_ENTRIES:
         path = out / name
-        for file in [path] if path.is_file() else sorted(path.rglob("*")) if path.is_dir() else []:
-            if file.is_file():
+        patterns = REPORT_FOLDERS.get(name, ())
+        for file in [path] if path.is_file() else sorted(path.glob("*")) if path.is_dir() else []:
+            if file.is_file() and (file == path or _matches(file, patterns)):
                 found[file] = (file.stat().st_ino, file.stat().st_mtime_ns)
     return found
 
@@ -128,9 +129,32 @@ def _check_report_folder(out: Path, roots: Sequence[Path]) -> None:
         if holds_single_run(out) or (out / "stages").exists():
             raise ReportError(f"--out {out} holds a run; give a folder of its own for the combined report")
         other = sorted(p.name for p in out.iterdir() if p.name not in REPORT_ENTRIES)
+        for name, patterns in REPORT_FOLDERS.items():  # a report's folders hold its figures and recordings only
+            if (out / name).is_dir():
+                other += sorted(f"{name}/{p.relative_to(out / name)}" for p in (out / name).rglob("*")
+                                if not (p.is_dir() or (p.parent == out / name and _matches(p, patterns))))
         if other:
             raise ReportError(f"--out {out} holds files a report does not write ({', '.join(other[:5])}); give an "
                               "empty or new folder, or one an earlier combined report wrote")
+        if any((out / name).exists() for name in REPORT_ENTRIES) and not _written_by_a_report(out):
+            raise ReportError(f"--out {out} holds report files that no `ncframe report` wrote there (its report.json "
+                              "is missing or is not a combined report's), and they would be overwritten; give an "
+                              "empty or new folder, or one an earlier combined report wrote")
+
+
+def _matches(path: Path, patterns: Sequence[str]) -> bool:
+    return any(path.match(pattern) for pattern in patterns)
+
+
+def _written_by_a_report(out: Path) -> bool:
+    """Whether ``out``'s report.json is one a report written with --out left (its folders listed as sources)."""
+    import json
+
+    try:
+        doc = json.loads((out / "report.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(doc, dict) and "ncframe" in doc and isinstance(doc.get("sources"), list) and bool(doc["sources"])
 
 
 def _check_same_experiment(folders: list[Folder]) -> None:
