@@ -286,6 +286,9 @@ class Network:
             doc = json.loads(text, object_pairs_hook=_refuse_duplicate_keys)
         except json.JSONDecodeError as exc:
             raise NetworkFormatError(f"{source}: not valid JSON ({exc})") from None
+        except RecursionError:
+            raise NetworkFormatError(f"{source}: not a network document (its JSON is nested too deeply to read)") \
+                from None
         except _DuplicateKey as exc:
             raise NetworkFormatError(f"{source}: key {exc.args[0]!r} appears twice in one object; keep one") from None
         return cls.from_dict(doc, source=source)

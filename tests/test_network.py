@@ -130,6 +130,9 @@ def test_load_reports_unreadable_and_invalid_files(tmp_path):
     bad.write_text("{not json")
     with pytest.raises(NetworkFormatError, match="not valid JSON"):
         Network.load(bad)
+    bad.write_text("[" * 100_000 + "]" * 100_000)  # valid JSON that Python's parser cannot nest that deep
+    with pytest.raises(NetworkFormatError, match="nested too deeply"):
+        Network.load(bad)
 
 
 def test_parameters_round_trip_and_length_check():

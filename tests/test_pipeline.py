@@ -293,6 +293,8 @@ def test_kill_minus_nine_then_resume_equals_an_uninterrupted_run(tmp_path):
         (("[pipeline]", "[pipeline]\ncolour = 'red'"), r"pipeline: unknown key\(s\) \['colour'\]"),
         (('task = "xor"', 'task = "nosuchtask"'), r"unknown simulator 'nosuchtask'; known simulators: .*xor"),
         (("repeats = 2", "repeats = -1"), r"pipeline.repeats must be >= 1"),
+        (("repeats = 2", "repeats = 3000000000"), r"pipeline.repeats must be <= 100,000 \(every repeat's stages"),
+        (("seed = 7", "seed = 100000000000000000000"), r"pipeline.seed must be <= 9,223,372,036"),
         (("generations = 3", "generations = -5"), r"trainer 'ga'.*generations"),
         (('topology = "xor.json"', 'topology = "xor.json"\nstrategy = "nosuch"'), r"arms\[0\] \(fixed\).strategy: unknown growth strategy 'nosuch'"),
         (('topology = "wide.json"', 'topology = "missing.json"'), r"arms\[1\] \(wide\).topology: cannot read network file"),
@@ -574,6 +576,17 @@ def test_a_missing_manifest_resumes_when_the_stages_are_this_configs(tmp_path):
     (out / "manifest.json").write_text("{not json")
     with pytest.raises(ConfigError, match="is unreadable .*Nothing was changed. Move it away"):
         run_pipeline(config, out, LocalExecutor(workers=1))
+    (out / "manifest.json").write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(ConfigError, match=r"is unreadable \(nested too deeply\)"):
+        run_pipeline(config, out, LocalExecutor(workers=1))
+    for doc, problem in (({"sessions": [5]}, "'sessions' must be a list of objects"),
+                         ({"config": {"arms": 5}}, "'config.arms' must be a list of objects"),
+                         ({"sessions": [{"code": 3}]}, "a session's 'code' and 'versions' must be objects")):
+        (out / "manifest.json").write_text(json.dumps(doc))  # valid JSON, but not what a manifest holds
+        with pytest.raises(ConfigError, match=f"is not a run manifest \\(.*{re.escape(problem)}\\)"):
+            run_pipeline(config, out, LocalExecutor(workers=1))
+        result = CliRunner().invoke(main, ["report", str(out), "--no-figures", "--no-routes"])
+        assert result.exit_code == 0 and "is not a run manifest" in (out / "report.md").read_text()
     assert len(list((out / "stages").glob("*.parquet"))) == 4
 
 

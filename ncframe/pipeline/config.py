@@ -275,8 +275,9 @@ def _validate(doc: dict[str, Any], where: str, preset: str, file_arms: Sequence[
         )
     task = _str(pipeline, "task", where, "pipeline")
     trainer = _str(pipeline, "trainer", where, "pipeline", default="ga")
-    repeats = _int(pipeline, "repeats", where, "pipeline", minimum=1)
-    seed = _int(pipeline, "seed", where, "pipeline", minimum=0)
+    repeats = _int(pipeline, "repeats", where, "pipeline", minimum=1, maximum=MAX_REPEATS,
+                   why=" (every repeat's stages are planned before the first runs)")
+    seed = _int(pipeline, "seed", where, "pipeline", minimum=0, maximum=MAX_SEED, why=" (seeds are stored as int64)")
     simulator_settings = doc.get("simulator", {})
     trainer_settings = doc.get("trainer", {})
     _check_table(simulator_settings, where, "simulator")
@@ -557,7 +558,8 @@ def _str(table: Mapping[str, Any], field: str, where: str, key: str, default: An
     return value
 
 
-def _int(table: Mapping[str, Any], field: str, where: str, key: str, *, minimum: int) -> int:
+def _int(table: Mapping[str, Any], field: str, where: str, key: str, *, minimum: int,
+         maximum: int | None = None, why: str = "") -> int:
     if field not in table:
         raise ConfigError(f"{where}: {key}.{field} is missing")
     value = table[field]
@@ -565,4 +567,12 @@ def _int(table: Mapping[str, Any], field: str, where: str, key: str, *, minimum:
         raise ConfigError(f"{where}: {key}.{field} must be an integer, got {value!r}")
     if value < minimum:
         raise ConfigError(f"{where}: {key}.{field} must be >= {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise ConfigError(f"{where}: {key}.{field} must be <= {maximum:,}{why}, got {value:,}")
     return value
+
+
+#: At most this many repeats: every repeat is a set of stages planned up front, and far more than any study runs.
+MAX_REPEATS = 100_000
+#: Seeds are stored as int64 (as ``ncframe run --seed``).
+MAX_SEED = 2**63 - 1

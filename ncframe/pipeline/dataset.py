@@ -137,11 +137,12 @@ class RunFolder:
                   "--fresh discards them instead")
         try:
             doc = json.loads(self.manifest_path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise ConfigError(f"{self.manifest_path} is unreadable ({exc}). {advice}") from None
-        if not isinstance(doc, dict) or not isinstance(doc.get("sessions", []), list):
-            raise ConfigError(f"{self.manifest_path} is not a run manifest (a JSON object whose 'sessions' is a "
-                              f"list). {advice}")
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+            why = "nested too deeply" if isinstance(exc, RecursionError) else exc
+            raise ConfigError(f"{self.manifest_path} is unreadable ({why}). {advice}") from None
+        problem = manifest_problem(doc)
+        if problem:
+            raise ConfigError(f"{self.manifest_path} is not a run manifest ({problem}). {advice}")
         return doc
 
     def has_results(self) -> bool:
@@ -443,6 +444,29 @@ def same_code(a: dict[str, Any] | None, b: dict[str, Any] | None) -> bool:
     if a.get("source") and b.get("source"):
         return a["source"] == b["source"]
     return bool(a.get("commit")) and a.get("commit") == b.get("commit") and not a.get("dirty") and not b.get("dirty")
+
+
+def manifest_problem(doc: Any) -> str | None:
+    """What makes ``doc`` no run manifest, in words, or None: the shapes the code reading a manifest relies on
+    (a JSON object; ``sessions`` a list of objects; ``config`` an object whose ``arms`` is a list of objects)."""
+    if not isinstance(doc, dict):
+        return f"a JSON object is expected, this is a {type(doc).__name__}"
+    sessions = doc.get("sessions", [])
+    if not isinstance(sessions, list) or not all(isinstance(s, dict) for s in sessions):
+        return "its 'sessions' must be a list of objects"
+    if any(not isinstance(s.get("code") or {}, dict) or not isinstance(s.get("versions") or {}, dict)
+           for s in sessions):
+        return "a session's 'code' and 'versions' must be objects"
+    config = doc.get("config", {})
+    if not isinstance(config, dict):
+        return "its 'config' must be an object"
+    arms = config.get("arms", [])
+    if not isinstance(arms, list) or not all(isinstance(a, dict) for a in arms):
+        return "its 'config.arms' must be a list of objects"
+    for key in ("code", "platform", "resolved_settings"):
+        if doc.get(key) is not None and not isinstance(doc[key], dict):
+            return f"its {key!r} must be an object"
+    return None
 
 
 def session_entry(started: str) -> dict[str, Any]:

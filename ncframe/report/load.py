@@ -18,7 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import ReportError
-from ..pipeline.dataset import holds_single_run
+from ..pipeline.dataset import holds_single_run, manifest_problem
 from ..pipeline.schema import TABLES
 
 
@@ -221,12 +221,12 @@ def _manifest(root: Path) -> tuple[dict[str, Any] | None, list[str]]:
         return None, [f"{path.name} is missing: arm labels and the expected stages are inferred from the data"]
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        return None, [f"{path.name} is unreadable ({exc}): arm labels and expected stages are inferred from the data"]
-    if not isinstance(doc, dict):
-        return None, [f"{path.name} is not a JSON object: ignored"]
-    if not isinstance(doc.get("config", {}), dict):
-        return None, [f"{path.name} has no valid 'config' object: ignored; arm labels and expected stages are "
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        why = "nested too deeply" if isinstance(exc, RecursionError) else exc
+        return None, [f"{path.name} is unreadable ({why}): arm labels and expected stages are inferred from the data"]
+    problem = manifest_problem(doc)
+    if problem:
+        return None, [f"{path.name} is not a run manifest ({problem}): ignored; arm labels and expected stages are "
                       "inferred from the data"]
     return doc, []
 
