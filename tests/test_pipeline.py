@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import ClassVar
 
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
@@ -529,6 +530,41 @@ def test_a_readable_file_that_is_no_part_of_this_run_is_moved_aside_too(tmp_path
     assert (out / "corrupt" / "stages" / target.name).read_bytes() == intruding  # kept, not deleted
     for name in ("stages", "generations"):
         pd.testing.assert_frame_equal(read(reference, name), read(out, name))
+
+
+@pytest.mark.parametrize("damage, why", [
+    ("duplicated-stage-row", "stages/wide-r000-s1.parquet (2 rows where a stage has one)"),
+    ("duplicated-generation", "generations/wide-r000-s1.parquet (a generation recorded twice)"),
+    ("missing-generations", "stages/wide-r000-s1.parquet (its generations part holds none of its 4 generation rows)"),
+    ("missing-growth", "stages/wide-r000-s1.parquet (its growth part is missing)"),
+    ("wrong-type", "stages/wide-r000-s1.parquet (not a stages part (columns of other types"),
+])
+def test_a_readable_part_with_rows_missing_doubled_or_mistyped_is_moved_aside(tmp_path, damage, why):
+    """What reads fine but is not one stage's rows: a resume would take the stage as finished, and the report
+    would fail on it or silently use it."""
+    text = PIPELINE.format(repeats=1, generations=3).replace('name = "wide"', 'name = "wide"\nstrategy = "random"\n'
+                                                              'steps = 1')
+    config = load_pipeline(str(write_pipeline(tmp_path, text=text)))
+    reference, out = tmp_path / "reference", tmp_path / "out"
+    run_pipeline(config, reference, LocalExecutor(workers=1))
+    run_pipeline(config, out, LocalExecutor(workers=1))
+    name = "wide-r000-s1.parquet"
+    table = {"duplicated-generation": "generations", "missing-generations": "generations",
+             "missing-growth": "growth"}.get(damage, "stages")
+    part = out / table / name
+    data = pq.read_table(part)
+    if damage.startswith("duplicated"):
+        pq.write_table(pa.concat_tables([data, data.slice(0, 1)]), part)
+    elif damage.startswith("missing"):
+        part.unlink()
+    else:
+        column = data.schema.get_field_index("final_fitness")
+        pq.write_table(data.set_column(column, "final_fitness", pa.array(["high"])), part)
+    loud = io.StringIO()
+    again = run_pipeline(config, out, LocalExecutor(workers=1), stream=loud)
+    assert again.ran == 1 and why in loud.getvalue(), loud.getvalue()
+    for table in ("stages", "generations", "growth"):
+        pd.testing.assert_frame_equal(read(reference, table), read(out, table))
 
 
 def test_an_edited_description_says_to_undo_the_edit_not_to_discard_the_run(tmp_path):

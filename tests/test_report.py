@@ -215,6 +215,24 @@ def test_corrupted_part_is_named_skipped_and_reported(tmp_path):
     assert int(t1[(t1.arm == "random") & (t1.step == 3)].n.iloc[0]) == 3
 
 
+def test_doubled_rows_are_skipped_and_missing_generation_rows_said(tmp_path):
+    """A part that reads but is not one stage's rows (doubled by a copy) is skipped like a damaged one, and a
+    stage whose generation rows are gone is named: the figures would otherwise fail or be silently short."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    fake_run(tmp_path, repeats=4)
+    doubled = tmp_path / "stages" / part_name("random", 2, 3)
+    table = pq.read_table(doubled)
+    pq.write_table(pa.concat_tables([table, table]), doubled)
+    (tmp_path / "generations" / part_name("random", 1, 2)).unlink()
+    run = load_run(tmp_path)
+    assert run.corrupted == [("stages/random-r002-s3.parquet", "2 rows where a stage has one")]
+    text = write_report(tmp_path, routes=False).read_text()  # the figures too: they needed unique rows
+    assert "corrupted part file `stages/random-r002-s3.parquet` was skipped" in text
+    assert "1 stage(s) lack generation rows (random r1 s2)" in text
+
+
 def test_a_stage_of_another_config_is_refused_not_mixed_in(tmp_path):
     fake_run(tmp_path, repeats=3)
     part = tmp_path / "stages" / part_name("random", 1, 2)

@@ -313,6 +313,7 @@ class RunFolder:
         survived can still hold a damaged page.
         """
         bad: dict[Path, str] = {}
+        read: dict[str, dict[str, pa.Table]] = {table: {} for table in TABLES}  # the usable parts, by name
         for table, schema in TABLES.items():
             for path in self._parts(table):
                 try:
@@ -320,9 +321,9 @@ class RunFolder:
                 except (OSError, pa.ArrowException):
                     bad[path] = "unreadable"
                     continue
-                missing = [name for name in schema.names if name not in data.column_names]
-                if missing:
-                    bad[path] = f"not a {table} part (no column {missing[0]!r})"
+                data, problem = checked_part(table, data)
+                if problem is not None:
+                    bad[path] = problem
                     continue
                 stages = {part_name(a, r, s) for a, r, s in zip(*(data.column(c).to_pylist()
                                                                  for c in ("arm", "repeat", "step")))}
@@ -333,6 +334,20 @@ class RunFolder:
                     if hashes != {config_hash}:
                         other = ", ".join(str(h)[:12] for h in sorted(hashes - {config_hash}, key=str))
                         bad[path] = f"made by another config (hash {other}, this run {config_hash[:12]})"
+                if path not in bad:
+                    read[table][path.name] = data
+        damaged = {p.name for p in bad}
+        for name, mark in read["stages"].items():  # a finished stage has all its rows
+            if name in damaged:  # one of its parts is already moving aside, and the mark with it
+                continue
+            row = mark.slice(0, 1).to_pylist()[0]
+            generations = read["generations"].get(name)
+            if generations is None or generations.num_rows != row["generations"]:
+                found = "none" if generations is None else generations.num_rows
+                bad[self.table_dir("stages") / name] = (f"its generations part holds {found} of its "
+                                                        f"{row['generations']} generation rows")
+            elif row["kind"] == "growth" and row["step"] >= 1 and name not in read["growth"]:
+                bad[self.table_dir("stages") / name] = "its growth part is missing"
         return bad
 
     def _parts(self, table: str) -> list[Path]:
@@ -444,6 +459,26 @@ def same_code(a: dict[str, Any] | None, b: dict[str, Any] | None) -> bool:
     if a.get("source") and b.get("source"):
         return a["source"] == b["source"]
     return bool(a.get("commit")) and a.get("commit") == b.get("commit") and not a.get("dirty") and not b.get("dirty")
+
+
+def checked_part(table: str, data: pa.Table) -> tuple[pa.Table, str | None]:
+    """A part read from ``table``'s folder, as the schema's columns and types, and what makes it no part of its
+    table (None if nothing): a missing column, a column whose values do not convert losslessly to the schema's
+    type (older parts may hold other integer widths), a ``stages`` or ``growth`` part not of one row, a
+    ``generations`` part that records a generation twice."""
+    schema = TABLES[table]
+    missing = [name for name in schema.names if name not in data.column_names]
+    if missing:
+        return data, f"not a {table} part (no column {missing[0]!r})"
+    try:
+        data = data.select(schema.names).cast(schema)
+    except (pa.ArrowException, ValueError) as exc:
+        return data, f"not a {table} part (columns of other types: {str(exc).splitlines()[0][:120]})"
+    if table in ("stages", "growth") and data.num_rows != 1:
+        return data, f"{data.num_rows} rows where a stage has one"
+    if table == "generations" and len(set(data.column("generation").to_pylist())) != data.num_rows:
+        return data, "a generation recorded twice"
+    return data, None
 
 
 def manifest_problem(doc: Any) -> str | None:

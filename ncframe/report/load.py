@@ -18,7 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import ReportError
-from ..pipeline.dataset import holds_single_run, manifest_problem
+from ..pipeline.dataset import checked_part, holds_single_run, manifest_problem
 from ..pipeline.schema import TABLES
 
 
@@ -139,6 +139,14 @@ def load_run(root: str | Path) -> RunData:
         if not frame.empty:
             mask = [k in keys for k in zip(frame["arm"], frame["repeat"], frame["step"])]
             frames[table] = frame[mask].reset_index(drop=True)
+    gens = frames["generations"]
+    have = gens.groupby(["arm", "repeat", "step"]).size().to_dict() if not gens.empty else {}
+    short = [f"{a} r{r} s{st}" for a, r, st, n in stages[["arm", "repeat", "step", "generations"]].itertuples(index=False)
+             if have.get((a, r, st), 0) != n]
+    if short:
+        notes.append(f"{len(short)} stage(s) lack generation rows ({', '.join(short[:5])}"
+                     f"{', ...' if len(short) > 5 else ''}): their learning curves are incomplete; the same "
+                     "`ncframe pipeline` command on this folder runs those stages again")
     bad_fitness = ~np.isfinite(stages["final_fitness"].astype(float))
     if bad_fitness.any():  # NaN or inf: one value in one place, so that Table 1, the tests and the best step agree
         which = ", ".join(f"{a} r{r} s{st}" for a, r, st in
@@ -241,11 +249,11 @@ def _read_parts(root: Path, table: str, schema: pa.Schema) -> tuple[pd.DataFrame
         except Exception as exc:  # pyarrow raises several types for damaged files
             bad.append((rel, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'unreadable'}"))
             continue
-        missing = [f.name for f in schema if f.name not in data.column_names]
-        if missing:
-            bad.append((rel, f"missing columns {missing}"))
+        data, problem = checked_part(table, data)
+        if problem is not None:
+            bad.append((rel, problem))
             continue
-        frames.append(data.select([f.name for f in schema]).to_pandas())
+        frames.append(data.to_pandas())
     if not frames:
         return pd.DataFrame({f.name: pd.Series(dtype=_dtype(f.type)) for f in schema}), bad
     frame = pd.concat(frames, ignore_index=True)
