@@ -294,6 +294,9 @@ def test_kill_minus_nine_then_resume_equals_an_uninterrupted_run(tmp_path):
         (("[pipeline]", "[pipeline]\ncolour = 'red'"), r"pipeline: unknown key\(s\) \['colour'\]"),
         (('task = "xor"', 'task = "nosuchtask"'), r"unknown simulator 'nosuchtask'; known simulators: .*xor"),
         (("repeats = 2", "repeats = -1"), r"pipeline.repeats must be >= 1"),
+        (('name = "fixed"', 'name = "fixed"\npaper_label = "Benchmark Netwrok 1"'),
+         r"arms\[0\] \(fixed\).paper_label 'Benchmark Netwrok 1' names no row of the paper's Table 1; its rows: "
+         r"Starting Topology, Benchmark Network 1"),
         (("repeats = 2", "repeats = 3000000000"), r"pipeline.repeats must be <= 100,000 \(every repeat's stages"),
         (("seed = 7", "seed = 100000000000000000000"), r"pipeline.seed must be <= 9,223,372,036"),
         (("generations = 3", "generations = -5"), r"trainer 'ga'.*generations"),

@@ -452,6 +452,13 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
     paper_label = raw.get("paper_label")
     if paper_label is not None and not isinstance(paper_label, str):
         raise ConfigError(f"{where}: {key}.paper_label must be a string")
+    if paper_label is not None:
+        from ..report.paper import paper_row_names
+
+        known = paper_row_names()
+        if paper_label not in known:  # a typo would leave the paper's column empty without a word
+            raise ConfigError(f"{where}: {key}.paper_label {paper_label!r} names no row of the paper's Table 1; "
+                              f"its rows: {', '.join(known)} (growth arms: the name without ' Step k')")
     start_from = raw.get("start_from")
     if start_from is not None and not isinstance(start_from, str):
         raise ConfigError(f"{where}: {key}.start_from must be an arm name (a string), or false for none")

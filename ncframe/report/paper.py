@@ -34,3 +34,13 @@ def paper_table1(path: Path = PAPER_TABLE1) -> pd.DataFrame:
     frame = pd.read_csv(path)
     frame["step"] = frame["step"].astype(int)
     return frame
+
+
+def row_names(labels: pd.Series) -> pd.Series:
+    """The name an arm's ``paper_label`` gives for each row label: a growth step's row without " Step k"."""
+    return labels.str.replace(r" Step \d+$", "", regex=True)
+
+
+def paper_row_names() -> list[str]:
+    """The names a pipeline arm's ``paper_label`` may give."""
+    return list(dict.fromkeys(row_names(paper_table1()["paper_label"])))

@@ -9,7 +9,7 @@ import pandas as pd
 
 from ..atomic import atomic_write_text
 from .load import RunData
-from .paper import paper_table1
+from .paper import paper_table1, row_names
 
 COLUMNS = ["arm", "step", "label", "n", "min", "mean", "max", "sd",
            "paper_min", "paper_mean", "paper_max", "paper_sd", "mean_minus_paper"]
@@ -21,7 +21,7 @@ def _beside_paper(stats: pd.DataFrame, paper: pd.DataFrame, labels: dict[str, st
     label at all (no manifest) is matched by arm name, as the shipped pipeline names its arms."""
     if not any(labels.values()):
         return stats.merge(paper.drop(columns=["paper_label"]), on=["arm", "step"], how="left")
-    paper = paper.assign(_label=paper["paper_label"].str.replace(r" Step \d+$", "", regex=True))
+    paper = paper.assign(_label=row_names(paper["paper_label"]))
     stats = stats.assign(_label=stats["arm"].map(labels))
     merged = stats.merge(paper.drop(columns=["paper_label", "arm"]), on=["_label", "step"], how="left")
     return merged.drop(columns="_label")
