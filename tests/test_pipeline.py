@@ -977,3 +977,10 @@ def test_a_dask_stage_refuses_to_run_on_a_worker_of_another_environment():
         assert same.result() == 2.0
     finally:
         executor.close()
+
+
+def test_a_fault_of_the_file_is_named_as_such_not_blamed_on_a_preset_not_in_use(tmp_path):
+    path = write_pipeline(tmp_path, text=PIPELINE.format(repeats="'2'", generations=3))
+    with pytest.raises(ConfigError, match="pipeline.repeats must be an integer, got '2'") as refused:
+        load_pipeline(str(path))
+    assert "not used now" not in str(refused.value)

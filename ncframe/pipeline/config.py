@@ -195,13 +195,6 @@ def load_pipeline(
             known = ", ".join(sorted(presets)) or "(none)"
             raise ConfigError(f"{where}: unknown preset {preset!r}; presets in this file: {known}")
         merged = _apply_preset(merged, presets[preset], where, f"presets.{preset}")
-    for other in sorted(set(presets) - {preset}):  # the whole file is checked, not only the preset in use
-        try:
-            unused = _apply_preset(copy.deepcopy(base), presets[other], where, f"presets.{other}")
-            _validate(unused, where, other, [a.get("name") for a in unused.get("arms") or [] if isinstance(a, dict)])
-        except ConfigError as exc:
-            raise ConfigError(f"preset {other!r} (checked with the rest of the file, although not used now): "
-                              f"{exc}") from None
     for key, value in (overrides or {}).items():
         if value is None:
             continue
@@ -210,7 +203,15 @@ def load_pipeline(
     file_arms = [a.get("name") for a in merged.get("arms") or [] if isinstance(a, dict)]
     if arms:
         merged["arms"] = _select_arms(merged.get("arms"), arms, where)
-    return _validate(merged, where, preset or "default", file_arms)
+    config = _validate(merged, where, preset or "default", file_arms)  # first: a fault is named where it bites
+    for other in sorted(set(presets) - {preset}):  # the whole file is checked, not only the preset in use
+        try:
+            unused = _apply_preset(copy.deepcopy(base), presets[other], where, f"presets.{other}")
+            _validate(unused, where, other, [a.get("name") for a in unused.get("arms") or [] if isinstance(a, dict)])
+        except ConfigError as exc:
+            raise ConfigError(f"preset {other!r} (checked with the rest of the file, although not used now): "
+                              f"{exc}") from None
+    return config
 
 
 def _select_arms(raw_arms: Any, wanted: Sequence[str], where: str) -> list[Any]:
