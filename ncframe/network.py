@@ -254,7 +254,8 @@ class Network:
             raise NetworkFormatError(f"{source}: expected a JSON object, got {type(doc).__name__}")
         if doc.get("format") != FORMAT_NAME:
             raise NetworkFormatError(f"{source}: 'format' must be {FORMAT_NAME!r}, got {doc.get('format')!r}")
-        if doc.get("version") != FORMAT_VERSION:
+        version = doc.get("version")
+        if isinstance(version, bool) or not isinstance(version, int) or version != FORMAT_VERSION:  # not 1.0, true
             raise NetworkFormatError(
                 f"{source}: unsupported version {doc.get('version')!r}; this ncframe reads version {FORMAT_VERSION}"
             )

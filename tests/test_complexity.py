@@ -297,6 +297,13 @@ def test_cli_prints_n_integration_and_complexity(tmp_path):
     text = CliRunner().invoke(main, ["complexity", str(path)])
     assert text.exit_code == 0
     assert "n     10" in text.output and "I(X)" in text.output and "C_N" in text.output
+    from ncframe.network import Connection, Network, Neuron
+
+    loop = Network([Neuron(0, "input"), Neuron(1, "output"), Neuron(2, "hidden")],
+                   [Connection(0, 2, 1.0, True, 0), Connection(2, 1, 1.0, True, 1), Connection(1, 2, 1.0, True, 2)],
+                   feed_forward=False).save(tmp_path / "loop.json")
+    refused = CliRunner().invoke(main, ["complexity", str(loop)])  # radius 1 at weight 1: no stationary covariance
+    assert refused.exit_code != 0 and f"{loop}: " in refused.output and "spectral radius" in refused.output
 
 
 def test_a_large_network_shows_progress_on_stderr_only(tmp_path):

@@ -83,6 +83,8 @@ def test_duplicate_neuron_and_unknown_activation():
     [
         ({"format": "other"}, "'format' must be"),
         ({"version": 99}, "unsupported version 99"),
+        ({"version": 1.0}, "unsupported version 1.0"),
+        ({"version": True}, "unsupported version True"),
         ({"extra": 1}, "unknown top-level key"),
         ({"neurons": "x"}, "'neurons' must be a list"),
     ],

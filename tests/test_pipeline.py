@@ -297,6 +297,7 @@ def test_kill_minus_nine_then_resume_equals_an_uninterrupted_run(tmp_path):
         (('name = "fixed"', 'name = "fixed"\npaper_label = "Benchmark Netwrok 1"'),
          r"arms\[0\] \(fixed\).paper_label 'Benchmark Netwrok 1' names no row of the paper's Table 1; its rows: "
          r"Starting Topology, Benchmark Network 1"),
+        (("repeats = 2", "repeats = 2\ndescription = 5"), r"pipeline.description must be a string"),
         (("repeats = 2", "repeats = 3000000000"), r"pipeline.repeats must be <= 100,000 \(every repeat's stages"),
         (("seed = 7", "seed = 100000000000000000000"), r"pipeline.seed must be <= 9,223,372,036"),
         (("generations = 3", "generations = -5"), r"trainer 'ga'.*generations"),
@@ -984,3 +985,16 @@ def test_a_fault_of_the_file_is_named_as_such_not_blamed_on_a_preset_not_in_use(
     with pytest.raises(ConfigError, match="pipeline.repeats must be an integer, got '2'") as refused:
         load_pipeline(str(path))
     assert "not used now" not in str(refused.value)
+
+
+def test_arms_missing_or_written_as_a_table_are_named_even_where_a_preset_changes_one(tmp_path):
+    arms_start = PIPELINE.index("[[arms]]")
+    no_arms = PIPELINE[:arms_start] + "[presets.tiny]\narms.fixed = {{ steps = 1 }}\n"
+    as_table = PIPELINE[:arms_start] + "[arms]\nname = 'fixed'\n\n[presets.tiny]\narms.fixed = {{ steps = 1 }}\n"
+    for text in (no_arms, as_table):
+        path = write_pipeline(tmp_path, text=text.format(repeats=2, generations=3))
+        with pytest.raises(ConfigError, match=r"'arms' must be a non-empty list of \[\[arms\]\] tables"):
+            load_pipeline(str(path), preset="tiny")
+    path = write_pipeline(tmp_path)
+    with pytest.raises(ConfigError, match="arm 'fixed' selected twice; name each arm once"):
+        load_pipeline(str(path), arms=["fixed", "wide", "fixed"])

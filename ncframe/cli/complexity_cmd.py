@@ -15,6 +15,7 @@ from ..complexity import (
     integration,
     neural_complexity,
 )
+from ..errors import ComplexityError
 from ..network import Network
 
 
@@ -50,7 +51,10 @@ PROGRESS_FROM_N = 60
 def command(network_file: str, weight: float, method: str, samples: int, seed: int, as_json: bool) -> None:
     """Print the number of neurons n, the integration I(X) and the neural complexity C_N, in nats."""
     network = Network.load(network_file)
-    cov = covariance_from_connections(network.adjacency(), weight)
+    try:
+        cov = covariance_from_connections(network.adjacency(), weight)
+    except ComplexityError as exc:  # e.g. a recurrent network at too large a weight: say which file
+        raise ComplexityError(f"{network_file}: {exc}") from None
     i_x = integration(cov)
     n = int(cov.shape[0])
     shown = n >= PROGRESS_FROM_N and method != "exact"  # stdout keeps only the result, so --json stays parseable

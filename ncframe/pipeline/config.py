@@ -216,6 +216,9 @@ def load_pipeline(
 
 def _select_arms(raw_arms: Any, wanted: Sequence[str], where: str) -> list[Any]:
     available = [a.get("name") for a in raw_arms or [] if isinstance(a, dict)]
+    twice = sorted({name for name in wanted if list(wanted).count(name) > 1})
+    if twice:
+        raise ConfigError(f"{where}: arm {', '.join(map(repr, twice))} selected twice; name each arm once")
     unknown = [name for name in wanted if name not in available]
     if unknown:
         raise ConfigError(f"{where}: no arm named {', '.join(map(repr, unknown))}; "
@@ -248,6 +251,9 @@ def _apply_preset(merged: dict[str, Any], preset: Any, where: str, key: str) -> 
             merged.setdefault(section, {}).update(copy.deepcopy(preset[section]))
     arm_overrides = preset.get("arms", {})
     _check_table(arm_overrides, where, f"{key}.arms")
+    if arm_overrides and (not isinstance(merged.get("arms"), list) or not merged["arms"]):
+        raise ConfigError(f"{where}: 'arms' must be a non-empty list of [[arms]] tables (before {key}.arms can "
+                          "change one)")
     arms_by_name = {a.get("name"): a for a in merged.get("arms", []) if isinstance(a, dict)}
     for arm_name, values in arm_overrides.items():
         if arm_name not in arms_by_name:
@@ -316,7 +322,7 @@ def _validate(doc: dict[str, Any], where: str, preset: str, file_arms: Sequence[
         source=where,
         name=name,
         preset=preset,
-        description=str(pipeline.get("description", "")),
+        description=_description(pipeline, where),
         task=task,
         trainer=trainer,
         repeats=repeats,
@@ -553,6 +559,14 @@ def _check_keys(table: Mapping[str, Any], allowed: set[str], where: str, key: st
     unknown = sorted(set(table) - allowed)
     if unknown:
         raise ConfigError(f"{where}: {key}: unknown key(s) {unknown}; allowed: {sorted(allowed)}")
+
+
+def _description(pipeline: Mapping[str, Any], where: str) -> str:
+    value = pipeline.get("description", "")
+    if not isinstance(value, str):
+        raise ConfigError(f"{where}: pipeline.description must be a string (text that says what the pipeline is "
+                          f"for), got {value!r}")
+    return value
 
 
 def _str(table: Mapping[str, Any], field: str, where: str, key: str, default: Any = ...) -> str:

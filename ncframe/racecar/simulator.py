@@ -48,7 +48,7 @@ def _number(settings: dict, key: str, lo: float, hi: float, *, integer: bool = F
     value = settings[key]
     kind = (int,) if integer else (int, float)
     if isinstance(value, bool) or not isinstance(value, kind) or not np.isfinite(value):
-        raise ConfigError(f"racecar setting {key!r} must be {'an integer' if integer else 'a number'}; got {value!r}")
+        raise ConfigError(f"racecar setting {key!r} must be {'an integer' if integer else 'a finite number'}; got {value!r}")
     if value < lo or value > hi or (lo_open and value == lo):
         raise ConfigError(f"racecar setting {key!r} must lie in {'(' if lo_open else '['}{lo}, {hi}]; got {value!r}")
     return int(value) if integer else float(value)
