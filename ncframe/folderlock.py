@@ -47,3 +47,23 @@ def folder_lock(root: str | os.PathLike[str]) -> Iterator[None]:
             yield
         finally:
             fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def lock_holder(root: str | os.PathLike[str]) -> str | None:
+    """Who holds ``root/.ncframe.lock`` now ("pid N on HOST"), or None when nobody does (or the OS has no locks).
+    Only looks: creates nothing, takes the lock for no longer than the test."""
+    try:
+        import fcntl
+    except ImportError:
+        return None
+    try:
+        handle = open(Path(root) / LOCK, encoding="utf-8")
+    except OSError:
+        return None
+    with handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            return handle.read().strip() or "another process"
+        fcntl.flock(handle, fcntl.LOCK_UN)
+    return None

@@ -137,6 +137,7 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
         "commit `aaaaaaaaaaaa` with uncommitted changes (source `0123456789abcdef`)")  # edits told apart
     here = manifest["sessions"][0]
     assert here["processor"] == manifest["platform"]["processor"] and here["blas"] == manifest["platform"]["blas"]
+    assert (here["executor"], here["workers"]) == ("local", 1)  # a resume may run on another executor
     done = io.StringIO()  # a finished run: nothing to run, no session added
     run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=done)
     assert "nothing to run" in done.getvalue()

@@ -784,3 +784,15 @@ def test_the_overshoot_relation_uses_finishing_drives_only():
     relation = overshoot_relation(finished + stopped)
     assert relation["n"] == 5 and relation["spearman_rho"] == pytest.approx(-0.9)
     assert overshoot_relation(finished[:4]) is None  # too few drives to say anything
+
+
+def test_a_report_on_a_folder_being_written_says_so(tmp_path):
+    from ncframe.folderlock import folder_lock, lock_holder
+
+    fake_run(tmp_path, repeats=2)
+    assert lock_holder(tmp_path) is None
+    with folder_lock(tmp_path):  # as a running pipeline holds it
+        assert lock_holder(tmp_path).startswith("pid ")
+        result = CliRunner().invoke(main, ["report", str(tmp_path), "--no-figures", "--no-routes"])
+    assert result.exit_code == 0 and "is being written by a running ncframe command (pid" in result.output
+    assert lock_holder(tmp_path) is None

@@ -30,6 +30,7 @@ def command(run_dirs: tuple[Path, ...], out: Path | None, fmt: str, as_json: boo
 
     With several DIRs (the arms of one experiment run in parts) and --out OUT: one report of them all in OUT."""
     from ..atomic import atomic_write_text
+    from ..folderlock import lock_holder
     from ..report import make_report, report_json
     from ..report.render import to_html
     from ..report import write_files
@@ -64,4 +65,9 @@ def command(run_dirs: tuple[Path, ...], out: Path | None, fmt: str, as_json: boo
         return
     for problem in report.data["problems"]:
         click.echo(f"note: {problem}", err=True)
+    for folder in {folder_and_arms(d)[0] for d in run_dirs}:
+        holder = lock_holder(folder)
+        if holder is not None:
+            click.echo(f"note: {folder} is being written by a running ncframe command ({holder}): this report shows "
+                       "the stages finished so far; a pipeline writes its own report when it ends", err=True)
     click.echo(f"wrote {files.get('html', files['md'])}")

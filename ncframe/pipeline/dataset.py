@@ -328,7 +328,8 @@ class RunFolder:
                 stages = {part_name(a, r, s) for a, r, s in zip(*(data.column(c).to_pylist()
                                                                  for c in ("arm", "repeat", "step")))}
                 if stages != {path.name}:
-                    bad[path] = f"rows of another stage ({', '.join(sorted(stages)[:2]) or 'none'})"
+                    bad[path] = (f"rows of another stage ({', '.join(sorted(stages)[:2])})" if stages else
+                                 "no rows")
                 elif table == "stages" and config_hash is not None:
                     hashes = set(data.column("config_hash").to_pylist())
                     if hashes != {config_hash}:

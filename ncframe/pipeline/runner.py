@@ -131,7 +131,9 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
     started = previous.get("started", now()) if resumed else now()
     extra = {"executor": executor.name, "executor_settings": executor.settings(),
              "resolved_settings": resolved_settings(config)}
-    sessions = (list(previous.get("sessions") or []) if resumed else []) + [session_entry(now())]
+    # each session's executor too: a run may be resumed on another one (the manifest's top level keeps the last)
+    sessions = (list(previous.get("sessions") or []) if resumed else []) + [
+        {**session_entry(now()), "executor": executor.name, "workers": _workers(executor)}]
     if resumed and previous:
         _warn_if_code_or_machine_changed(previous, sessions[-1], stream, used=_distributions(config))
         old = previous.get("resolved_settings")
