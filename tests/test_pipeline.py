@@ -999,3 +999,10 @@ def test_arms_missing_or_written_as_a_table_are_named_even_where_a_preset_change
     path = write_pipeline(tmp_path)
     with pytest.raises(ConfigError, match="arm 'fixed' selected twice; name each arm once"):
         load_pipeline(str(path), arms=["fixed", "wide", "fixed"])
+
+
+def test_an_arm_is_named_by_its_index_in_the_file_also_when_some_arms_are_chosen(tmp_path):
+    text = PIPELINE.format(repeats=2, generations=3).replace('name = "wide"', 'name = "wide"\nstrategy = "nosuch"')
+    path = write_pipeline(tmp_path, text=text)
+    with pytest.raises(ConfigError, match=r"arms\[1\] \(wide\).strategy: unknown growth strategy 'nosuch'"):
+        load_pipeline(str(path), arms=["wide"])

@@ -311,7 +311,8 @@ def _validate(doc: dict[str, Any], where: str, preset: str, file_arms: Sequence[
                 f"{where}: {key}.name {arm_name!r}: an arm name becomes part of file names, so it may hold only "
                 "letters, digits, '_' and '-' (at most 64), and must start with a letter or digit"
             )
-        key = f"arms[{i}] ({arm_name})"
+        # the index in the file, also when --arms chose some: the reader looks for it there
+        key = f"arms[{list(file_arms).index(arm_name) if arm_name in file_arms else i}] ({arm_name})"
         if arm_name in seen:
             raise ConfigError(f"{where}: {key}: duplicate arm name {arm_name!r}")
         seen.add(arm_name)
