@@ -693,6 +693,9 @@ def test_view_without_a_display_says_how_to_open_elsewhere(tmp_path, monkeypatch
     assert "no display" in result.output and "rerun x.rrd" in result.output and "rerun-sdk==0.41" in result.output
     missing = CliRunner().invoke(main, ["view", str(tmp_path / "nope.rrd")])
     assert missing.exit_code != 0 and "does not exist" in missing.output
+    (tmp_path / "fake.rrd").write_text("not a recording")
+    fake = CliRunner().invoke(main, ["view", str(tmp_path / "fake.rrd")])
+    assert fake.exit_code != 0 and "is named .rrd but is not a Rerun recording" in fake.output
 
 
 def test_view_with_an_unreachable_display_fails_instead_of_saying_opened(tmp_path, monkeypatch):

@@ -11,6 +11,7 @@ from pathlib import Path
 import click
 
 
+RRD_MAGIC = b"RRF"  # every .rrd file starts with "RRF" and a format digit (0.41 writes "RRF2")
 STARTUP_CHECK_S = 3.0  # how long `ncframe view` watches the viewer start before saying it opened
 
 
@@ -51,6 +52,10 @@ def command(path: Path, wait: bool) -> None:
                                    "into DIR/routes/, and by `ncframe simulate ... --record FILE.rrd`")
     if path.suffix != ".rrd":
         raise click.ClickException(f"{path} is not a Rerun recording (.rrd)")
+    with path.open("rb") as handle:
+        if not handle.read(3) == RRD_MAGIC:  # the viewer would open and show an error, or nothing
+            raise click.ClickException(f"{path} is named .rrd but is not a Rerun recording (it does not start "
+                                       "with Rerun's file header); was it written by something else, or cut short?")
     if not has_display():
         click.echo(f"no display here ($DISPLAY and $WAYLAND_DISPLAY are unset), so the viewer cannot open; "
                    f"{elsewhere_hint(path)}", err=True)
