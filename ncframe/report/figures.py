@@ -53,7 +53,10 @@ def make_figures(run: RunData, drives: dict[str, Any] | None = None) -> dict[str
                             "another arm's trained networks begins where that arm's curve ends. Right: the same "
                             "against episodes spent"
                             + (f", where {' and '.join(evolvers)} (whose generations are not GA generations) "
-                               "is comparable." if evolvers else ".")))
+                               "is comparable. An evolver's curve is its population's best of each generation, "
+                               "which falls when that genome fails its one episode and no copy of it survives (NEAT "
+                               "copies one champion per species); Table 1 scores the best genome seen, on fresh "
+                               "episodes." if evolvers else ".")))
         if drops:
             window = drops[0]["window"]
             span = "generation" if window == 1 else f"{window} generations"
