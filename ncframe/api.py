@@ -189,7 +189,10 @@ class Simulator(ABC):
 # ----------------------------------------------------------------------- trainers
 @dataclass
 class GenerationRecord:
-    """One generation of training: fitness statistics and the evaluations spent so far."""
+    """One generation of training: fitness statistics and the evaluations spent so far.
+
+    A history numbers its generations with increasing integers (0, 1, 2, ...), each once: every record is one
+    row of the stage's ``generations`` table, keyed by it."""
 
     generation: int
     best: float
@@ -244,6 +247,12 @@ def check_training_result(result: Any, who: str) -> TrainingResult:
     wrong = [type(h).__name__ for h in history if not isinstance(h, GenerationRecord)]
     if wrong:
         raise refuse(f"a history holding {wrong[0]} items, not ncframe.api.GenerationRecord")
+    numbers = [h.generation for h in history]
+    if any(isinstance(g, bool) or not isinstance(g, (int, np.integer)) for g in numbers) or any(
+            b <= a for a, b in zip(numbers, numbers[1:])):
+        # each is one row of the stage's generations table, keyed by its number
+        raise refuse(f"a history whose generation numbers are not increasing integers ({numbers[:6]}"
+                     f"{', ...' if len(numbers) > 6 else ''}): number the generations 0, 1, 2, ... once each")
     evaluations = result.evaluations
     whole = (not isinstance(evaluations, bool) and isinstance(evaluations, (int, float, np.integer, np.floating))
              and math.isfinite(evaluations) and float(evaluations).is_integer() and evaluations > 0)
@@ -344,6 +353,47 @@ class GrowthResult:
     network: Network
     accepted: bool
     record: dict[str, Any] = field(default_factory=dict)
+
+
+def check_growth_result(strategy: str, before: Network, result: Any) -> GrowthResult:
+    """Refuse a growth step that breaks the contract, naming the strategy; returns the result.
+
+    The contract: a GrowthResult whose network is a Network with the same inputs and outputs (ids, kinds,
+    labels, order) and the same ``feed_forward`` flag; ``accepted`` a bool, True with a changed topology or
+    weights (neurons or connections), False with them unchanged (metadata aside). The lineage checks every step
+    with it, before the stage trains (its growth record would otherwise describe another network than the one
+    trained), and ``ncframe.testing.check_growth_strategy`` checks a strategy with it.
+    """
+    from .errors import PluginResultError
+
+    def refuse(problem: str) -> PluginResultError:
+        return PluginResultError(f"growth strategy {strategy!r} {problem}")
+
+    if not isinstance(result, GrowthResult):
+        raise refuse(f"returned a {type(result).__name__}; grow() must return ncframe.api.GrowthResult")
+    after = result.network
+    if not isinstance(after, Network):
+        raise refuse(f"returned a {type(after).__name__} as its network; GrowthResult.network must be an "
+                     "ncframe.network.Network")
+    if not isinstance(result.accepted, (bool, np.bool_)):
+        raise refuse(f"returned GrowthResult.accepted = {result.accepted!r}; GrowthResult.accepted must be a bool")
+    if _io_signature(after) != _io_signature(before):
+        raise refuse(f"changed the inputs or outputs ({_io_signature(before)} -> {_io_signature(after)}, as "
+                     "(id, kind, label)); it must keep them")
+    if after.feed_forward != before.feed_forward:
+        raise refuse(f"changed feed_forward from {before.feed_forward} to {after.feed_forward}; it must keep it")
+    changed = (after.neurons, after.connections) != (before.neurons, before.connections)
+    if result.accepted and not changed:
+        raise refuse("reported accepted=True but returned the network unchanged (the network did not change); "
+                     "return accepted=False for a refused step")
+    if not result.accepted and changed:
+        raise refuse("refused the step (accepted=False) but returned a changed network; return the old network "
+                     "with accepted=False, or accepted=True with the new one")
+    return result
+
+
+def _io_signature(network: Network) -> list[tuple[int, str, str | None]]:
+    return [(n.id, n.kind, n.label) for n in network.neurons if n.kind in ("input", "output")]
 
 
 class GrowthStrategy(ABC):

@@ -83,8 +83,10 @@ def failure_text(exc: BaseException) -> str:
 
 
 def plugin_frame(exc: BaseException) -> str | None:
-    """The deepest frame of ``exc``'s traceback outside ncframe's own package and Python's standard library (the
-    plugin code that called into ncframe), formatted as a traceback line; None when there is none."""
+    """For an error ncframe's code raised: the deepest frame of ``exc``'s traceback outside ncframe's own package
+    and Python's standard library (the plugin code that called into ncframe), formatted as a traceback line. None
+    when there is none, or when the error was raised outside ncframe (a plugin raising ConfigError on purpose:
+    its message is meant as one clean line)."""
     import os
     import sysconfig
     import traceback
@@ -99,5 +101,8 @@ def plugin_frame(exc: BaseException) -> str | None:
         return filename.startswith("<") or path.startswith(own) or (
             path.startswith(stdlib) and not path.startswith(installed))
 
-    outside = [f for f in traceback.extract_tb(exc.__traceback__) if not ours(f.filename)]
+    frames = traceback.extract_tb(exc.__traceback__)
+    if not frames or not os.path.abspath(frames[-1].filename).startswith(own):
+        return None
+    outside = [f for f in frames if not ours(f.filename)]
     return "".join(traceback.format_list(outside[-1:])).rstrip() if outside else None

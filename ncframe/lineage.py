@@ -23,9 +23,10 @@ from .api import (
     Trainer,
     TrainingResult,
     as_seed_sequence,
+    check_growth_result,
     check_training_result,
 )
-from .errors import ConfigError, NcframeError
+from .errors import ConfigError
 from .ga import derive_seed
 from .network import Network
 
@@ -91,13 +92,8 @@ def run_lineage(
         train_seed, grow_seed = stage_seeds(seed, step)
         growth: GrowthResult | None = None
         if step > 0:
-            growth = strategy.grow(current, rng=np.random.default_rng(grow_seed))
-            if not isinstance(growth, GrowthResult):
-                raise NcframeError(
-                    f"growth strategy {strategy.name!r} returned {type(growth).__name__}; "
-                    "grow() must return ncframe.api.GrowthResult"
-                )
-            _check_grown(strategy, current, growth)
+            grown = strategy.grow(current, rng=np.random.default_rng(grow_seed))
+            growth = check_growth_result(strategy.name, current, grown)
             simulator.check_network(growth.network)
             if growth.accepted:
                 growth = replace(growth, network=_grown_metadata(current, growth.network, strategy.name, step))
@@ -123,35 +119,3 @@ def _grown_metadata(before: Network, after: Network, strategy: str, step: int) -
     metadata.update({**({"grown_from": origin} if origin is not None else {}), "grown_by": strategy,
                      "grown_at_step": step})
     return Network(after.neurons, after.connections, feed_forward=after.feed_forward, metadata=metadata)
-
-
-def _check_grown(strategy: GrowthStrategy, before: Network, growth: GrowthResult) -> None:
-    """The growth contract (docs/plugin-guide.md), checked on every step as ``ncframe.testing`` checks it once: a
-    network of the same inputs and outputs (ids, kinds, labels) and wiring kind; accepted=True with a changed
-    network, accepted=False with the old one. Otherwise the stage would train and record something else than
-    its growth record says."""
-    after, name = growth.network, strategy.name
-    if not isinstance(after, Network):
-        raise NcframeError(f"growth strategy {name!r} returned a {type(after).__name__} as its network; "
-                           "GrowthResult.network must be an ncframe.network.Network")
-    if not isinstance(growth.accepted, (bool, np.bool_)):
-        raise NcframeError(f"growth strategy {name!r}: GrowthResult.accepted must be a bool, got {growth.accepted!r}")
-    if _io_signature(after) != _io_signature(before):
-        raise NcframeError(
-            f"growth strategy {name!r} changed the network's inputs or outputs "
-            f"({_io_signature(before)} -> {_io_signature(after)}, as (id, kind, label)); it must keep them"
-        )
-    if after.feed_forward != before.feed_forward:
-        raise NcframeError(f"growth strategy {name!r} changed feed_forward from {before.feed_forward} to "
-                           f"{after.feed_forward}; it must keep it")
-    changed = (after.neurons, after.connections) != (before.neurons, before.connections)
-    if growth.accepted and not changed:
-        raise NcframeError(f"growth strategy {name!r} reported accepted=True but returned the network unchanged; "
-                           "return accepted=False for a refused step")
-    if not growth.accepted and changed:
-        raise NcframeError(f"growth strategy {name!r} refused the step (accepted=False) but returned a changed "
-                           "network; return the old network with accepted=False, or accepted=True with the new one")
-
-
-def _io_signature(network: Network) -> list[tuple[int, str, str | None]]:
-    return [(n.id, n.kind, n.label) for n in network.neurons if n.kind in ("input", "output")]

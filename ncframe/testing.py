@@ -25,18 +25,18 @@ import numpy as np
 from .api import (
     Executor,
     GenerationRecord,
-    GrowthResult,
     GrowthStrategy,
     Simulator,
     TopologyEvolver,
     Trainer,
     TrainingResult,
     check_fitness,
+    check_growth_result,
     check_training_result,
     json_compatible,
 )
 from .compiled import CompiledNetwork
-from .errors import ConfigError, NcframeError, SimulationError
+from .errors import ConfigError, NcframeError, PluginResultError, SimulationError
 from .network import Connection, Network, Neuron, layered_network
 
 BOGUS_KEY = "ncframe_conformance_bogus_setting"
@@ -129,10 +129,6 @@ def sample_networks() -> list[Network]:
     return [start, weighted, labelled]
 
 
-def _io_signature(network: Network) -> list[tuple[int, str, str | None]]:
-    return [(n.id, n.kind, n.label) for n in network.neurons if n.kind in ("input", "output")]
-
-
 def check_growth_strategy(cls: type, **settings: Any) -> None:
     """Check a :class:`ncframe.api.GrowthStrategy` class constructed with ``settings``.
 
@@ -174,33 +170,22 @@ def check_growth_strategy(cls: type, **settings: Any) -> None:
 
 
 def _check_growth_result(cls: type, where: str, network: Network, result: Any) -> tuple[str, str, bool]:
-    if not isinstance(result, GrowthResult):
-        raise _fail(cls, f"{where} must return ncframe.api.GrowthResult, got {type(result).__name__}")
-    if not isinstance(result.accepted, (bool, np.bool_)):
-        raise _fail(cls, f"{where}: GrowthResult.accepted must be a bool, got {result.accepted!r}")
+    """The contract every lineage step checks (:func:`ncframe.api.check_growth_result`), then what only a test
+    can afford: the network survives a JSON round trip, the record is JSON."""
+    try:
+        check_growth_result(getattr(cls, "name", cls.__name__), network, result)
+    except PluginResultError as exc:
+        raise _fail(cls, f"{where}: {exc}") from None
     grown = result.network
-    if not isinstance(grown, Network):
-        raise _fail(cls, f"{where}: GrowthResult.network must be an ncframe.network.Network, got {type(grown).__name__}")
     try:
         doc = grown.to_dict()
         Network.from_dict(json.loads(json.dumps(doc)), source=where)
     except NcframeError as exc:
         raise _fail(cls, f"{where} returned an invalid network: {exc}") from exc
-    if _io_signature(grown) != _io_signature(network):
-        raise _fail(
-            cls, f"{where} changed the inputs or outputs: {_io_signature(network)} became {_io_signature(grown)}"
-        )
-    if grown.feed_forward != network.feed_forward:
-        raise _fail(cls, f"{where} changed feed_forward from {network.feed_forward} to {grown.feed_forward}")
     if not isinstance(result.record, dict):
         raise _fail(cls, f"{where}: GrowthResult.record must be a dict, got {type(result.record).__name__}")
     record = _json(cls, result.record, f"{where}: GrowthResult.record")
-    network_json = json.dumps(doc, sort_keys=True)
-    if not result.accepted and doc != network.to_dict():
-        raise _fail(cls, f"{where} refused the step (accepted=False) but returned a different network; return the old one")
-    if result.accepted and doc == network.to_dict():
-        raise _fail(cls, f"{where} reported accepted=True but the network did not change")
-    return network_json, record, bool(result.accepted)
+    return json.dumps(doc, sort_keys=True), record, bool(result.accepted)
 
 
 # -------------------------------------------------------------------- simulators

@@ -382,6 +382,9 @@ def test_the_training_result_check_accepts_what_is_storable_and_names_what_is_no
     check_training_result(replace(result, extra={np.int64(1): np.arange(2), "a": {"b": np.float32(0.5)}}), "t")
     with pytest.raises(PluginResultError, match=r"evaluations=10.5: the episodes spent, a positive whole number"):
         check_training_result(replace(result, evaluations=10.5), "trainer 'x'")
+    restarted = list(result.history) + [replace(result.history[0])]  # a trainer that restarted its numbering
+    with pytest.raises(PluginResultError, match=r"generation numbers are not increasing integers \(\[0, 1, 0\]\)"):
+        check_training_result(replace(result, history=restarted), "trainer 'x'")
     odd = Evaluation(np.zeros(1), details={"thing": np.array([object()], dtype=object)})
     with pytest.raises(PluginResultError, match=r"final_evaluation.details\['thing'\] that is not JSON-compatible"):
         check_training_result(replace(result, final_evaluation=odd), "trainer 'x'")

@@ -385,6 +385,25 @@ def test_conformance_checker_catches_broken_strategies(cls, message):
         check_growth_strategy(cls)
 
 
+def test_the_checker_and_every_lineage_step_judge_a_growth_result_alike():
+    """One contract (ncframe.api.check_growth_result): a change of metadata alone is no growth step either way."""
+    from ncframe.api import check_growth_result
+    from ncframe.errors import PluginResultError
+
+    start = layered_network(5, [], 2)
+    tagged = Network(start.neurons, start.connections, metadata={"looked_at": True})
+    check_growth_result("x", start, GrowthResult(tagged, False, {}))  # refused, network as it was: fine
+    with pytest.raises(PluginResultError, match="reported accepted=True but returned the network unchanged"):
+        check_growth_result("x", start, GrowthResult(tagged, True, {}))
+
+    class TagsOnly(_Base):
+        def grow(self, network, *, rng):
+            return GrowthResult(Network(network.neurons, network.connections, metadata={"t": 1}), True, {})
+
+    with pytest.raises(AssertionError, match="reported accepted=True but returned the network unchanged"):
+        check_growth_strategy(TagsOnly)
+
+
 def test_conformance_checker_passes_a_correct_minimal_strategy():
     check_growth_strategy(_Base)
 

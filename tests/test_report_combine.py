@@ -181,6 +181,21 @@ def test_a_folder_of_the_users_own_report_files_is_refused_and_left_as_it_was(ru
         "figures", "report.md"]
 
 
+def test_an_interrupted_combined_report_can_be_written_again(runs, tmp_path):
+    """A report killed after its first figures (before report.json) left its mark: the same command goes on; a
+    temporary the kill left is no obstacle either."""
+    a, c = str(runs["a"]), str(runs["c"])
+    out = tmp_path / "again"
+    assert report(a, c, "--out", str(out)).exit_code == 0
+    for name in ("report.json", "report.md", "table1.csv", "table1.tex", "tests.csv"):
+        (out / name).unlink()  # as if killed while drawing the figures
+    (out / "figures").mkdir()
+    (out / "figures" / ".fig7_learning_curves.png.999.tmp").write_bytes(b"half a figure")
+    result = report(a, c, "--out", str(out))
+    assert result.exit_code == 0, result.output
+    assert (out / "report.json").is_file()
+
+
 def test_a_rewritten_combined_report_leaves_nothing_of_the_last_one(runs, tmp_path):
     out = tmp_path / "again"
     first = CliRunner().invoke(main, ["report", str(runs["a"]), str(runs["c"]), "--out", str(out), "--format", "html",
@@ -189,7 +204,7 @@ def test_a_rewritten_combined_report_leaves_nothing_of_the_last_one(runs, tmp_pa
     assert (out / "report.html").exists() and any((out / "figures").iterdir())
     second = report(str(runs["a"]), str(runs["c"]), "--out", str(out))  # md only, no figures
     assert second.exit_code == 0, second.output
-    assert sorted(p.name for p in out.iterdir()) == ["report.json", "report.md", "table1.csv", "table1.tex",
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["report.json", "report.md", "table1.csv", "table1.tex",
                                                      "tests.csv"]
 
 

@@ -333,12 +333,18 @@ def test_an_ncframe_error_from_a_plugins_own_call_names_the_plugin_and_its_line(
                        "--population", "2", "--out", str(tmp_path / "o"), "--quiet")
     assert code == 1 and "strategy 'builder'" in output and "NetworkError: " in output
     assert "raised by a call from plugin code" in output and "test_run_cmd.py" in output and "in grow" in output
+    from ncframe.errors import ConfigError, plugin_frame
+
+    try:  # a plugin raising ncframe's error itself, on purpose: its message stays one clean line
+        raise ConfigError("strategy 'mine': setting 'x' must be positive")
+    except ConfigError as exc:
+        assert plugin_frame(exc) is None
 
 
 @pytest.mark.parametrize("accepted, change, message", [
     (True, False, "reported accepted=True but returned the network unchanged"),
     (False, True, "refused the step (accepted=False) but returned a changed network"),
-    ("yes", True, "GrowthResult.accepted must be a bool, got 'yes'"),
+    ("yes", True, "returned GrowthResult.accepted = 'yes'; GrowthResult.accepted must be a bool"),
 ])
 def test_a_growth_result_breaking_the_contract_stops_the_lineage_before_training_it(
         accepted, change, message) -> None:

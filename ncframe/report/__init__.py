@@ -21,7 +21,7 @@ from typing import Any
 
 from ..atomic import atomic_write_text
 from .build import Report, build_report
-from .combine import combine_runs
+from .combine import combine_runs, mark_report_folder
 from .jsonsafe import json_safe
 from .load import ReportError, RunData, load_run
 from .render import to_html, to_markdown
@@ -48,6 +48,8 @@ def make_report(out_dir: str | Path, *, figures: bool = True, routes: bool = Tru
             raise ReportError(f"compare {':'.join(compare)}: give two different growth arms of this run as "
                               f"TREATMENT:BASELINE; its growth arms: {', '.join(growth) or '(none)'}")
         run.compare = (compare[0], compare[1])
+    if combine:  # every check passed: from here on files are written
+        mark_report_folder(Path(out_dir))
     fig = rec = drives = None
     if routes:
         from .drive import drive_choices

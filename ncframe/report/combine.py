@@ -29,6 +29,8 @@ SHARED = ("task", "simulator", "trainer", "trainer_settings")
 RESULT_COLUMNS = ("repeat", "step", "final_fitness", "training_best_fitness", "evaluations", "network_json")
 #: Everything a report writes into its folder (so a combined report's folder holds nothing else).
 REPORT_ENTRIES = (*REPORT_FILES, *REPORT_FOLDERS)
+#: Left in a folder once a report with --out has been checked to go there, before anything else is written.
+REPORT_MARK = ".ncframe-report"
 
 
 @dataclass
@@ -59,6 +61,13 @@ def combine_runs(dirs: Sequence[str | Path], out: str | Path) -> RunData:
     notes = _take_each_arm_once(folders)
     _check_shared_starts(folders)
     return _merged(folders, notes, out)
+
+
+def mark_report_folder(out: Path) -> None:
+    """Say that ``out`` (checked) now takes a report written with --out: an interrupted report leaves figures
+    before its report.json, and the mark lets the same command go on there."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / REPORT_MARK).touch()
 
 
 def report_files(out: Path) -> dict[Path, tuple[int, int]]:
@@ -128,11 +137,13 @@ def _check_report_folder(out: Path, roots: Sequence[Path]) -> None:
     if out.is_dir():
         if holds_single_run(out) or (out / "stages").exists():
             raise ReportError(f"--out {out} holds a run; give a folder of its own for the combined report")
-        other = sorted(p.name for p in out.iterdir() if p.name not in REPORT_ENTRIES)
+        # hidden names (a temporary an interrupted write left, .DS_Store, the report's mark) are no one's results
+        other = sorted(p.name for p in out.iterdir() if p.name not in REPORT_ENTRIES and not p.name.startswith("."))
         for name, patterns in REPORT_FOLDERS.items():  # a report's folders hold its figures and recordings only
             if (out / name).is_dir():
                 other += sorted(f"{name}/{p.relative_to(out / name)}" for p in (out / name).rglob("*")
-                                if not (p.is_dir() or (p.parent == out / name and _matches(p, patterns))))
+                                if not (p.is_dir() or p.name.startswith(".")
+                                        or (p.parent == out / name and _matches(p, patterns))))
         if other:
             raise ReportError(f"--out {out} holds files a report does not write ({', '.join(other[:5])}); give an "
                               "empty or new folder, or one an earlier combined report wrote")
@@ -147,9 +158,12 @@ def _matches(path: Path, patterns: Sequence[str]) -> bool:
 
 
 def _written_by_a_report(out: Path) -> bool:
-    """Whether ``out``'s report.json is one a report written with --out left (its folders listed as sources)."""
+    """Whether a report written with --out went into ``out`` before: its mark, or (older reports) its report.json
+    listing its folders as sources."""
     import json
 
+    if (out / REPORT_MARK).is_file():
+        return True
     try:
         doc = json.loads((out / "report.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
