@@ -104,12 +104,15 @@ def check_fitness(simulator: "Simulator", evaluation: Evaluation, size: int) -> 
             "a dict of column name -> array of one value per individual"
         )
     for key, values in evaluation.details.items():
+        if not isinstance(key, str):
+            raise SimulationError(f"simulator {simulator.name!r}: Evaluation.details has the key {key!r}; keys are "
+                                  "column names, strings")
         n = _length(values)
-        if not isinstance(key, str) or n != size:
+        if n != size:
             got = "a single value" if n is None else f"{n} values"
             raise SimulationError(
                 f"simulator {simulator.name!r}: detail {key!r} holds {got} for a batch of {size}; each detail "
-                "must be an array of one value per individual (keyed by a str)"
+                "must be an array of one value per individual"
             )
     return fitness
 

@@ -159,13 +159,16 @@ def load_plugins(
             source = sources[id(impl.plugin)]
             register = _make_register(kind, bases, human, source, reg)
             before = dict(reg.entries[kind])
+            clashes = {k: list(v) for k, v in reg.clashes.items()}
             try:
                 impl.function(register=register)
             except (Exception, SystemExit) as exc:
-                # a hook that did not finish registered an unknown part of what it meant to: none of it is used
+                # a hook that did not finish registered an unknown part of what it meant to: none of it is used,
+                # and what it displaced (a name another plugin holds, now a clash) is put back as it was
                 dropped = sorted(n for n, e in reg.entries[kind].items() if before.get(n) is not e)
-                for n in dropped:
-                    del reg.entries[kind][n]
+                reg.entries[kind] = before
+                reg.clashes.clear()
+                reg.clashes.update(clashes)
                 reg.broken.append(
                     BrokenPlugin(
                         source.plugin,

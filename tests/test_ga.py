@@ -367,6 +367,8 @@ def test_a_detail_that_is_not_one_value_per_individual_is_named_on_the_batch() -
             check_fitness(sim, Evaluation(np.zeros(3), details=details), 3)
     with pytest.raises(SimulationError, match="Evaluation.details is a list"):
         check_fitness(sim, Evaluation(np.zeros(3), details=[1, 2, 3]), 3)
+    with pytest.raises(SimulationError, match="Evaluation.details has the key 1; keys are column names, strings"):
+        check_fitness(sim, Evaluation(np.zeros(3), details={1: np.zeros(3)}), 3)
 
 
 def test_the_training_result_check_accepts_what_is_storable_and_names_what_is_not() -> None:

@@ -674,8 +674,13 @@ def test_fresh_keeps_files_that_are_not_the_reports(tmp_path):
     (out / "figures" / "fig7_learning_curves.png").write_bytes(b"png")
     (out / "figures" / "my_notes.txt").write_text("mine")
     (out / "notes.md").write_text("mine too")
+    (out / "routes").mkdir()
+    (out / "routes" / "random-best.rrd").write_bytes(b"RRF2")  # a recording and its network: the report's
+    (out / "routes" / "random-best.json").write_text("{}")
+    (out / "routes" / "my-network.json").write_text("{}")  # a network of the user's own, no recording beside it
     run_pipeline(config, out, LocalExecutor(workers=1), fresh=True)
     assert sorted(p.name for p in (out / "figures").iterdir()) == ["my_notes.txt"]
+    assert sorted(p.name for p in (out / "routes").iterdir()) == ["my-network.json"]
     assert (out / "notes.md").read_text() == "mine too"
 
 
@@ -1006,3 +1011,9 @@ def test_an_arm_is_named_by_its_index_in_the_file_also_when_some_arms_are_chosen
     path = write_pipeline(tmp_path, text=text)
     with pytest.raises(ConfigError, match=r"arms\[1\] \(wide\).strategy: unknown growth strategy 'nosuch'"):
         load_pipeline(str(path), arms=["wide"])
+
+
+def test_a_duplicate_arm_is_named_where_it_repeats(tmp_path):
+    text = PIPELINE.format(repeats=2, generations=3).replace('name = "wide"', 'name = "fixed"')
+    with pytest.raises(ConfigError, match=r"arms\[1\] \(fixed\): duplicate arm name 'fixed'"):
+        load_pipeline(str(write_pipeline(tmp_path, text=text)))

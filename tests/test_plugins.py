@@ -120,6 +120,16 @@ def test_what_a_hook_registered_before_it_raised_is_not_used():
         plugins.get_simulator("half")
     assert plugins.get_simulator("xor") is XorSimulator
 
+    class OtherXor(XorSimulator):  # a name another plugin holds, registered by a hook that then fails
+        pass
+
+    def clash_then_boom(register):
+        register(OtherXor)
+        raise KeyError("the rest")
+
+    plugins.reset(extra_plugins=((plugin_module("clashing", register_simulators=clash_then_boom), "clashing"),))
+    assert plugins.get_simulator("xor") is XorSimulator  # put back: the failed hook displaces nothing
+
 
 def write_distribution(root, name: str, entry_point: str) -> None:
     info = root / f"{name}-1.2.3.dist-info"

@@ -312,7 +312,8 @@ def _validate(doc: dict[str, Any], where: str, preset: str, file_arms: Sequence[
                 "letters, digits, '_' and '-' (at most 64), and must start with a letter or digit"
             )
         # the index in the file, also when --arms chose some: the reader looks for it there
-        key = f"arms[{list(file_arms).index(arm_name) if arm_name in file_arms else i}] ({arm_name})"
+        chosen = [a.get("name") if isinstance(a, dict) else None for a in raw_arms] != list(file_arms)
+        key = f"arms[{list(file_arms).index(arm_name) if chosen and arm_name in file_arms else i}] ({arm_name})"
         if arm_name in seen:
             raise ConfigError(f"{where}: {key}: duplicate arm name {arm_name!r}")
         seen.add(arm_name)

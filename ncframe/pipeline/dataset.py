@@ -288,9 +288,9 @@ class RunFolder:
             (self.root / name).unlink(missing_ok=True)
         for name, patterns in REPORT_FOLDERS.items():
             folder = self.root / name
-            for path in (p for pattern in patterns for p in folder.glob(pattern)):
-                if path.is_file():
-                    path.unlink()
+            ours = [p for pattern in patterns for p in folder.glob(pattern) if p.is_file() and is_report_file(p)]
+            for path in ours:  # judged before any is removed: a network JSON is the report's by its recording
+                path.unlink()
             if folder.is_dir() and not folder.is_symlink() and not any(folder.iterdir()):
                 folder.rmdir()
 
@@ -306,8 +306,10 @@ class RunFolder:
 
     def unusable_parts(self, config_hash: str | None = None) -> dict[Path, str]:
         """Part files of any table that are no usable part of this run, each with the reason: unreadable
-        (truncated, damaged), not a part of its table (another file copied in under a part's name), rows
-        of another stage than its name says, or (``config_hash`` given) a ``stages`` part of another config.
+        (truncated, damaged), not a part of its table (another file copied in under a part's name, columns of
+        other types, not one stage's rows: :func:`checked_part`), rows of another stage than its name says, or
+        (``config_hash`` given) a ``stages`` part of another config; and the ``stages`` part (the mark) of a
+        finished stage whose ``generations`` rows are missing or short, or whose growth row is missing.
 
         Each is read in full, with the page checksums ncframe writes verified: a file whose footer
         survived can still hold a damaged page.
@@ -460,6 +462,12 @@ def same_code(a: dict[str, Any] | None, b: dict[str, Any] | None) -> bool:
     if a.get("source") and b.get("source"):
         return a["source"] == b["source"]
     return bool(a.get("commit")) and a.get("commit") == b.get("commit") and not a.get("dirty") and not b.get("dirty")
+
+
+def is_report_file(path: Path) -> bool:
+    """Whether a file in a report's folder (matching its pattern) is the report's: a route's network JSON only
+    beside its recording (a network file of the user's own kept in routes/ is not the report's)."""
+    return path.suffix != ".json" or path.with_suffix(".rrd").is_file()
 
 
 def checked_part(table: str, data: pa.Table) -> tuple[pa.Table, str | None]:

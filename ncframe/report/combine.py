@@ -19,7 +19,7 @@ from typing import Any
 import pandas as pd
 
 from ..errors import ReportError
-from ..pipeline.dataset import MANIFEST, REPORT_FILES, REPORT_FOLDERS, describe_code, holds_single_run
+from ..pipeline.dataset import MANIFEST, REPORT_FILES, REPORT_FOLDERS, describe_code, holds_single_run, is_report_file
 from .load import ArmInfo, RunData, load_run, shared_start_note
 from .reproduce import pipeline_command
 
@@ -77,7 +77,7 @@ def report_files(out: Path) -> dict[Path, tuple[int, int]]:
         path = out / name
         patterns = REPORT_FOLDERS.get(name, ())
         for file in [path] if path.is_file() else sorted(path.glob("*")) if path.is_dir() else []:
-            if file.is_file() and (file == path or _matches(file, patterns)):
+            if file.is_file() and (file == path or (_matches(file, patterns) and is_report_file(file))):
                 found[file] = (file.stat().st_ino, file.stat().st_mtime_ns)
     return found
 
@@ -142,8 +142,8 @@ def _check_report_folder(out: Path, roots: Sequence[Path]) -> None:
         for name, patterns in REPORT_FOLDERS.items():  # a report's folders hold its figures and recordings only
             if (out / name).is_dir():
                 other += sorted(f"{name}/{p.relative_to(out / name)}" for p in (out / name).rglob("*")
-                                if not (p.is_dir() or p.name.startswith(".")
-                                        or (p.parent == out / name and _matches(p, patterns))))
+                                if not (p.is_dir() or p.name.startswith(".") or (
+                                    p.parent == out / name and _matches(p, patterns) and is_report_file(p))))
         if other:
             raise ReportError(f"--out {out} holds files a report does not write ({', '.join(other[:5])}); give an "
                               "empty or new folder, or one an earlier combined report wrote")

@@ -17,8 +17,9 @@ windows themselves are cut by the centreline arc length of the nearest track poi
 
 The route is recorded once per control step (25 Hz), and a fast car crosses a window of a few units in two or
 three samples; so the route is first interpolated linearly between its samples (:data:`DENSIFY` points per
-interval), and every window is measured on what the car did there, however fast it went through. Only a car
-that never reached a straight's second half gets the centreline as its settled line there.
+interval), and every window is measured on what the car did there, however fast it went through. A window
+needs one control step's worth of route (:data:`DENSIFY` points); only a car that never got that far into a
+straight's second half gets the centreline as its settled line there.
 """
 
 from __future__ import annotations
@@ -78,11 +79,11 @@ def overshoot(traj: dict[str, np.ndarray], track) -> dict[str, Any]:
                 end = lap * n + int(np.floor((cs + length - h) / L))  # ... the next corner square's entry
                 ahead = (arc - cs) % track.length  # distance past the corner along the lap
                 first = (p >= lo) & (p <= mid) & (ahead >= h) & (ahead <= length / 2)
-                if not first.any():
+                if first.sum() < DENSIFY:  # less than one control step there: the drive ended, or barely began
                     continue
                 second = (p >= mid) & (p <= end) & (ahead > length / 2) & (ahead <= length - h)
                 lateral = _lateral(xy, corner, u)  # left of travel (+) = the infield, the lap is CCW
-                settled = float(np.median(np.clip(lateral[second], -h, h))) if second.any() else 0.0
+                settled = float(np.median(np.clip(lateral[second], -h, h))) if second.sum() >= DENSIFY else 0.0
                 outward = settled - np.clip(lateral[first], -h, h)  # how far outside the settled line
                 i = int(np.argmax(outward))
                 turns.append({
