@@ -321,9 +321,9 @@ def network_drawings(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any
             r = hit.iloc[0]
             net = Network.from_json(r["network_json"], source=f"{arm.name} r{repeat} s{step}")
             draw_network(ax, net)
-            cn = "" if pd.isna(r["complexity"]) else f", C_N {r['complexity']:.2f}"
+            cn = "" if pd.isna(r["complexity"]) else f", C_N {r['complexity']:.2f} nats"
             ax.set_title(f"{arm.label} step {step} (repeat {repeat})\n{len(net.hidden)} hidden, "
-                         f"{len(net.enabled_connections)} connections{cn}, fitness {r['final_fitness']:.3g}",
+                         f"{len(net.enabled_connections)} connections{cn}, final fitness {r['final_fitness']:.3g}",
                          fontsize=9)
             chosen.append({"arm": arm.name, "repeat": repeat, "step": step, "hidden": len(net.hidden),
                            "connections": len(net.enabled_connections), "fitness": float(r["final_fitness"])})
