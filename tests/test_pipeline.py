@@ -1017,3 +1017,15 @@ def test_a_duplicate_arm_is_named_where_it_repeats(tmp_path):
     text = PIPELINE.format(repeats=2, generations=3).replace('name = "wide"', 'name = "fixed"')
     with pytest.raises(ConfigError, match=r"arms\[1\] \(fixed\): duplicate arm name 'fixed'"):
         load_pipeline(str(write_pipeline(tmp_path, text=text)))
+
+
+def test_a_stray_part_of_no_planned_stage_is_not_said_to_run_again(tmp_path):
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    out = tmp_path / "out"
+    run_pipeline(config, out, LocalExecutor(workers=1))
+    stray = out / "stages" / "fixed-r009-s0.parquet"  # repeat 9 of a 2-repeat run
+    stray.write_bytes((out / "stages" / "fixed-r000-s0.parquet").read_bytes())
+    loud = io.StringIO()
+    assert run_pipeline(config, out, LocalExecutor(workers=1), stream=loud).ran == 0
+    assert "stages/fixed-r009-s0.parquet (rows of another stage" in loud.getvalue()
+    assert "no stage of this run has that name" in loud.getvalue() and "runs again" not in loud.getvalue()

@@ -20,7 +20,7 @@ from typing import Any, TextIO
 
 from ..api import Executor
 from .config import PipelineConfig
-from .dataset import RunFolder, describe_code, now, session_entry
+from .dataset import RunFolder, describe_code, now, part_name, session_entry
 from .stage import StageOutput, StageTask, run_stage
 
 
@@ -123,8 +123,10 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
                 fresh: bool, stream: TextIO | None, on_stage: Callable[[StageOutput], None] | None) -> RunSummary:
     out, err = folder.root, stream or sys.stderr
     total = sum(arm.stages * config.repeats for arm in config.arms)
+    planned = {part_name(arm.name, r, s) for arm in config.arms for r in range(config.repeats) for s in arm.step_numbers}
     for old, new, why in folder.prepare(fresh=fresh, config_hash=config.config_hash):
-        err.write(f"warning: {old.parent.name}/{old.name} ({why}) moved to {new}; its stage runs again\n")
+        then = "its stage runs again" if old.name in planned else "no stage of this run has that name"
+        err.write(f"warning: {old.parent.name}/{old.name} ({why}) moved to {new}; {then}\n")
     if resumed and not previous:
         err.write(f"warning: {out} had no manifest.json; its stages were made by this config (their config_hash), "
                   "so the run resumes with a new manifest that does not record the earlier sessions\n")
