@@ -249,7 +249,8 @@ def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: Text
                 changes.append(f"{dist} {old_versions.get(dist) or '(absent)'} -> {new_versions.get(dist) or '(absent)'}")
     if changes:
         (stream or sys.stderr).write(
-            "warning: resuming a run started " + "; ".join(changes) + ". Stages run from here on may differ "
+            "warning: resuming a run on other code or another machine than its last session's (" + "; ".join(changes)
+            + "). Stages run from here on may differ "
             "in the last bits from an uninterrupted run; the manifest's `sessions` record both. "
             "Use --fresh for a run made by one code version on one machine.\n"
         )

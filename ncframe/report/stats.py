@@ -114,7 +114,7 @@ def compare(a: np.ndarray, b: np.ndarray, *, family: str, a_key: tuple[str, int]
         result.skipped = "no t-test: " + " and ".join(few) + " (a two-sample t-test needs at least two per group)"
         result.skip_reason = "few_repeats"
         return result
-    if _no_spread(a) and _no_spread(b):
+    if no_spread(a) and no_spread(b):
         result.skipped = ("no t-test: both groups have zero spread (every repeat gave the same fitness), "
                           "so the t statistic is undefined")
         result.skip_reason = "no_spread"
@@ -142,7 +142,7 @@ def paired_mean(test: TTest) -> float:
     return (test.ci_low + test.ci_high) / 2
 
 
-def _no_spread(x: np.ndarray) -> bool:
+def no_spread(x: np.ndarray) -> bool:
     """All values equal up to rounding: fitness is quantised (sections / 120 s), so two lineages can change by
     exactly the same amount and differ only in the last bit, which a t statistic turns into p = 1e-16."""
     return x.size == 0 or float(np.ptp(x)) <= 1e-9 * max(1.0, float(np.abs(x).max()))
@@ -154,7 +154,7 @@ def add_paired(c: Comparison, a: pd.Series, b: pd.Series, source: str) -> np.nda
     both = pd.concat([a.rename("a"), b.rename("b")], axis=1, join="inner").dropna()
     d = (both["a"] - both["b"]).to_numpy(float)
     c.n_pairs, c.paired_by = int(d.size), source
-    if d.size < 2 or _no_spread(d):
+    if d.size < 2 or no_spread(d):
         return d
     stats = DescrStatsW(d)
     t, p, df = stats.ttest_mean(0.0, alternative="two-sided")

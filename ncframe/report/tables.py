@@ -10,6 +10,7 @@ import pandas as pd
 from ..atomic import atomic_write_text
 from .load import RunData
 from .paper import paper_table1, row_names
+from .stats import no_spread
 
 COLUMNS = ["arm", "step", "label", "n", "min", "mean", "max", "sd",
            "paper_min", "paper_mean", "paper_max", "paper_sd", "mean_minus_paper"]
@@ -27,6 +28,13 @@ def _beside_paper(stats: pd.DataFrame, paper: pd.DataFrame, labels: dict[str, st
     return merged.drop(columns="_label")
 
 
+def _sd(values: pd.Series) -> float:
+    """Sample sd; exactly 0 for values equal up to rounding (as the tests judge them, :func:`stats.no_spread`), so
+    Table 1 does not print 1.4e-17 beside a test skipped for having no spread."""
+    x = values.to_numpy(dtype=float)
+    return 0.0 if len(x) > 1 and no_spread(x) else float(values.std(ddof=1))
+
+
 def table1(run: RunData) -> pd.DataFrame:
     """One row per (arm, step) with results, in the manifest's arm order.
 
@@ -36,7 +44,7 @@ def table1(run: RunData) -> pd.DataFrame:
     """
     stages = run.stages
     grouped = stages.groupby(["arm", "step"], sort=False)["final_fitness"]
-    stats = grouped.agg(n="count", min="min", mean="mean", max="max", sd=lambda x: x.std(ddof=1)).reset_index()
+    stats = grouped.agg(n="count", min="min", mean="mean", max="max", sd=_sd).reset_index()
     order = {a.name: i for i, a in enumerate(run.arms)}
     stats["_order"] = stats["arm"].map(lambda a: order.get(a, len(order)))
     stats = stats.sort_values(["_order", "step"]).drop(columns="_order").reset_index(drop=True)
