@@ -649,7 +649,7 @@ def test_racecar_routes_are_recorded_and_read_back(tmp_path, monkeypatch):
     assert {"/curves/benchmark1", "/curves/complexity", "/population/complexity"} <= names
     rows = {str(c.entity_path): c.num_rows for c in curves if not c.is_static}
     assert rows["/curves/complexity"] == 8  # 2 stages x 4 generations, continued across the growth step
-    assert all("generation" in c.timeline_names for c in curves if not c.is_static)
+    assert all({"generation", "episodes"} <= set(c.timeline_names) for c in curves if not c.is_static)
     colours = {str(c.entity_path): c.to_record_batch().column("SeriesLines:colors").to_pylist()[0]
                for c in curves if c.is_static and "SeriesLines:colors" in c.to_record_batch().schema.names}
     assert colours["/curves/complexity"] == colours["/curves/complexity_plus_sd"] == colours["/population/complexity"]

@@ -22,7 +22,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
 from ..network import Network  # noqa: E402
-from .load import RunData, curve_rows  # noqa: E402
+from .load import RunData, curve_rows, with_episodes  # noqa: E402
 from .render import Image, Para, Table  # noqa: E402
 
 DPI = 110
@@ -202,22 +202,12 @@ def _ov(t: dict[str, Any] | None) -> str:
 
 
 # ------------------------------------------------------------------ Fig. 7
-def _cumulative_evaluations(run: RunData) -> pd.Series:
-    """Episodes spent by each lineage before each stage (offset of that stage's generation counts)."""
-    st = run.stages[["arm", "repeat", "step", "evaluations"]].sort_values(["arm", "repeat", "step"])
-    offset = st.groupby(["arm", "repeat"])["evaluations"].cumsum() - st["evaluations"]
-    return pd.Series(offset.to_numpy(), index=pd.MultiIndex.from_frame(st[["arm", "repeat", "step"]]))
-
-
 def learning_curves(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any]]] | None:
     gens = run.generations
     if gens.empty:
         return None
     colours = arm_colours(run)
-    offsets = _cumulative_evaluations(run)
-    gens = gens.copy()
-    key = pd.MultiIndex.from_frame(gens[["arm", "repeat", "step"]])
-    gens["episodes"] = offsets.reindex(key).fillna(0).to_numpy() + gens["evaluations"].to_numpy()
+    gens = with_episodes(run, gens)
     fig, axes = plt.subplots(1, 2, figsize=(13, 5), dpi=DPI, sharey=True)
     drops = []
     for arm in run.arms:

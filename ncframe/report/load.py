@@ -329,3 +329,13 @@ def curve_rows(run: RunData, arm: ArmInfo, gens: pd.DataFrame) -> pd.DataFrame:
     """An arm's generation rows to draw as its learning curve (Fig. 7 and learning_curves.rrd): a lineage growing
     another arm's trained networks shares that arm's step 0, which is drawn once, by that arm."""
     return gens[gens["step"] >= 1] if arm.start_from and run.arm(arm.start_from) is not None else gens
+
+
+def with_episodes(run: RunData, gens: pd.DataFrame) -> pd.DataFrame:
+    """``gens`` with a column ``episodes``: the episodes its lineage had spent by the end of that generation,
+    across its stages (Fig. 7's right panel, and the learning curves' second timeline in Rerun)."""
+    st = run.stages[["arm", "repeat", "step", "evaluations"]].sort_values(["arm", "repeat", "step"])
+    before = st.groupby(["arm", "repeat"])["evaluations"].cumsum() - st["evaluations"]
+    offsets = pd.Series(before.to_numpy(), index=pd.MultiIndex.from_frame(st[["arm", "repeat", "step"]]))
+    key = pd.MultiIndex.from_frame(gens[["arm", "repeat", "step"]])
+    return gens.assign(episodes=offsets.reindex(key).fillna(0).to_numpy() + gens["evaluations"].to_numpy())

@@ -21,7 +21,7 @@ import rerun.blueprint as rrb
 
 from ..atomic import atomic_write_text
 from .drive import ROUTE_SEED
-from .load import RunData, curve_rows
+from .load import RunData, curve_rows, with_episodes
 from .render import Bullets, Heading, Para
 
 CURVES_APP = "ncframe-report"
@@ -90,7 +90,7 @@ def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
     curves = learning_curve_recording(run, folder / "learning_curves.rrd")
     if curves is not None:
         written.append(f"`{curves.relative_to(run.root)}`: learning curves of every arm (scalar series over the "
-                       "`generation` timeline)")
+                       "`generation` timeline, and over `episodes` spent)")
         data["files"].append(str(curves.relative_to(run.root)))
     if drives.get("note") and not drives.get("drives"):
         blocks.append(Para(drives["note"] + "."))
@@ -161,11 +161,13 @@ def learning_curve_recording(run: RunData, path: Path) -> Path | None:
             if g.empty:
                 continue
             names.append(arm.name)
-            curve = g.groupby("lineage_generation").agg(best=("best", "mean"), sd=("best", "std"),
-                                                        lo=("best", "min"), hi=("best", "max"),
-                                                        mean=("mean", "mean"), step=("step", "max")).reset_index()
+            curve = with_episodes(run, g).groupby("lineage_generation").agg(
+                best=("best", "mean"), sd=("best", "std"), lo=("best", "min"), hi=("best", "max"),
+                mean=("mean", "mean"), step=("step", "max"), episodes=("episodes", "mean")).reset_index()
             sd = curve["sd"].fillna(0.0).to_numpy()
-            times = [rr.TimeColumn("generation", sequence=curve["lineage_generation"].to_numpy(np.int64))]
+            # two timelines: generations (GA generations), and episodes spent, on which NEAT's curve is comparable
+            times = [rr.TimeColumn("generation", sequence=curve["lineage_generation"].to_numpy(np.int64)),
+                     rr.TimeColumn("episodes", sequence=np.round(curve["episodes"].to_numpy()).astype(np.int64))]
             best = curve["best"].to_numpy(float)
             rec.log(f"curves/{arm.name}", rr.SeriesLines(names=arm.label, widths=2.0, colors=[colour]),
                     static=True)
