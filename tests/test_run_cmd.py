@@ -472,3 +472,37 @@ def test_a_trainer_setting_given_twice_is_refused_not_silently_overridden(tmp_pa
                        "generations=5", "--out", str(tmp_path / "o"))
     assert code != 0 and "generations is given twice" in output, output
     assert not (tmp_path / "o").exists()
+
+
+def test_an_interrupted_lineage_resumes_to_the_uninterrupted_result(tmp_path: Path) -> None:
+    args = ["--task", "steer", "--topology", "start", "--strategy", "split-first", "--steps", "2",
+            "--generations", "2", "--population", "4", "--seed", "3"]
+    full = run_json(*args, "--out", str(tmp_path / "full"))
+    out = tmp_path / "cut"
+    run_json(*args, "--out", str(out))
+    for name in ("stages/stage-02.parquet", "stages/stage-01.parquet", "summary.json"):  # as if killed in stage 1
+        (out / name).unlink()
+    (out / "networks" / "stage-01.json").write_text("half a file")  # written before its stage's mark: rewritten
+    resumed = run_json(*args, "--out", str(out), "--resume")
+    assert resumed["resumed_at_stage"] == 1 and resumed["stages"] == full["stages"]
+    for table in ("stages", "history", "final_evaluation"):
+        pd.testing.assert_frame_equal(pd.read_parquet(out / table), pd.read_parquet(tmp_path / "full" / table))
+    again = run_json(*args, "--out", str(out), "--resume")  # nothing left to run: the summary once more
+    assert again["resumed_at_stage"] == 3 and again["stages"] == full["stages"]
+
+
+def test_a_resume_of_another_plan_or_of_no_lineage_is_refused(tmp_path: Path) -> None:
+    args = ["--task", "steer", "--topology", "start", "--strategy", "split-first", "--steps", "1",
+            "--generations", "1", "--population", "4"]
+    out = tmp_path / "o"
+    run_json(*args, "--seed", "1", "--out", str(out))
+    for extra, message in ((["--seed", "2"], "holds a lineage of another plan (it differs in seed)"),
+                           (["--seed", "1", "--overwrite"], "--resume goes on with the lineage in --out and "
+                                                            "--overwrite replaces it")):
+        code, output = run(*args, *extra, "--out", str(out), "--resume", "--quiet")
+        assert code != 0 and message in output, output
+    code, output = run(*args, "--seed", "1", "--out", str(tmp_path / "new"), "--resume", "--quiet")
+    assert code != 0 and "holds no plan.json" in output and not (tmp_path / "new").exists()
+    code, output = run("--task", "steer", "--topology", "start", "--generations", "1", "--population", "4",
+                       "--out", str(tmp_path / "single"), "--resume", "--quiet")
+    assert code != 0 and "--resume continues a growth lineage" in output

@@ -15,12 +15,13 @@ import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import click
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from ..api import (
     GenerationRecord,
@@ -113,6 +114,8 @@ class Plan:
     evaluations: int | None = None
     warm_start: bool = False
     backup: Path | None = None  # with --overwrite: the earlier run's outputs, kept until this run succeeds
+    start_step: int = 0  # with --resume: the first stage of the lineage not finished yet
+    finished_rows: list[dict[str, Any]] = field(default_factory=list)  # with --resume: the finished stages' rows
 
     @property
     def outputs(self) -> list[Path]:
@@ -219,7 +222,8 @@ def make_plan(
 # What `ncframe run` writes, a single network's files and a lineage's: --overwrite sets all of them aside, so
 # that a run of one kind over a folder of the other leaves none of the earlier run's files behind.
 RUN_OUTPUTS = ("network.json", "history.parquet", "final_evaluation.parquet", "summary.json",
-               "networks", "history", "final_evaluation", "stages")
+               "networks", "history", "final_evaluation", "stages", "plan.json")
+PLAN = "plan.json"  # a lineage's resolved plan, written before its first stage: what --resume compares
 
 
 def check_out(out: Path) -> None:
@@ -257,6 +261,63 @@ def _prepare_out(plan: Plan, overwrite: bool) -> None:
         except BaseException:  # interrupted while setting aside: put back what moved
             _finish_overwrite(plan, succeeded=False)
             raise
+
+
+def plan_record(plan: Plan) -> dict[str, Any]:
+    """Everything that decides a lineage's stages, resolved (defaults filled in): what --resume must find again."""
+    assert plan.network is not None and plan.trainer is not None and plan.strategy is not None
+    return _jsonable({
+        "task": plan.task, "simulator_settings": plan.simulator.settings(), "seed": plan.seed,
+        "topology": plan.topology, "network": plan.network.to_dict(), "warm_start": plan.warm_start,
+        "trainer": plan.trainer.name, "trainer_settings": plan.trainer.settings(),
+        "strategy": plan.strategy_name, "strategy_settings": plan.strategy.settings(), "steps": plan.steps,
+    })
+
+
+def _prepare_resume(plan: Plan) -> None:
+    """With --resume: find the lineage's finished stages in --out and go on after the last of them.
+
+    Refused unless --out holds a lineage started with this very plan (its plan.json): stage k's seeds are pure
+    functions of the run's seed and k, so the resumed stages are the ones an uninterrupted run makes."""
+    if plan.mode != "lineage":
+        raise ConfigError("--resume continues a growth lineage (--strategy NAME with a growth strategy); a single "
+                          "network or a topology evolver's run is not resumed, run it again with --overwrite")
+    path = plan.out / PLAN
+    if not path.is_file():
+        raise ConfigError(f"--resume: {plan.out} holds no {PLAN}, so no lineage was started there by this ncframe "
+                          "(or it was started before runs recorded their plan); run without --resume")
+    try:
+        before = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"--resume: {path} is unreadable ({exc}); run with --overwrite to start again") from None
+    now_plan = plan_record(plan)
+    differing = sorted(k for k in set(before) | set(now_plan) if before.get(k) != now_plan.get(k))
+    if differing:
+        raise ConfigError(f"--resume: {plan.out} holds a lineage of another plan (it differs in "
+                          f"{', '.join(differing)}); give the same options as the run that started it, or "
+                          "--overwrite to replace it")
+    rows = []
+    for step in range(plan.steps + 1):
+        mark = plan.out / "stages" / f"stage-{step:02d}.parquet"
+        if not (mark.is_file() and (plan.out / "networks" / f"stage-{step:02d}.json").is_file()):
+            break
+        try:
+            rows.append(pq.read_table(mark).to_pylist()[0])
+        except (OSError, pa.ArrowException, IndexError):  # cut short by the interruption: run it again
+            break
+    plan.start_step, plan.finished_rows = len(rows), rows
+    if rows:  # growth goes on from the trained network of the last finished stage
+        plan.network = Network.load(plan.out / "networks" / f"stage-{len(rows) - 1:02d}.json")
+
+
+def _finished_stage_summary(row: dict[str, Any]) -> dict[str, Any]:
+    """A stage's summary as the run that finished it wrote it, from its ``stages`` row."""
+    keys = ("stage", "final_fitness", "final_fitness_sd", "training_best_fitness", "evaluations", "generations",
+            "hidden", "connections", "accepted")
+    out = {k: row.get(k) for k in keys}
+    out["growth"] = json.loads(row["growth"]) if row.get("growth") else None
+    out.update({k: v for k, v in row.items() if k.startswith("final_") and k not in out})
+    return _jsonable(out)
 
 
 @contextmanager
@@ -381,7 +442,7 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
         assert plan.trainer is not None and plan.network is not None
         generations = getattr(plan.trainer, "generations", None)
         per_stage = (generations + 1) if isinstance(generations, int) else 1
-        total = per_stage * (plan.steps + 1)
+        total = per_stage * max(1, plan.steps + 1 - plan.start_step)
         summary.update(topology=plan.topology, trainer=plan.trainer.name, warm_start=plan.warm_start,
                        trainer_settings=_jsonable(plan.trainer.settings()))
         constants["topology"] = plan.topology
@@ -406,11 +467,17 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
                 def on_stage_generation(step: int, record: GenerationRecord) -> None:
                     bar.advance(1, f"stage {step} gen {record.generation} best {record.best:.3f}")
 
+                if plan.start_step == 0:  # what --resume compares, written before the first stage
+                    atomic_write_text(plan.out / PLAN, json.dumps(plan_record(plan), indent=2, sort_keys=True) + "\n")
                 stages = run_lineage(
                     plan.network, plan.simulator, plan.trainer, plan.strategy, steps=plan.steps, seed=plan.seed,
-                    warm_start_first=plan.warm_start, on_stage=lambda stage: write_stage(plan.out, stage, constants), progress=on_stage_generation,
+                    start_step=plan.start_step, warm_start_first=plan.warm_start,
+                    on_stage=lambda stage: write_stage(plan.out, stage, constants), progress=on_stage_generation,
                 )
-                summary["stages"] = [_jsonable(stage_summary(s.step, s.result, s.growth)) for s in stages]
+                summary["stages"] = [_finished_stage_summary(r) for r in plan.finished_rows] + [
+                    _jsonable(stage_summary(s.step, s.result, s.growth)) for s in stages]
+                if plan.start_step:
+                    summary["resumed_at_stage"] = plan.start_step
     summary["wall_s"] = round(time.monotonic() - started, 3)
     summary = _jsonable(summary)
     atomic_write_text(plan.out / RUN_SUMMARY, json.dumps(summary, indent=2, allow_nan=False) + "\n")
@@ -476,6 +543,9 @@ def _print_human(summary: dict[str, Any]) -> None:
 @click.option("--sim-setting", "sim_setting", multiple=True, metavar="KEY=VALUE",
               help="A simulator setting, e.g. noise=0; repeatable.")
 @click.option("--overwrite", is_flag=True, help="Replace the outputs of an earlier run in --out.")
+@click.option("--resume", is_flag=True,
+              help="Go on with the growth lineage in --out after its last finished stage (the same options as the "
+                   "run that started it); the result equals an uninterrupted run's.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable JSON summary on stdout.")
 @click.option("--quiet", is_flag=True, help="No progress output.")
 def command(
@@ -493,6 +563,7 @@ def command(
     trainer_setting: tuple[str, ...],
     sim_setting: tuple[str, ...],
     overwrite: bool,
+    resume: bool,
     as_json: bool,
     quiet: bool,
 ) -> None:
@@ -504,11 +575,13 @@ def command(
                          trainer_settings=parse_settings(trainer_setting, "--trainer-setting"),
                          simulator_settings=parse_settings(sim_setting, "--sim-setting"))
         check_out(plan.out)
+        if resume and overwrite:
+            raise ConfigError("--resume goes on with the lineage in --out and --overwrite replaces it: give one")
         created = not plan.out.exists()
         check_writable_folder(plan.out)
         with _removed_if_left_empty(plan.out, created), folder_lock(plan.out):  # a second `ncframe run` into
             # this folder is refused while this one runs
-            _prepare_out(plan, overwrite)
+            _prepare_resume(plan) if resume else _prepare_out(plan, overwrite)
             try:
                 summary = execute(plan, quiet=quiet)
             except BaseException as exc:  # an error, Ctrl-C or a plain kill: nothing of the earlier run is lost
