@@ -281,7 +281,7 @@ def test_existing_outputs_kept_unless_overwrite(tmp_path: Path) -> None:
     assert run(*args)[0] == 0
     before = (out / "network.json").read_text()
     code, output = run(*args, "--seed", "5")
-    assert code != 0 and "--overwrite" in output
+    assert code != 0 and "--overwrite" in output and "--resume" not in output  # a single network: no resume
     assert (out / "network.json").read_text() == before
     assert run(*args, "--seed", "5", "--overwrite")[0] == 0
     assert (out / "network.json").read_text() != before
@@ -501,6 +501,8 @@ def test_a_resume_of_another_plan_or_of_no_lineage_is_refused(tmp_path: Path) ->
                                                             "--overwrite replaces it")):
         code, output = run(*args, *extra, "--out", str(out), "--resume", "--quiet")
         assert code != 0 and message in output, output
+    code, output = run(*args, "--seed", "1", "--out", str(out), "--quiet")  # the same, without --resume
+    assert code != 0 and "--resume to go on with the lineage there" in output
     code, output = run(*args, "--seed", "1", "--out", str(tmp_path / "new"), "--resume", "--quiet")
     assert code != 0 and "holds no plan.json" in output and not (tmp_path / "new").exists()
     code, output = run("--task", "steer", "--topology", "start", "--generations", "1", "--population", "4",

@@ -241,8 +241,9 @@ def _prepare_out(plan: Plan, overwrite: bool) -> None:
     if existing and not overwrite:
         names = ", ".join(p.name for p in existing)
         raise ConfigError(
-            f"{plan.out} already holds outputs of a run ({names}); pass --overwrite to replace them "
-            "or choose another --out"
+            f"{plan.out} already holds outputs of a run ({names}); pass --overwrite to replace them"
+            + (", --resume to go on with the lineage there (the same options)" if plan.mode == "lineage" else "")
+            + ", or choose another --out"
         )
     check_writable_folder(plan.out)
     if existing:  # only our own output names, and only with --overwrite: kept aside until this run succeeds
