@@ -489,6 +489,11 @@ def test_an_interrupted_lineage_resumes_to_the_uninterrupted_result(tmp_path: Pa
         pd.testing.assert_frame_equal(pd.read_parquet(out / table), pd.read_parquet(tmp_path / "full" / table))
     again = run_json(*args, "--out", str(out), "--resume")  # nothing left to run: the summary once more
     assert again["resumed_at_stage"] == 3 and again["stages"] == full["stages"]
+    plan = json.loads((out / "plan.json").read_text())
+    plan["made_by"]["ncframe_source"] = "0123456789abcdef"  # as if started by other code
+    (out / "plan.json").write_text(json.dumps(plan))
+    result = CliRunner().invoke(main, ["run", *args, "--out", str(out), "--resume", "--quiet"])
+    assert result.exit_code == 0 and "warning: resuming a lineage started by other code" in result.output
 
 
 def test_a_resume_of_another_plan_or_of_no_lineage_is_refused(tmp_path: Path) -> None:

@@ -275,6 +275,17 @@ def plan_record(plan: Plan) -> dict[str, Any]:
     })
 
 
+MADE_BY = "made_by"  # plan.json's record of the code that started the lineage: compared, but not refused
+
+
+def made_by() -> dict[str, Any]:
+    """ncframe's and the plugins' source digests in this process."""
+    from ..fingerprint import NCFRAME_SOURCE
+    from ..pipeline.dataset import plugin_sources
+
+    return {"ncframe_source": NCFRAME_SOURCE, "plugin_sources": plugin_sources()}
+
+
 def _prepare_resume(plan: Plan) -> None:
     """With --resume: find the lineage's finished stages in --out and go on after the last of them.
 
@@ -292,6 +303,9 @@ def _prepare_resume(plan: Plan) -> None:
     except (OSError, ValueError) as exc:
         raise ConfigError(f"--resume: {path} is unreadable ({exc}); run with --overwrite to start again") from None
     now_plan = plan_record(plan)
+    earlier_code = before.pop(MADE_BY, None) if isinstance(before, dict) else None
+    if not isinstance(before, dict):
+        raise ConfigError(f"--resume: {path} is not a plan (a JSON object); run with --overwrite to start again")
     differing = sorted(k for k in set(before) | set(now_plan) if before.get(k) != now_plan.get(k))
     if differing:
         raise ConfigError(f"--resume: {plan.out} holds a lineage of another plan (it differs in "
@@ -306,6 +320,10 @@ def _prepare_resume(plan: Plan) -> None:
             rows.append(pq.read_table(mark).to_pylist()[0])
         except (OSError, pa.ArrowException, IndexError):  # cut short by the interruption: run it again
             break
+    if earlier_code is not None and earlier_code != made_by():
+        click.echo(f"warning: resuming a lineage started by other code (ncframe's or a plugin's source files differ: "
+                   f"{earlier_code} then, {made_by()} now); stages run from here on may differ in the last bits from "
+                   "an uninterrupted run. Use --overwrite for a lineage made by one code version.", err=True)
     plan.start_step, plan.finished_rows = len(rows), rows
     if rows:  # growth goes on from the trained network of the last finished stage
         plan.network = Network.load(plan.out / "networks" / f"stage-{len(rows) - 1:02d}.json")
@@ -469,7 +487,8 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
                     bar.advance(1, f"stage {step} gen {record.generation} best {record.best:.3f}")
 
                 if plan.start_step == 0:  # what --resume compares, written before the first stage
-                    atomic_write_text(plan.out / PLAN, json.dumps(plan_record(plan), indent=2, sort_keys=True) + "\n")
+                    doc = {**plan_record(plan), MADE_BY: made_by()}
+                    atomic_write_text(plan.out / PLAN, json.dumps(doc, indent=2, sort_keys=True) + "\n")
                 stages = run_lineage(
                     plan.network, plan.simulator, plan.trainer, plan.strategy, steps=plan.steps, seed=plan.seed,
                     start_step=plan.start_step, warm_start_first=plan.warm_start,
