@@ -487,13 +487,21 @@ def test_an_interrupted_lineage_resumes_to_the_uninterrupted_result(tmp_path: Pa
     assert resumed["resumed_at_stage"] == 1 and resumed["stages"] == full["stages"]
     for table in ("stages", "history", "final_evaluation"):
         pd.testing.assert_frame_equal(pd.read_parquet(out / table), pd.read_parquet(tmp_path / "full" / table))
-    again = run_json(*args, "--out", str(out), "--resume")  # nothing left to run: the summary once more
-    assert again["resumed_at_stage"] == 3 and again["stages"] == full["stages"]
+    stored = (out / "summary.json").read_text()
+    again = CliRunner().invoke(main, ["run", *args, "--out", str(out), "--resume", "--json", "--quiet"])
+    assert again.exit_code == 0 and "is finished: nothing to resume" in again.stderr
+    assert json.loads(again.stdout) == json.loads(stored) and (out / "summary.json").read_text() == stored
+    longer = run_json(*args[:7], "3", *args[8:], "--out", str(out), "--resume")  # --steps 3 now
+    assert longer["resumed_at_stage"] == 3 and longer["stages"][:3] == full["stages"] and len(longer["stages"]) == 4
     plan = json.loads((out / "plan.json").read_text())
-    plan["made_by"]["ncframe_source"] = "0123456789abcdef"  # as if started by other code
+    assert plan["steps"] == 3
+    plan["made_by"]["ncframe"] = "0123456789abcdef"  # as if started by other code
     (out / "plan.json").write_text(json.dumps(plan))
-    result = CliRunner().invoke(main, ["run", *args, "--out", str(out), "--resume", "--quiet"])
-    assert result.exit_code == 0 and "warning: resuming a lineage started by other code" in result.output
+    (out / "stages" / "stage-03.parquet").unlink()
+    result = CliRunner().invoke(main, ["run", *args[:7], "3", *args[8:], "--out", str(out), "--resume",
+                                       "--quiet"])
+    assert result.exit_code == 0 and "warning: resuming a lineage started by other code (source files of ncframe " \
+        "0123456789abcdef ->" in result.output
 
 
 def test_a_resume_of_another_plan_or_of_no_lineage_is_refused(tmp_path: Path) -> None:
@@ -501,7 +509,8 @@ def test_a_resume_of_another_plan_or_of_no_lineage_is_refused(tmp_path: Path) ->
             "--generations", "1", "--population", "4"]
     out = tmp_path / "o"
     run_json(*args, "--seed", "1", "--out", str(out))
-    for extra, message in ((["--seed", "2"], "holds a lineage of another plan (it differs in seed)"),
+    for extra, message in ((["--seed", "2"], "holds a lineage of another plan (seed: 1 then, 2 now)"),
+                           (["--seed", "1", "--generations", "2"], "(trainer_settings.generations: 1 then, 2 now)"),
                            (["--seed", "1", "--overwrite"], "--resume goes on with the lineage in --out and "
                                                             "--overwrite replaces it")):
         code, output = run(*args, *extra, "--out", str(out), "--resume", "--quiet")
@@ -509,7 +518,24 @@ def test_a_resume_of_another_plan_or_of_no_lineage_is_refused(tmp_path: Path) ->
     code, output = run(*args, "--seed", "1", "--out", str(out), "--quiet")  # the same, without --resume
     assert code != 0 and "--resume to go on with the lineage there" in output
     code, output = run(*args, "--seed", "1", "--out", str(tmp_path / "new"), "--resume", "--quiet")
-    assert code != 0 and "holds no plan.json" in output and not (tmp_path / "new").exists()
+    assert code != 0 and "holds no plan.json" in output and "--overwrite to start the lineage again" in output
+    assert not (tmp_path / "new").exists()
+    (out / ".overwritten").mkdir()  # what a killed --overwrite run set aside
+    code, output = run(*args, "--seed", "1", "--out", str(out), "--resume", "--quiet")
+    assert code != 0 and "holds the outputs a killed --overwrite run set aside" in output
     code, output = run("--task", "steer", "--topology", "start", "--generations", "1", "--population", "4",
                        "--out", str(tmp_path / "single"), "--resume", "--quiet")
     assert code != 0 and "--resume continues a growth lineage" in output
+
+
+def test_a_lineage_stopped_by_a_plugin_says_how_to_go_on_and_a_damaged_stage_runs_again(tmp_path: Path) -> None:
+    args = ["--task", "steer", "--topology", "start", "--strategy", "split-first", "--steps", "2",
+            "--generations", "1", "--population", "4", "--out", str(tmp_path / "o"), "--quiet"]
+    full = run_json(*args[:-3], "--out", str(tmp_path / "full"))
+    SplitFirst.fail_at = 1  # growing step 2 fails (step 1 made the first hidden neuron)
+    code, output = run(*args)
+    assert code == 1 and "the same command with --resume goes on after the last of them" in output
+    SplitFirst.fail_at = None
+    (tmp_path / "o" / "history" / "stage-01.parquet").write_bytes(b"cut short")  # stage 1 no longer reads back
+    resumed = run_json(*args[:-1], "--resume")
+    assert resumed["resumed_at_stage"] == 1 and resumed["stages"] == full["stages"]

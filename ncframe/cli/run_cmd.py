@@ -278,55 +278,123 @@ def plan_record(plan: Plan) -> dict[str, Any]:
 MADE_BY = "made_by"  # plan.json's record of the code that started the lineage: compared, but not refused
 
 
-def made_by() -> dict[str, Any]:
-    """ncframe's and the plugins' source digests in this process."""
+def made_by(plan: Plan) -> dict[str, Any]:
+    """The source digests of ncframe and of the plugins this plan uses, in this process."""
     from ..fingerprint import NCFRAME_SOURCE
     from ..pipeline.dataset import plugin_sources
+    from ..plugins import get_entry
 
-    return {"ncframe_source": NCFRAME_SOURCE, "plugin_sources": plugin_sources()}
+    used = {get_entry(kind, name).distribution for kind, name in (
+        ("simulator", plan.task), ("growth_strategy", plan.strategy_name),
+        ("trainer", plan.trainer.name if plan.trainer else None)) if name}
+    return {"ncframe": NCFRAME_SOURCE, **{d: v for d, v in plugin_sources().items() if d in used}}
+
+
+def _differences(before: dict[str, Any], now: dict[str, Any], prefix: str = "") -> list[str]:
+    """``key: then -> now`` for every entry that differs, nested settings by their own keys."""
+    out = []
+    for key in sorted(set(before) | set(now)):
+        a, b = before.get(key), now.get(key)
+        if a == b:
+            continue
+        if isinstance(a, dict) and isinstance(b, dict) and key != "network":
+            out += _differences(a, b, f"{prefix}{key}.")
+        else:
+            shown = (lambda v: "(a network)" if key == "network" else json.dumps(v))
+            out.append(f"{prefix}{key}: {shown(a)} then, {shown(b)} now")
+    return out
+
+
+def _stage_finished(out: Path, step: int) -> dict[str, Any] | None:
+    """Stage ``step``'s ``stages`` row when every file of the stage reads back (its mark is written last), else
+    None: such a stage runs again."""
+    name = f"stage-{step:02d}"
+    try:
+        row = pq.read_table(out / "stages" / f"{name}.parquet").to_pylist()[0]
+        for table in ("history", "final_evaluation"):
+            pq.read_table(out / table / f"{name}.parquet")
+        Network.load(out / "networks" / f"{name}.json")
+    except (OSError, pa.ArrowException, IndexError, NcframeError):
+        return None
+    return row
 
 
 def _prepare_resume(plan: Plan) -> None:
     """With --resume: find the lineage's finished stages in --out and go on after the last of them.
 
-    Refused unless --out holds a lineage started with this very plan (its plan.json): stage k's seeds are pure
-    functions of the run's seed and k, so the resumed stages are the ones an uninterrupted run makes."""
+    Refused unless --out holds a lineage started with this plan (its plan.json; the number of steps may grow):
+    stage k's seeds are pure functions of the run's seed and k, so the resumed stages are the ones an
+    uninterrupted run makes."""
     if plan.mode != "lineage":
         raise ConfigError("--resume continues a growth lineage (--strategy NAME with a growth strategy); a single "
                           "network or a topology evolver's run is not resumed, run it again with --overwrite")
+    if (plan.out / OVERWRITTEN).exists():
+        raise ConfigError(f"--resume: {plan.out / OVERWRITTEN} holds the outputs a killed --overwrite run set aside, "
+                          f"and {plan.out} what that run wrote. Delete {OVERWRITTEN} to go on with the new lineage "
+                          "(then --resume), or move its contents back to keep the old one")
     path = plan.out / PLAN
     if not path.is_file():
-        raise ConfigError(f"--resume: {plan.out} holds no {PLAN}, so no lineage was started there by this ncframe "
-                          "(or it was started before runs recorded their plan); run without --resume")
+        raise ConfigError(f"--resume: {plan.out} holds no {PLAN}, so no lineage of this ncframe was started there "
+                          "(or it was started before runs recorded their plan); run with --overwrite to start the "
+                          "lineage again, or choose another --out")
     try:
         before = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
         raise ConfigError(f"--resume: {path} is unreadable ({exc}); run with --overwrite to start again") from None
-    now_plan = plan_record(plan)
-    earlier_code = before.pop(MADE_BY, None) if isinstance(before, dict) else None
     if not isinstance(before, dict):
         raise ConfigError(f"--resume: {path} is not a plan (a JSON object); run with --overwrite to start again")
-    differing = sorted(k for k in set(before) | set(now_plan) if before.get(k) != now_plan.get(k))
+    earlier_code = before.pop(MADE_BY, None)
+    now_plan = plan_record(plan)
+    differing = _differences({k: v for k, v in before.items() if k != "steps"},
+                             {k: v for k, v in now_plan.items() if k != "steps"})
     if differing:
-        raise ConfigError(f"--resume: {plan.out} holds a lineage of another plan (it differs in "
-                          f"{', '.join(differing)}); give the same options as the run that started it, or "
-                          "--overwrite to replace it")
+        raise ConfigError(f"--resume: {plan.out} holds a lineage of another plan ({'; '.join(differing)}); give the "
+                          "same options as the run that started it, or --overwrite to replace it")
+    _remove_temporaries(plan.out)
     rows = []
     for step in range(plan.steps + 1):
-        mark = plan.out / "stages" / f"stage-{step:02d}.parquet"
-        if not (mark.is_file() and (plan.out / "networks" / f"stage-{step:02d}.json").is_file()):
+        row = _stage_finished(plan.out, step)
+        if row is None:
             break
-        try:
-            rows.append(pq.read_table(mark).to_pylist()[0])
-        except (OSError, pa.ArrowException, IndexError):  # cut short by the interruption: run it again
-            break
-    if earlier_code is not None and earlier_code != made_by():
-        click.echo(f"warning: resuming a lineage started by other code (ncframe's or a plugin's source files differ: "
-                   f"{earlier_code} then, {made_by()} now); stages run from here on may differ in the last bits from "
-                   "an uninterrupted run. Use --overwrite for a lineage made by one code version.", err=True)
+        rows.append(row)
+    if before.get("steps") != plan.steps:  # more steps (or fewer, down to those already finished)
+        finished = sum(1 for step in range(int(before.get("steps") or 0) + 1) if _stage_finished(plan.out, step))
+        if plan.steps + 1 < finished:
+            raise ConfigError(f"--resume: {plan.out} holds {finished} finished stages, more than --steps {plan.steps} "
+                              f"asks for; give --steps {finished - 1} or more")
+        atomic_write_text(path, json.dumps({**now_plan, MADE_BY: earlier_code}, indent=2, sort_keys=True) + "\n")
+    if earlier_code is not None and earlier_code != made_by(plan):
+        now = made_by(plan)
+        changed = ", ".join(f"{k} {earlier_code.get(k)} -> {now.get(k)}" for k in sorted(set(earlier_code) | set(now))
+                            if earlier_code.get(k) != now.get(k))
+        click.echo(f"warning: resuming a lineage started by other code (source files of {changed}); stages run from "
+                   "here on may differ in the last bits from an uninterrupted run. Use --overwrite for a lineage "
+                   "made by one code version.", err=True)
     plan.start_step, plan.finished_rows = len(rows), rows
     if rows:  # growth goes on from the trained network of the last finished stage
         plan.network = Network.load(plan.out / "networks" / f"stage-{len(rows) - 1:02d}.json")
+
+
+def _summary_if_finished(plan: Plan) -> dict[str, Any] | None:
+    """A finished lineage's own summary.json, left as it is (nothing to resume); None when there is more to do."""
+    if plan.start_step <= plan.steps:
+        return None
+    try:
+        summary = json.loads((plan.out / RUN_SUMMARY).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None  # finished but its summary is missing or cut short: written again from the stages
+    if not isinstance(summary, dict) or len(summary.get("stages") or []) != plan.steps + 1:
+        return None
+    click.echo(f"the lineage in {plan.out} is finished: nothing to resume", err=True)
+    return summary
+
+
+def _remove_temporaries(out: Path) -> None:
+    """Temporaries an interrupted run left (``.NAME.*.tmp``, never a result) in the folders ncframe run writes."""
+    for folder in (out, *(out / name for name in ("networks", "history", "final_evaluation", "stages"))):
+        for tmp in folder.glob(".*.tmp") if folder.is_dir() else []:
+            if tmp.is_file():
+                tmp.unlink()
 
 
 def _finished_stage_summary(row: dict[str, Any]) -> dict[str, Any]:
@@ -487,7 +555,7 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
                     bar.advance(1, f"stage {step} gen {record.generation} best {record.best:.3f}")
 
                 if plan.start_step == 0:  # what --resume compares, written before the first stage
-                    doc = {**plan_record(plan), MADE_BY: made_by()}
+                    doc = {**plan_record(plan), MADE_BY: made_by(plan)}
                     atomic_write_text(plan.out / PLAN, json.dumps(doc, indent=2, sort_keys=True) + "\n")
                 stages = run_lineage(
                     plan.network, plan.simulator, plan.trainer, plan.strategy, steps=plan.steps, seed=plan.seed,
@@ -496,7 +564,7 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
                 )
                 summary["stages"] = [_finished_stage_summary(r) for r in plan.finished_rows] + [
                     _jsonable(stage_summary(s.step, s.result, s.growth)) for s in stages]
-                if plan.start_step:
+                if 0 < plan.start_step <= plan.steps:
                     summary["resumed_at_stage"] = plan.start_step
     summary["wall_s"] = round(time.monotonic() - started, 3)
     summary = _jsonable(summary)
@@ -603,9 +671,12 @@ def command(
             # this folder is refused while this one runs
             _prepare_resume(plan) if resume else _prepare_out(plan, overwrite)
             try:
-                summary = execute(plan, quiet=quiet)
+                summary = (_summary_if_finished(plan) if resume else None) or execute(plan, quiet=quiet)
             except BaseException as exc:  # an error, Ctrl-C or a plain kill: nothing of the earlier run is lost
                 _finish_overwrite(plan, succeeded=False)
+                if plan.mode == "lineage" and plan.backup is None and any((plan.out / "stages").glob("stage-*.parquet")):
+                    click.echo(f"the finished stages in {plan.out} are kept: the same command with --resume goes on "
+                               "after the last of them", err=True)
                 if isinstance(exc, (Exception, SystemExit)) and (
                         not isinstance(exc, NcframeError) or plugin_frame(exc) is not None):
                     raise PluginError(f"the run failed inside a plugin or in ncframe ({plan.describe()}):\n"
