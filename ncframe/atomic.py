@@ -33,6 +33,14 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         raise
 
 
+def remove_temporaries(*folders: Path) -> None:
+    """Remove the temporaries (``.NAME.*.tmp``, never a result) an interrupted :func:`atomic_path` left."""
+    for folder in folders:
+        for tmp in folder.glob(".*.tmp") if folder.is_dir() else []:
+            if tmp.is_file():
+                tmp.unlink(missing_ok=True)
+
+
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     with atomic_path(path) as tmp:

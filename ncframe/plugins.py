@@ -306,6 +306,11 @@ def get_entry(kind: str, name: str) -> PluginEntry:
         raise UnknownPluginError(message) from None
 
 
+def distributions(components: list[tuple[str, str | None]]) -> set[str]:
+    """The distributions providing these (kind, name) components (a None name: that component is not used)."""
+    return {get_entry(kind, name).distribution for kind, name in components if name}
+
+
 def get_growth_strategy(name: str) -> type[GrowthStrategy] | type[TopologyEvolver]:
     return get_entry("growth_strategy", name).cls
 

@@ -37,7 +37,7 @@ from ..api import (
 from ..errors import ConfigError, NcframeError, PluginError, failure_text, plugin_frame
 from . import out_folder, terminate_unwinds
 from ..lineage import Stage, run_lineage
-from ..atomic import atomic_write_text, check_writable_folder
+from ..atomic import atomic_write_text, check_writable_folder, remove_temporaries
 from ..folderlock import LOCK, folder_lock
 from ..network import Network
 from ..pipeline.dataset import MANIFEST, RUN_SUMMARY
@@ -282,11 +282,10 @@ def made_by(plan: Plan) -> dict[str, Any]:
     """The source digests of ncframe and of the plugins this plan uses, in this process."""
     from ..fingerprint import NCFRAME_SOURCE
     from ..pipeline.dataset import plugin_sources
-    from ..plugins import get_entry
+    from ..plugins import distributions
 
-    used = {get_entry(kind, name).distribution for kind, name in (
-        ("simulator", plan.task), ("growth_strategy", plan.strategy_name),
-        ("trainer", plan.trainer.name if plan.trainer else None)) if name}
+    used = distributions([("simulator", plan.task), ("growth_strategy", plan.strategy_name),
+                          ("trainer", plan.trainer.name if plan.trainer else None)])
     return {"ncframe": NCFRAME_SOURCE, **{d: v for d, v in plugin_sources().items() if d in used}}
 
 
@@ -350,21 +349,20 @@ def _prepare_resume(plan: Plan) -> None:
     if differing:
         raise ConfigError(f"--resume: {plan.out} holds a lineage of another plan ({'; '.join(differing)}); give the "
                           "same options as the run that started it, or --overwrite to replace it")
-    _remove_temporaries(plan.out)
-    rows = []
-    for step in range(plan.steps + 1):
+    remove_temporaries(plan.out, *(plan.out / name for name in ("networks", "history", "final_evaluation", "stages")))
+    rows = []  # the finished stages, in order, up to the first that is not (the lineage may have had more steps)
+    for step in range(max(plan.steps, int(before.get("steps") or 0)) + 1):
         row = _stage_finished(plan.out, step)
         if row is None:
             break
         rows.append(row)
     if before.get("steps") != plan.steps:  # more steps (or fewer, down to those already finished)
-        finished = sum(1 for step in range(int(before.get("steps") or 0) + 1) if _stage_finished(plan.out, step))
-        if plan.steps + 1 < finished:
-            raise ConfigError(f"--resume: {plan.out} holds {finished} finished stages, more than --steps {plan.steps} "
-                              f"asks for; give --steps {finished - 1} or more")
+        if plan.steps + 1 < len(rows):
+            raise ConfigError(f"--resume: {plan.out} holds {len(rows)} finished stages, more than --steps {plan.steps} "
+                              f"asks for; give --steps {len(rows) - 1} or more")
         atomic_write_text(path, json.dumps({**now_plan, MADE_BY: earlier_code}, indent=2, sort_keys=True) + "\n")
-    if earlier_code is not None and earlier_code != made_by(plan):
-        now = made_by(plan)
+    now = made_by(plan)
+    if earlier_code is not None and earlier_code != now:
         changed = ", ".join(f"{k} {earlier_code.get(k)} -> {now.get(k)}" for k in sorted(set(earlier_code) | set(now))
                             if earlier_code.get(k) != now.get(k))
         click.echo(f"warning: resuming a lineage started by other code (source files of {changed}); stages run from "
@@ -387,14 +385,6 @@ def _summary_if_finished(plan: Plan) -> dict[str, Any] | None:
         return None
     click.echo(f"the lineage in {plan.out} is finished: nothing to resume", err=True)
     return summary
-
-
-def _remove_temporaries(out: Path) -> None:
-    """Temporaries an interrupted run left (``.NAME.*.tmp``, never a result) in the folders ncframe run writes."""
-    for folder in (out, *(out / name for name in ("networks", "history", "final_evaluation", "stages"))):
-        for tmp in folder.glob(".*.tmp") if folder.is_dir() else []:
-            if tmp.is_file():
-                tmp.unlink()
 
 
 def _finished_stage_summary(row: dict[str, Any]) -> dict[str, Any]:

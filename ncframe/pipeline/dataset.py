@@ -32,7 +32,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import ConfigError
-from ..atomic import atomic_write_text, check_writable_folder
+from ..atomic import atomic_write_text, check_writable_folder, remove_temporaries
 from ..folderlock import LOCK, folder_lock
 from ..storage import write_table
 from .config import PipelineConfig
@@ -272,24 +272,21 @@ class RunFolder:
         return done
 
     def _remove_temporaries(self) -> None:
-        for table in TABLES:
-            for tmp in self.table_dir(table).glob(".*.tmp"):
-                tmp.unlink(missing_ok=True)
+        remove_temporaries(*(self.table_dir(table) for table in TABLES))
 
     def _remove_results(self) -> None:
         """The manifest first (parts without one are never taken for this run), then the parts, then the
         report's own files (other files in its folders stay)."""
         self.manifest_path.unlink(missing_ok=True)
         for table in TABLES:
-            folder = self.table_dir(table)
-            for path in self._parts(table) + [p for p in folder.glob(".*.tmp") if p.is_file()]:
+            for path in self._parts(table):
                 path.unlink()
+        self._remove_temporaries()
         for name in REPORT_FILES:  # made from the results just removed: stale from here on
             (self.root / name).unlink(missing_ok=True)
-        for name, patterns in REPORT_FOLDERS.items():
+        for name in REPORT_FOLDERS:
             folder = self.root / name
-            ours = [p for pattern in patterns for p in folder.glob(pattern) if p.is_file() and is_report_file(p)]
-            for path in ours:  # judged before any is removed: a network JSON is the report's by its recording
+            for path in report_folder_files(self.root, name):  # listed before any is removed (see there)
                 path.unlink()
             if folder.is_dir() and not folder.is_symlink() and not any(folder.iterdir()):
                 folder.rmdir()
@@ -464,10 +461,15 @@ def same_code(a: dict[str, Any] | None, b: dict[str, Any] | None) -> bool:
     return bool(a.get("commit")) and a.get("commit") == b.get("commit") and not a.get("dirty") and not b.get("dirty")
 
 
-def is_report_file(path: Path) -> bool:
-    """Whether a file in a report's folder (matching its pattern) is the report's: a route's network JSON only
-    beside its recording (a network file of the user's own kept in routes/ is not the report's)."""
-    return path.suffix != ".json" or path.with_suffix(".rrd").is_file()
+def report_folder_files(root: Path, name: str) -> list[Path]:
+    """The report's own files in its folder ``root/name`` (one of :data:`REPORT_FOLDERS`): those matching its
+    patterns, a route's network JSON only beside its recording (a network file of the user's own kept in routes/
+    is not the report's). Judged all at once, so that removing them does not change the answer half-way."""
+    folder = root / name
+    if not folder.is_dir():
+        return []
+    matching = sorted({p for pattern in REPORT_FOLDERS[name] for p in folder.glob(pattern) if p.is_file()})
+    return [p for p in matching if p.suffix != ".json" or p.with_suffix(".rrd").is_file()]
 
 
 def checked_part(table: str, data: pa.Table) -> tuple[pa.Table, str | None]:

@@ -201,11 +201,10 @@ def resolved_settings(config: PipelineConfig) -> dict[str, Any]:
 
 def _distributions(config: PipelineConfig) -> set[str]:
     """The distributions providing the run's simulator, trainer and growth strategies."""
-    from ..plugins import get_entry
+    from ..plugins import distributions
 
-    wanted = [("simulator", config.task), ("trainer", config.trainer)]
-    wanted += [("growth_strategy", arm.strategy) for arm in config.arms if arm.strategy]
-    return {get_entry(kind, name).distribution for kind, name in wanted}
+    return distributions([("simulator", config.task), ("trainer", config.trainer)]
+                         + [("growth_strategy", arm.strategy) for arm in config.arms])
 
 
 def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: TextIO | None,

@@ -19,7 +19,7 @@ from typing import Any
 import pandas as pd
 
 from ..errors import ReportError
-from ..pipeline.dataset import MANIFEST, REPORT_FILES, REPORT_FOLDERS, describe_code, holds_single_run, is_report_file
+from ..pipeline.dataset import MANIFEST, REPORT_FILES, REPORT_FOLDERS, describe_code, holds_single_run, report_folder_files
 from .load import ArmInfo, RunData, load_run, shared_start_note
 from .reproduce import pipeline_command
 
@@ -72,14 +72,9 @@ def mark_report_folder(out: Path) -> None:
 
 def report_files(out: Path) -> dict[Path, tuple[int, int]]:
     """Every file a report wrote into ``out``, with its inode and modification time (to tell a rewritten one)."""
-    found = {}
-    for name in REPORT_ENTRIES:
-        path = out / name
-        patterns = REPORT_FOLDERS.get(name, ())
-        for file in [path] if path.is_file() else sorted(path.glob("*")) if path.is_dir() else []:
-            if file.is_file() and (file == path or (_matches(file, patterns) and is_report_file(file))):
-                found[file] = (file.stat().st_ino, file.stat().st_mtime_ns)
-    return found
+    files = [out / name for name in REPORT_FILES if (out / name).is_file()]
+    files += [f for name in REPORT_FOLDERS for f in report_folder_files(out, name)]
+    return {f: (f.stat().st_ino, f.stat().st_mtime_ns) for f in files}
 
 
 def remove_stale_report_files(out: Path, before: dict[Path, tuple[int, int]]) -> None:
@@ -139,11 +134,10 @@ def _check_report_folder(out: Path, roots: Sequence[Path]) -> None:
             raise ReportError(f"--out {out} holds a run; give a folder of its own for the combined report")
         # hidden names (a temporary an interrupted write left, .DS_Store, the report's mark) are no one's results
         other = sorted(p.name for p in out.iterdir() if p.name not in REPORT_ENTRIES and not p.name.startswith("."))
-        for name, patterns in REPORT_FOLDERS.items():  # a report's folders hold its figures and recordings only
-            if (out / name).is_dir():
-                other += sorted(f"{name}/{p.relative_to(out / name)}" for p in (out / name).rglob("*")
-                                if not (p.is_dir() or p.name.startswith(".") or (
-                                    p.parent == out / name and _matches(p, patterns) and is_report_file(p))))
+        for name in REPORT_FOLDERS:  # a report's folders hold its figures and recordings only
+            ours = set(report_folder_files(out, name))
+            other += sorted(f"{name}/{p.relative_to(out / name)}" for p in (out / name).rglob("*")
+                            if not (p.is_dir() or p.name.startswith(".") or p in ours))
         if other:
             raise ReportError(f"--out {out} holds files a report does not write ({', '.join(other[:5])}); give an "
                               "empty or new folder, or one an earlier combined report wrote")
@@ -151,10 +145,6 @@ def _check_report_folder(out: Path, roots: Sequence[Path]) -> None:
             raise ReportError(f"--out {out} holds report files that no `ncframe report` wrote there (its report.json "
                               "is missing or is not a combined report's), and they would be overwritten; give an "
                               "empty or new folder, or one an earlier combined report wrote")
-
-
-def _matches(path: Path, patterns: Sequence[str]) -> bool:
-    return any(path.match(pattern) for pattern in patterns)
 
 
 def _written_by_a_report(out: Path) -> bool:

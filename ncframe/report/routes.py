@@ -144,9 +144,9 @@ def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
 
 def learning_curve_recording(run: RunData, path: Path) -> Path | None:
     """Mean best fitness (and +/- sd) and mean population fitness per lineage generation, per arm."""
-    gens = run.generations
-    if gens.empty:
+    if run.generations.empty:
         return None
+    gens = with_episodes(run, run.generations)  # episodes spent, every arm at once
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     from ..racecar.recording import named_stream
@@ -161,7 +161,7 @@ def learning_curve_recording(run: RunData, path: Path) -> Path | None:
             if g.empty:
                 continue
             names.append(arm.name)
-            curve = with_episodes(run, g).groupby("lineage_generation").agg(
+            curve = g.groupby("lineage_generation").agg(
                 best=("best", "mean"), sd=("best", "std"), lo=("best", "min"), hi=("best", "max"),
                 mean=("mean", "mean"), step=("step", "max"), episodes=("episodes", "mean")).reset_index()
             sd = curve["sd"].fillna(0.0).to_numpy()
