@@ -301,6 +301,8 @@ def _validate(doc: dict[str, Any], where: str, preset: str, file_arms: Sequence[
         raise ConfigError(f"{where}: 'arms' must be a non-empty list of [[arms]] tables")
     arms: list[Arm] = []
     seen: set[str] = set()
+    # errors name an arm by its index in the file, also when --arms chose some: the reader looks for it there
+    chosen = [a.get("name") if isinstance(a, dict) else None for a in raw_arms] != list(file_arms)
     for i, raw in enumerate(raw_arms):
         key = f"arms[{i}]"
         _check_table(raw, where, key)
@@ -311,8 +313,6 @@ def _validate(doc: dict[str, Any], where: str, preset: str, file_arms: Sequence[
                 f"{where}: {key}.name {arm_name!r}: an arm name becomes part of file names, so it may hold only "
                 "letters, digits, '_' and '-' (at most 64), and must start with a letter or digit"
             )
-        # the index in the file, also when --arms chose some: the reader looks for it there
-        chosen = [a.get("name") if isinstance(a, dict) else None for a in raw_arms] != list(file_arms)
         key = f"arms[{list(file_arms).index(arm_name) if chosen and arm_name in file_arms else i}] ({arm_name})"
         if arm_name in seen:
             raise ConfigError(f"{where}: {key}: duplicate arm name {arm_name!r}")
