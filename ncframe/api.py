@@ -140,6 +140,9 @@ class Simulator(ABC):
     n_outputs: ClassVar[int]
     input_labels: ClassVar[tuple[str, ...]] = ()
     output_labels: ClassVar[tuple[str, ...]] = ()
+    #: Settings that change how fast the simulator runs, never a result (a thread count). They are left out of a
+    #: run's identity (a pipeline's config hash, ``ncframe run --resume``'s plan), so a resumed run may change them.
+    speed_settings: ClassVar[tuple[str, ...]] = ()
 
     @abstractmethod
     def evaluate(

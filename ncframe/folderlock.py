@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import platform
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -32,9 +33,7 @@ def folder_lock(root: str | os.PathLike[str]) -> Iterator[None]:
     except OSError as exc:
         raise ConfigError(f"cannot open the run's lock file {root / LOCK}: {exc.strerror or exc}") from None
     with handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        if not _take(fcntl, handle):
             handle.seek(0)
             holder = handle.read().strip() or "another process"
             raise ConfigError(f"{root} is being written by another ncframe run ({holder}); wait for it "
@@ -47,6 +46,20 @@ def folder_lock(root: str | os.PathLike[str]) -> Iterator[None]:
             yield
         finally:
             fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _take(fcntl, handle, patience_s: float = 0.5) -> bool:
+    """Take the lock, trying again for ``patience_s``: :func:`lock_holder` holds it for an instant, and a run
+    started in that instant must not be refused as running twice (a real holder keeps it for minutes)."""
+    deadline = time.monotonic() + patience_s
+    while True:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except OSError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.02)
 
 
 def lock_holder(root: str | os.PathLike[str]) -> str | None:

@@ -160,6 +160,7 @@ def load_plugins(
             register = _make_register(kind, bases, human, source, reg)
             before = dict(reg.entries[kind])
             clashes = {k: list(v) for k, v in reg.clashes.items()}
+            reported = len(reg.broken)
             try:
                 impl.function(register=register)
             except (Exception, SystemExit) as exc:
@@ -169,6 +170,8 @@ def load_plugins(
                 reg.entries[kind] = before
                 reg.clashes.clear()
                 reg.clashes.update(clashes)
+                # a clash it reported is undone with it; its other refusals (a class without a name...) stay true
+                reg.broken[reported:] = [b for b in reg.broken[reported:] if b not in register.clash_reports]
                 reg.broken.append(
                     BrokenPlugin(
                         source.plugin,
@@ -250,6 +253,10 @@ def _make_register(kind: str, bases: tuple[type, ...], human: str, source: _Sour
                 if value is not None and not _positive_int(value):
                     return refuse(f"{where} registered the simulator {cls.__name__} whose {attr!r} is {value!r}; "
                                   f"it must be the task's number of network {attr[2:]} (a positive int)")
+            speed = getattr(cls, "speed_settings", ())
+            if not isinstance(speed, (tuple, list, frozenset, set)) or not all(isinstance(k, str) for k in speed):
+                return refuse(f"{where} registered the simulator {cls.__name__} whose 'speed_settings' is {speed!r}; "
+                              "it must be a tuple of setting names, e.g. ('threads',)")
         if (entry := reg.entries[kind].get(name)) is not None and entry.cls is cls and entry.plugin == source.plugin:
             return  # the same class registered again by the same plugin: nothing is ambiguous
         existing = reg.entries[kind].pop(name, None)
@@ -258,8 +265,9 @@ def _make_register(kind: str, bases: tuple[type, ...], human: str, source: _Sour
             claims = reg.clashes.setdefault(
                 (kind, name), [f"{existing.plugin} ({existing.distribution} {existing.version})"] if existing else [])
             claims.append(f"{source.plugin} ({source.distribution} {source.version})")
-            reg.broken.append(BrokenPlugin(source.plugin, source.distribution, source.version,
-                                           reg.clash_message(kind, name)))
+            report = BrokenPlugin(source.plugin, source.distribution, source.version, reg.clash_message(kind, name))
+            reg.broken.append(report)
+            register.clash_reports.append(report)
             return
         description = (getattr(cls, "description", "") or (cls.__doc__ or "").strip()).splitlines()
         reg.entries[kind][name] = PluginEntry(
@@ -267,6 +275,7 @@ def _make_register(kind: str, bases: tuple[type, ...], human: str, source: _Sour
             source.plugin,
         )
 
+    register.clash_reports = []  # what a hook that then fails must take back
     return register
 
 

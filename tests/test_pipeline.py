@@ -438,6 +438,18 @@ def test_editing_a_topology_file_makes_another_config(tmp_path):
     assert load_pipeline(str(moved / "xortest.toml")).config_hash == load_pipeline(str(path)).config_hash
 
 
+def test_a_simulator_speed_setting_is_not_part_of_the_config_hash():
+    """A thread count changes no result (api.Simulator.speed_settings), so a run may resume with another."""
+    from dataclasses import replace
+
+    config = load_pipeline("table1", preset="smoke")
+    assert config.speed_settings == ("threads",)
+    more_threads = replace(config, simulator_settings={**config.simulator_settings, "threads": 2})
+    assert more_threads.config_hash == config.config_hash
+    assert replace(config, simulator_settings={**config.simulator_settings, "noise": 0.1}).config_hash != \
+        config.config_hash
+
+
 def test_an_executor_that_cannot_start_changes_nothing_on_disk(tmp_path):
     from ncframe.errors import ExecutorError
 

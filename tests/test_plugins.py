@@ -127,8 +127,10 @@ def test_what_a_hook_registered_before_it_raised_is_not_used():
         register(OtherXor)
         raise KeyError("the rest")
 
-    plugins.reset(extra_plugins=((plugin_module("clashing", register_simulators=clash_then_boom), "clashing"),))
+    reg = plugins.reset(extra_plugins=((plugin_module("clashing", register_simulators=clash_then_boom), "clashing"),))
     assert plugins.get_simulator("xor") is XorSimulator  # put back: the failed hook displaces nothing
+    [report] = [b.error for b in reg.broken if b.plugin == "clashing"]  # no clash reported: it was undone
+    assert "raised: KeyError: 'the rest'" in report and "plugins register" not in report
 
 
 def write_distribution(root, name: str, entry_point: str) -> None:
@@ -270,11 +272,17 @@ def test_simulator_counts_are_checked_on_the_class_when_given_and_on_the_instanc
         def __init__(self):
             pass
 
+    class OneString(_Counted):  # a string would make every substring of "threads" a speed setting
+        name = "one-string"
+        speed_settings = "threads"
+
     module = plugin_module("counts_plugin", register_simulators=lambda register: [
-        register(c) for c in (Zero, PerInstance, Shapeless, _Counted)])
+        register(c) for c in (Zero, PerInstance, Shapeless, _Counted, OneString)])
     reg = plugins.reset(extra_plugins=((module, "counts_plugin"),))
-    [broken] = [b for b in reg.broken if b.plugin == "counts_plugin"]
+    [broken, string] = [b for b in reg.broken if b.plugin == "counts_plugin"]
     assert "simulator Zero whose 'n_inputs' is 0" in broken.error and "positive int" in broken.error
+    assert "OneString whose 'speed_settings' is 'threads'; it must be a tuple of setting names" in string.error
+    assert "one-string" not in reg.entries["simulator"]
     assert {"per-instance", "shapeless", "counted"} <= set(reg.entries["simulator"])  # the others still register
     assert PerInstance(width=6).n_inputs == 6
     PerInstance().check_counts()

@@ -370,6 +370,10 @@ def test_simulate_command(tmp_path):
         assert out.exit_code != 0 and message in out.output, out.output
     assert good.read_text() == text and (tmp_path / "notes.txt").read_text() == "keep me"
     assert not (tmp_path / "nowhere").exists()
+    from ncframe.racecar import DEFAULTS  # the help states the default without importing MuJoCo: kept equal here
+
+    help_text = " ".join(CliRunner().invoke(main, ["simulate", "--help"]).output.split())
+    assert f"the simulator's, {DEFAULTS['noise']})" in help_text
 
 
 PORTABLE_EPISODES = """
@@ -425,3 +429,25 @@ def test_episodes_do_not_depend_on_what_numpy_picks_for_this_cpu(tmp_path):
     if not tried:
         pytest.skip("neither OPENBLAS_CORETYPE nor NPY_DISABLE_CPU_FEATURES can be applied on this machine")
     assert tried == {name: here for name in tried}
+
+
+def test_batch_threads_change_no_result_so_they_are_a_speed_setting():
+    """``threads`` steps the batch's simulations on several threads; each simulation is stepped alone, so every
+    fitness, detail and recorded route is the same on 1 and 2 threads (why it is a speed setting: api.Simulator)."""
+    from pathlib import Path
+
+    from ncframe import CompiledNetwork, Network
+
+    network = Network.load(Path(__file__).resolve().parents[1] / "benchmarks" / "data" / "trained_complexity_step3.json")
+    compiled = CompiledNetwork(network)
+    rng = np.random.default_rng(5)
+    params = np.tile(network.parameters(), (6, 1)) + rng.normal(0.0, 0.3, (6, compiled.n_params)) * (np.arange(6) > 0)[:, None]
+    runs = [RacecarSimulator(threads=threads).evaluate(compiled.bind(params), seeds=seeds(*range(6)), record=True)
+            for threads in (1, 2)]
+    assert RacecarSimulator.speed_settings == ("threads",)
+    np.testing.assert_array_equal(runs[0].fitness, runs[1].fitness)
+    assert runs[0].details.keys() == runs[1].details.keys()
+    for key in runs[0].details:
+        np.testing.assert_array_equal(runs[0].details[key], runs[1].details[key])
+    for one, two in zip(runs[0].trajectories, runs[1].trajectories):
+        assert one.keys() == two.keys() and all(np.array_equal(one[k], two[k]) for k in one)

@@ -799,3 +799,19 @@ def test_a_report_on_a_folder_being_written_says_so(tmp_path):
         result = CliRunner().invoke(main, ["report", str(tmp_path), "--no-figures", "--no-routes"])
     assert result.exit_code == 0 and "is being written by a running ncframe command (pid" in result.output
     assert lock_holder(tmp_path) is None
+
+
+def test_a_run_starting_while_a_report_looks_at_its_lock_is_not_refused(tmp_path):
+    """``lock_holder`` takes the lock for an instant; a run starting then waits that instant out rather than
+    being refused as running twice (a real holder still refuses it, test_run_cmd)."""
+    import fcntl
+    import threading
+
+    from ncframe.folderlock import LOCK, folder_lock
+
+    looker = open(tmp_path / LOCK, "a+", encoding="utf-8")
+    fcntl.flock(looker, fcntl.LOCK_SH | fcntl.LOCK_NB)  # as lock_holder does, for longer than it ever would
+    threading.Timer(0.15, lambda: fcntl.flock(looker, fcntl.LOCK_UN)).start()
+    with folder_lock(tmp_path):
+        assert (tmp_path / LOCK).read_text().startswith("pid ")
+    looker.close()

@@ -539,3 +539,21 @@ def test_a_lineage_stopped_by_a_plugin_says_how_to_go_on_and_a_damaged_stage_run
     (tmp_path / "o" / "history" / "stage-01.parquet").write_bytes(b"cut short")  # stage 1 no longer reads back
     resumed = run_json(*args[:-1], "--resume")
     assert resumed["resumed_at_stage"] == 1 and resumed["stages"] == full["stages"]
+
+
+def test_a_lineage_resumes_with_another_thread_count_which_changes_no_result(tmp_path: Path) -> None:
+    """The racecar's ``threads`` is a speed setting (api.Simulator.speed_settings): a lineage started on one thread
+    may go on on two, to the uninterrupted result; any other setting is still refused."""
+    args = ["--task", "racecar", "--topology", "start", "--strategy", "random", "--steps", "1", "--generations", "1",
+            "--population", "3", "--seed", "4"]
+    full = run_json(*args, "--sim-setting", "threads=1", "--out", str(tmp_path / "full"))
+    out = tmp_path / "cut"
+    run_json(*args, "--sim-setting", "threads=1", "--out", str(out))
+    for name in ("stages/stage-01.parquet", "summary.json"):  # as if killed in stage 1
+        (out / name).unlink()
+    resumed = run_json(*args, "--sim-setting", "threads=2", "--out", str(out), "--resume")
+    assert resumed["resumed_at_stage"] == 1 and resumed["stages"] == full["stages"]
+    for table in ("stages", "history", "final_evaluation"):
+        pd.testing.assert_frame_equal(pd.read_parquet(out / table), pd.read_parquet(tmp_path / "full" / table))
+    code, output = run(*args, "--sim-setting", "noise=0.1", "--out", str(out), "--resume", "--quiet")
+    assert code != 0 and "simulator_settings.noise: 0.05 then, 0.1 now" in output, output

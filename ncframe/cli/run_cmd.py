@@ -289,6 +289,16 @@ def made_by(plan: Plan) -> dict[str, Any]:
     return {"ncframe": NCFRAME_SOURCE, **{d: v for d, v in plugin_sources().items() if d in used}}
 
 
+def _identity(record: dict[str, Any], simulator: Any) -> dict[str, Any]:
+    """What a plan must keep to be resumed: all but its number of steps (which may grow) and the simulator's
+    speed settings (api.Simulator.speed_settings: a thread count changes no result)."""
+    out = {k: v for k, v in record.items() if k != "steps"}
+    if isinstance(out.get("simulator_settings"), dict):
+        out["simulator_settings"] = {k: v for k, v in out["simulator_settings"].items()
+                                     if k not in simulator.speed_settings}
+    return out
+
+
 def _differences(before: dict[str, Any], now: dict[str, Any], prefix: str = "") -> list[str]:
     """``key: then -> now`` for every entry that differs, nested settings by their own keys."""
     out = []
@@ -344,8 +354,7 @@ def _prepare_resume(plan: Plan) -> None:
         raise ConfigError(f"--resume: {path} is not a plan (a JSON object); run with --overwrite to start again")
     earlier_code = before.pop(MADE_BY, None)
     now_plan = plan_record(plan)
-    differing = _differences({k: v for k, v in before.items() if k != "steps"},
-                             {k: v for k, v in now_plan.items() if k != "steps"})
+    differing = _differences(_identity(before, plan.simulator), _identity(now_plan, plan.simulator))
     if differing:
         raise ConfigError(f"--resume: {plan.out} holds a lineage of another plan ({'; '.join(differing)}); give the "
                           "same options as the run that started it, or --overwrite to replace it")

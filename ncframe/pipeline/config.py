@@ -82,6 +82,7 @@ class PipelineConfig:
     trainer_settings: dict[str, Any]
     arms: tuple[Arm, ...]
     compare: tuple[str, str] | None = None  # [report] compare: (treatment, baseline) growth arms, step by step
+    speed_settings: tuple[str, ...] = ()  # the simulator's settings that change no result (api.Simulator)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -119,10 +120,12 @@ class PipelineConfig:
 
         Paths are not part of it: not the pipeline file's, and a topology file counts by its content
         (``topology_sha256``), so a project folder that moves keeps its runs resumable. Nor is ``[report]``:
-        it changes what the report compares, not a single result.
+        it changes what the report compares, not a single result. Nor are the simulator's speed settings (a
+        thread count), for the same reason.
         """
         doc = self.to_dict()
         doc.pop("report", None)
+        doc["simulator"] = {k: v for k, v in doc["simulator"].items() if k not in self.speed_settings}
         for arm in doc["arms"]:
             if arm.get("topology_sha256"):
                 arm["topology"] = None
@@ -332,6 +335,7 @@ def _validate(doc: dict[str, Any], where: str, preset: str, file_arms: Sequence[
         simulator_settings=dict(simulator_settings),
         trainer_settings=dict(trainer_settings),
         arms=tuple(arms),
+        speed_settings=tuple(getattr(simulator_obj, "speed_settings", ())),
     )
 
 

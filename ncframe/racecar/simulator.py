@@ -88,6 +88,7 @@ class RacecarSimulator(Simulator):
     n_outputs: ClassVar[int] = 2
     input_labels: ClassVar[tuple[str, ...]] = INPUT_LABELS
     output_labels: ClassVar[tuple[str, ...]] = OUTPUT_LABELS
+    speed_settings: ClassVar[tuple[str, ...]] = ("threads",)  # each simulation steps alone, on whichever thread
 
     def __init__(self, **settings: Any):
         self._settings = validate_settings(settings)
