@@ -321,6 +321,25 @@ def test_report_words_and_json(tmp_path):
         assert word in text
 
 
+def test_a_shape_check_significant_only_before_the_holm_correction_says_so(tmp_path):
+    """The tests section corrects each family for multiple tests; a shape check backed by a test must not say
+    plainly "holds" (or "ours is significant") on a p the correction takes above 5 %."""
+    def check(name: str, means: dict, claim: str) -> dict:
+        fake_run(tmp_path / name, means={**MEANS, **means})
+        result = CliRunner().invoke(main, ["report", str(tmp_path / name), "--no-figures", "--no-routes", "--json"])
+        assert result.exit_code == 0, result.output
+        return next(c for c in json.loads(result.output)["shape_checks"] if claim in c["claim"])
+
+    step2 = check("step2", {("complexity", 2): 8.6, ("complexity", 3): 9.3}, "beats randomised evolution at step 2")
+    assert "Welch p 0.0314, Holm 0.0943" in step2["ours"]  # significant before the correction, not after
+    assert step2["verdict"] == "holds in direction only, significant before the Holm correction but not after"
+    step3 = check("step3", {("complexity", 3): 9.2}, "step 3 is slightly below step 2")
+    assert "paired p 0.0328, Holm 0.0656" in step3["ours"]
+    assert step3["verdict"] == "holds, but ours is significant before the Holm correction (not after)"
+    step3 = check("step3-holm", {("complexity", 3): 9.0}, "step 3 is slightly below step 2")
+    assert "paired p 0.0209, Holm 0.0423" in step3["ours"] and step3["verdict"] == "holds, but ours is significant"
+
+
 def test_an_inert_complexity_criterion_and_a_direction_only_result_are_said(tmp_path):
     """Every complexification step kept at its first draw: the two growth arms ran one process, and a step-2 mean
     above random's that is not significant holds 'in direction only', never plainly."""
@@ -349,7 +368,7 @@ def test_an_inert_complexity_criterion_and_a_direction_only_result_are_said(tmp_
     far = next(c for c in data["shape_checks"] if "far worse than benchmark network 1" in c["claim"])
     assert far["verdict"] == "holds" and "; ratio 0.0" in far["ours"]  # about 0.1 / 10
     assert "## Protocol and versions" in md and "Episodes spent per repeat, mean:" in md
-    assert "## Each growth step against the step before (paired by lineage)" in md
+    assert "## Each growth step against the step before (paired by lineage, two-sided)" in md
     assert "From step 1 to step 2 of randomised evolution, final fitness rises by" in md
     tests_csv = pd.read_csv(tmp_path / "bound" / "tests.csv")
     assert (tests_csv["family"] == "within").sum() == 6 and tests_csv["wilcoxon_p"].notna().sum() == 6
@@ -533,7 +552,7 @@ steps = 1
     out = tmp_path / "run"
     run_pipeline(config, out, LocalExecutor(workers=1))
     md = write_report(out, routes=False, figures=False).read_text()  # as ncframe pipeline does when a run ends
-    assert "## mine against base (two-sample t-tests" in md and "| mine step 1 vs base step 1 |" in md
+    assert "## mine against base (two-sided two-sample t-tests" in md and "| mine step 1 vs base step 1 |" in md
     assert "## The other arms against the best growth step" in md  # no NEAT or benchmark networks here
     assert "trainer `ga` (final_episodes 1, generations 2, population 4)" in md  # whatever the trainer's keys
     result = CliRunner().invoke(main, ["report", str(out), "--compare", "base:mine", "--no-routes", "--no-figures"])

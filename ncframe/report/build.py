@@ -20,7 +20,8 @@ from .load import RunData, shared_start_note
 from .paper import PAPER_REPEATS, PAPER_STEP2_GAIN_PCT
 from .reproduce import pipeline_command
 from .render import Bullets, Code, Document, Heading, Para, Table
-from .stats import ALPHA, Comparison, Tests, paired_mean, run_tests, significance_sentence, within_sentence
+from .stats import ALPHA, Comparison, Tests, TTest, paired_mean, run_tests, significance_sentence, within_sentence
+from .stats import format_p as _p
 from .tables import table1
 
 
@@ -220,16 +221,23 @@ def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[d
                 ours += f"; ratio {ratio:.3g}"
                 if abs(ratio - 0.5) < NEAR_THRESHOLD:  # a verdict that a change in one repeat would flip
                     verdict = f"{verdict}, only just (ratio {ratio:.4f} against the threshold 0.5)"
-            found, p, name = _step_test(tests, keys)
+            found, test, name = _step_test(tests, keys)
+            p = test.p if test is not None else math.nan
+            # the report's tests section corrects each family for multiple tests (Holm): so does the verdict
+            p_holm = test.p_holm if test is not None else None
+            before_holm_only = p < ALPHA and p_holm is not None and p_holm >= ALPHA
             if found is not None:
-                ours += f"; {name} p {_p(p)}"
+                ours += f"; {name} p {_p(p)}" + (f", Holm {_p(p_holm)}" if p_holm is not None else "")
             if holds and significant_in_paper:
                 if found is None:
                     verdict = "holds in direction only (no test: too few repeats or no spread)"
                 elif p >= ALPHA:
                     verdict = "holds in direction only, not significant"
+                elif before_holm_only:
+                    verdict = "holds in direction only, significant before the Holm correction but not after"
             elif holds and significant_in_paper is False and found is not None and p < ALPHA:
-                verdict = "holds, but ours is significant"
+                verdict = "holds, but ours is significant" + (" before the Holm correction (not after)"
+                                                              if before_holm_only else "")
             if holds and significant_in_paper and _criterion_never_bound(run, *(k[0] for k in keys)):
                 ours += "; here the two arms ran one process (see the tests below)"
             checks.append({"claim": claim, "holds": holds, "verdict": verdict, "ours": ours})
@@ -256,16 +264,16 @@ def _shape_checks(run: RunData, t1: pd.DataFrame, tests: Tests | None) -> list[d
     return checks
 
 
-def _step_test(tests: Tests | None, keys: list[tuple[str, int]]) -> tuple[Comparison | None, float, str]:
-    """The report's test of the two ``keys`` (either way round), its p and its name: the paired test for two
-    steps of one lineage, Welch's for two arms."""
+def _step_test(tests: Tests | None, keys: list[tuple[str, int]]) -> tuple[Comparison | None, TTest | None, str]:
+    """The report's test of the two ``keys`` (either way round) and its name: the paired test for two steps of
+    one lineage, Welch's for two arms."""
     for c in (tests.all() if tests is not None else []):
         if {c.a, c.b} == set(keys):
             if c.family == "within" and c.paired is not None:
-                return c, c.paired.p, "paired"
+                return c, c.paired, "paired"
             if c.family != "within" and c.tested:
-                return c, c.welch.p, "Welch"
-    return None, math.nan, ""
+                return c, c.welch, "Welch"
+    return None, None, ""
 
 
 def _criterion_never_bound(run: RunData, treatment: str | None, baseline: str | None) -> str | None:
@@ -324,7 +332,7 @@ def _tests_section(doc: Document, run: RunData, tests: Tests, *, paper: bool = T
     names = [a.label if a else name for a, name in ((treatment, tests.treatment), (baseline, tests.baseline))]
     baseline_label = names[1] if run.arm(tests.baseline) is None or names[1][1:2].isupper() else \
         names[1][:1].lower() + names[1][1:]  # "randomised evolution", but "NEAT" as it is
-    doc.add(Heading(1, f"{names[0]} against {baseline_label} (two-sample t-tests, 5 % level)"))
+    doc.add(Heading(1, f"{names[0]} against {baseline_label} (two-sided two-sample t-tests, 5 % level)"))
     inert = _criterion_never_bound(run, tests.treatment, tests.baseline)
     if inert:
         doc.add(Para(inert))
@@ -350,7 +358,7 @@ def _tests_section(doc: Document, run: RunData, tests: Tests, *, paper: bool = T
         doc.add(Para(f"The best growth step of this run (highest mean final fitness of any growth step after the "
                      f"first training, step 0) is **{best}**. It is chosen after the fact, as the highest of "
                      f"{_growth_steps(run)} growth-step means, which favours it: a test against it leans towards "
-                     "finding the other arm worse, so a p near 5 % is weak evidence. " + _budgets(run, tests)),
+                     "finding the other arm worse, so a p near 5 % is weak evidence. Tests are two-sided. " + _budgets(run, tests)),
                 _comparison_table(tests.versus_best, paper=paper, pct_of_a=False),
                 Bullets([significance_sentence(c) for c in tests.versus_best]))
     elif tests.best is None:
@@ -364,7 +372,7 @@ def _within_section(doc: Document, tests: Tests) -> None:
     """Does each growth step help? Every lineage against its own previous step, paired."""
     if not tests.within:
         return
-    doc.add(Heading(1, "Each growth step against the step before (paired by lineage)"))
+    doc.add(Heading(1, "Each growth step against the step before (paired by lineage, two-sided)"))
     rows = []
     for c in tests.within:
         d = c.paired
@@ -601,12 +609,6 @@ def _f(x: Any) -> str:
 
 def _pct(x: float | None) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{x:+.1f} %"
-
-
-def _p(p: float | None) -> str:
-    if p is None or not math.isfinite(p):
-        return "-"
-    return f"{p:.3g}" if p >= 1e-4 else f"{p:.1e}"
 
 
 def _records(frame: pd.DataFrame) -> list[dict[str, Any]]:

@@ -428,8 +428,21 @@ def _num(x: float | None) -> str:
     return "n/a" if x is None or not math.isfinite(x) else f"{x:.2f}"
 
 
-def _p(p: float) -> str:
+def format_p(p: float | None) -> str:
+    """A p-value as the report prints it: 3 significant digits, 4 near the 5 % threshold (0.04996 and 0.05004
+    would both print "0.05" beside opposite verdicts), "-" for none."""
+    if p is None or not math.isfinite(p):
+        return "-"
+    if abs(p - ALPHA) < 0.005:
+        return f"{p:.4f}"
     return f"{p:.3g}" if p >= 1e-4 else f"{p:.1e}"
+
+
+_p = format_p
+
+
+PAPER_COLUMNS = ("mean_a", "mean_b", "sd_a", "sd_b", "pct_of_b", "pct_of_a", "welch_t", "welch_p", "student_t",
+                 "student_p", "cohen_d", "n_for_power")
 
 
 def frame(comparisons: list[Comparison]) -> pd.DataFrame:
@@ -447,9 +460,14 @@ def frame(comparisons: list[Comparison]) -> pd.DataFrame:
             test = getattr(c, name)
             for key in ("t", "df", "p", "ci_low", "ci_high", "p_holm"):
                 row[f"{name}_{key}"] = getattr(test, key) if test else math.nan
+        # appended after the columns above, so that scripts reading them by position keep working
+        row.update({"sd_a": c.sd_a, "sd_b": c.sd_b, "pct_of_a": c.pct_of_a, "paired_by": c.paired_by,
+                    "skip_reason": c.skip_reason})
+        for key in PAPER_COLUMNS:  # the same test on the paper's Table 1 numbers (n = 15 each), where it has them
+            row[f"paper_{key}"] = (c.paper or {}).get(key, math.nan)
         rows.append(row)
     out = pd.DataFrame(rows)
-    for counted in ("n_pairs", "n_for_power"):  # counts stay integers in the CSV ("15", not "15.0"), empty if none
+    for counted in ("n_pairs", "n_for_power", "paper_n_for_power"):  # counts stay integers in the CSV ("15", not "15.0"), empty if none
         if counted in out:
             out[counted] = out[counted].astype("Int64")
     return out
