@@ -834,3 +834,17 @@ def test_a_run_starting_while_a_report_looks_at_its_lock_is_not_refused(tmp_path
     with folder_lock(tmp_path):
         assert (tmp_path / LOCK).read_text().startswith("pid ")
     looker.close()
+
+
+def test_p_values_near_the_threshold_keep_the_digits_that_decide_them_and_tests_csv_has_every_figure(tmp_path):
+    from ncframe.report.stats import format_p
+
+    assert (format_p(0.04996), format_p(0.05004), format_p(0.0499999)) == ("0.04996", "0.0500", "0.0499999")
+    assert format_p(0.0496) == "0.0496" and format_p(0.0504) == "0.0504" and format_p(0.0312) == "0.0312"
+    assert format_p(0.1234) == "0.123" and format_p(3e-6) == "3.0e-06" and format_p(None) == format_p(math.nan) == "-"
+    fake_run(tmp_path, repeats=3)
+    assert CliRunner().invoke(main, ["report", str(tmp_path), "--no-figures", "--no-routes"]).exit_code == 0
+    tests = pd.read_csv(tmp_path / "tests.csv")
+    step2 = tests[(tests["family"] == "steps") & (tests["a"] == "complexity:2")].iloc[0]
+    assert step2["paper_mean_a"] == 11.23 and step2["paper_mean_b"] == 8.26 and step2["paper_student_p"] < 0.001
+    assert step2["sd_a"] > 0 and step2["pct_of_a"] == pytest.approx(100 * step2["diff"] / step2["mean_a"])

@@ -429,12 +429,16 @@ def _num(x: float | None) -> str:
 
 
 def format_p(p: float | None) -> str:
-    """A p-value as the report prints it: 3 significant digits, 4 near the 5 % threshold (0.04996 and 0.05004
-    would both print "0.05" beside opposite verdicts), "-" for none."""
+    """A p-value as the report prints it: 3 significant digits, and near the 5 % threshold as many as keep the
+    printed value on p's side of it (0.04996 and 0.05004 would both print "0.05" beside opposite verdicts);
+    "-" for none."""
     if p is None or not math.isfinite(p):
         return "-"
     if abs(p - ALPHA) < 0.005:
-        return f"{p:.4f}"
+        for decimals in range(4, 17):
+            text = f"{p:.{decimals}f}"
+            if (float(text) < ALPHA) == (p < ALPHA):
+                return text
     return f"{p:.3g}" if p >= 1e-4 else f"{p:.1e}"
 
 
