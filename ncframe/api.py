@@ -233,9 +233,12 @@ class TrainingResult:
 ProgressCallback = Callable[[GenerationRecord], None]
 
 
-def check_training_result(result: Any, who: str) -> TrainingResult:
+def check_training_result(result: Any, who: str, *, trained: Network | None = None) -> TrainingResult:
     """Refuse a training result that would fail later, far from its cause; ``who`` names the plugin
-    (e.g. "trainer 'es'"). Raises :class:`ncframe.errors.PluginResultError` naming the field."""
+    (e.g. "trainer 'es'"). Raises :class:`ncframe.errors.PluginResultError` naming the field.
+
+    ``trained``: the network a trainer was given. Only its weights and biases may change: a trainer that returned
+    another topology would be stored, tabled and grown on as the given one."""
     import json
 
     from .errors import PluginResultError
@@ -247,6 +250,10 @@ def check_training_result(result: Any, who: str) -> TrainingResult:
         raise refuse(f"a {type(result).__name__}, not an ncframe.api.TrainingResult")
     if not isinstance(result.network, Network):
         raise refuse(f"a network of type {type(result.network).__name__}, not an ncframe.Network")
+    if trained is not None and not same_topology(result.network, trained):
+        raise refuse(f"a network of another topology than the one it was given ({len(result.network.neurons)} "
+                     f"neurons and {len(result.network.connections)} connections for {len(trained.neurons)} and "
+                     f"{len(trained.connections)}, or other ids or wiring): a trainer changes weights and biases only")
     history = result.history
     if not isinstance(history, (list, tuple)) or not history:
         raise refuse("an empty history: give one ncframe.api.GenerationRecord per generation, at least one")
@@ -259,6 +266,17 @@ def check_training_result(result: Any, who: str) -> TrainingResult:
         # each is one row of the stage's generations table, keyed by its number
         raise refuse(f"a history whose generation numbers are not increasing integers ({numbers[:6]}"
                      f"{', ...' if len(numbers) > 6 else ''}): number the generations 0, 1, 2, ... once each")
+    for h in history:  # every field is a column of the stage's generations table (and Fig. 7)
+        for name in ("best", "mean", "sd"):
+            value = getattr(h, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+                    or not math.isfinite(value):
+                raise refuse(f"generation {h.generation}'s {name}={value!r}: a finite number")
+    counts = [h.evaluations for h in history]
+    if any(isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 0 for c in counts) \
+            or counts != sorted(counts):
+        raise refuse(f"history evaluations {counts[:6]}{', ...' if len(counts) > 6 else ''}: the episodes spent "
+                     "so far, cumulative (non-decreasing whole numbers)")
     evaluations = result.evaluations
     whole = (not isinstance(evaluations, bool) and isinstance(evaluations, (int, float, np.integer, np.floating))
              and math.isfinite(evaluations) and float(evaluations).is_integer() and evaluations > 0)
@@ -266,12 +284,10 @@ def check_training_result(result: Any, who: str) -> TrainingResult:
         raise refuse(f"evaluations={evaluations!r}: the episodes spent, a positive whole number")
     for name, finite_only in (("final_fitness", True), ("training_best_fitness", False)):
         value = getattr(result, name)
-        try:
-            ok = math.isfinite(float(value)) or not finite_only
-        except (TypeError, ValueError):
-            ok = False
+        ok = (not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
+              and (math.isfinite(value) or (not finite_only and not value > 0)))  # NaN/-inf: stored as null; a str is no number
         if not ok:
-            raise refuse(f"{name}={value!r}: {'a finite number' if finite_only else 'a number'}")
+            raise refuse(f"{name}={value!r}: {'a finite number' if finite_only else 'a number, not +inf'}")
     if not isinstance(result.final_evaluation, Evaluation):
         raise refuse(f"a final_evaluation of type {type(result.final_evaluation).__name__}, not an "
                      "ncframe.api.Evaluation")
@@ -285,6 +301,13 @@ def check_training_result(result: Any, who: str) -> TrainingResult:
             except (TypeError, ValueError) as exc:
                 raise refuse(f"{label}[{key!r}] that is not JSON-compatible ({exc})") from None
     return result
+
+
+def same_topology(a: Network, b: Network) -> bool:
+    """The same neurons (ids, in order) and connections (source, target, enabled, in order): what a trainer
+    must keep."""
+    return a.neuron_ids == b.neuron_ids and [(c.source, c.target, c.enabled) for c in a.connections] == \
+        [(c.source, c.target, c.enabled) for c in b.connections]
 
 
 def json_compatible(value: Any, *, non_finite_as_none: bool = False) -> Any:

@@ -151,7 +151,12 @@ def _chained(submit: Callable[[Any], Any], any_done: Callable[[set], set], slots
                 failure, room = (exc, None), 0
             while ready and len(running) < room:
                 item = ready.popleft()
-                future = submit(item)
+                try:
+                    future = submit(item)
+                except BrokenProcessPool as exc:  # a worker died since the last wait: the pool takes no more work
+                    ready.appendleft(item)
+                    failure = failure or (exc, item)
+                    break
                 item_of[future] = item
                 running.add(future)
         done = any_done(running)

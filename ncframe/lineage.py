@@ -101,7 +101,8 @@ def run_lineage(
         warm = step > 0 or warm_start_first
         hook = None if progress is None else (lambda record, _step=step: progress(_step, record))
         result = check_training_result(
-            trainer.train(current, simulator, seed=train_seed, warm_start=warm, progress=hook), f"trainer {trainer.name!r}")
+            trainer.train(current, simulator, seed=train_seed, warm_start=warm, progress=hook), f"trainer {trainer.name!r}",
+            trained=current)
         stage = Stage(step=step, growth=growth, result=result)
         stages.append(stage)
         if on_stage is not None:

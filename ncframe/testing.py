@@ -17,7 +17,8 @@ from __future__ import annotations
 import json
 import math
 import random
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -284,20 +285,18 @@ def check_trainer(cls: type, *, simulator: Simulator | None = None, **settings: 
 
 def _checked_training(cls: type, trainer: Trainer, network: Network, simulator: Simulator, *,
                       warm_start: bool = False) -> TrainingResult:
+    reported: list[Any] = []
     try:
-        result = trainer.train(network, simulator, seed=11, warm_start=warm_start)
-    except Exception as exc:
+        result = trainer.train(network, simulator, seed=11, warm_start=warm_start, progress=reported.append)
+    except (Exception, SystemExit) as exc:  # SystemExit: a trainer must not end the program it runs in
         raise _fail(cls, f"train(seed=11, warm_start={warm_start}) raised {type(exc).__name__}: {exc}") from exc
     try:
-        check_training_result(result, "train")
+        check_training_result(result, "train", trained=network)
     except NcframeError as exc:
         raise _fail(cls, str(exc)) from None
-    trained = result.network
-    same_shape = (trained.neuron_ids == network.neuron_ids
-                  and [(c.source, c.target, c.enabled) for c in trained.connections]
-                  == [(c.source, c.target, c.enabled) for c in network.connections])
-    if not same_shape:
-        raise _fail(cls, "train must return a network with the same topology (only weights and biases change)")
+    wrong = [type(r).__name__ for r in reported if not isinstance(r, GenerationRecord)]
+    if wrong:  # `ncframe run` shows each one as it comes
+        raise _fail(cls, f"train called progress with a {wrong[0]}; pass it each generation's GenerationRecord")
     return result
 
 
@@ -366,16 +365,22 @@ def check_executor(cls: type, **settings: Any) -> None:
     _check_class(cls, Executor)
     executor = _construct_checked(cls, settings)
     items = [3, -1, 4, -1, 5]
+    def attempt(call: str, run: Callable[[], Iterable[Any]]) -> list[Any]:
+        try:
+            return list(run())
+        except Exception as exc:
+            raise _fail(cls, f"{call} raised {type(exc).__name__}: {exc}") from exc
+
     try:
-        results = list(executor.run(abs, items))
-        if sorted(results) != sorted(abs(i) for i in items):
+        results = attempt(f"run(abs, {items})", lambda: executor.run(abs, items))
+        if Counter(results) != Counter(abs(i) for i in items):
             raise _fail(cls, f"run(abs, {items}) yielded {results}; expected each item's result exactly once")
-        chained = list(executor.run_chained(abs, [3, -2], _count_down))
+        chained = attempt("run_chained(abs, [3, -2], follow)", lambda: executor.run_chained(abs, [3, -2], _count_down))
     finally:
         executor.close()
-    if sorted(chained) != [1, 1, 2, 2, 3]:
-        raise _fail(cls, f"run_chained(abs, [3, -2], follow) yielded {sorted(chained)}; expected [1, 1, 2, 2, 3]: "
-                         "each item and each follow-up item once")
+    if Counter(chained) != Counter([1, 1, 2, 2, 3]):
+        raise _fail(cls, f"run_chained(abs, [3, -2], follow) yielded {chained}; expected 3, 2, 2, 1, 1 in any "
+                         "order: each item and each follow-up item once")
 
 
 def _count_down(result: int) -> list[int]:

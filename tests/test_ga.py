@@ -240,7 +240,15 @@ class _Breakable(GATrainer):
     def train(self, network, simulator, *, seed, warm_start=False, progress=None):
         if self.fault == "cold":  # ignores warm_start
             warm_start = False
+        if self.fault == "exit":
+            raise SystemExit(3)
+        if self.fault == "dict_progress" and progress is not None:
+            progress({"generation": 0})
         result = super().train(network, simulator, seed=seed, warm_start=warm_start, progress=progress)
+        if self.fault == "grown":  # returns another topology than it was given
+            from ncframe.growth import split_connection
+
+            result.network, _ = split_connection(result.network, result.network.enabled_connections[0])
         if self.fault == "empty_history":
             result.history = []
         elif self.fault == "dict_history":
@@ -256,6 +264,8 @@ class _Breakable(GATrainer):
     ("empty_history", "an empty history"), ("dict_history", "a history holding dict items"),
     ("no_evaluations", "evaluations=0"), ("object_extra", "extra\\['model'\\] that is not JSON-compatible"),
     ("cold", "warm_start=True.*same network from two different starting weights"),
+    ("exit", "raised SystemExit: 3"), ("dict_progress", "train called progress with a dict"),
+    ("grown", "a network of another topology than the one it was given"),
 ])
 def test_the_trainer_checker_refuses_broken_results_naming_the_field(fault: str, message: str, monkeypatch) -> None:
     from ncframe.testing import check_trainer
@@ -390,3 +400,19 @@ def test_the_training_result_check_accepts_what_is_storable_and_names_what_is_no
     odd = Evaluation(np.zeros(1), details={"thing": np.array([object()], dtype=object)})
     with pytest.raises(PluginResultError, match=r"final_evaluation.details\['thing'\] that is not JSON-compatible"):
         check_training_result(replace(result, final_evaluation=odd), "trainer 'x'")
+    history = list(result.history)
+    for broken, message in (
+            (replace(result, final_fitness="4.0"), "final_fitness='4.0': a finite number"),  # a str is no number
+            (replace(result, training_best_fitness=float("inf")), "training_best_fitness=inf: a number, not \\+inf"),
+            (replace(result, history=[replace(history[0], best=float("nan"))] + history[1:]),
+             "generation 0's best=nan: a finite number"),
+            (replace(result, history=[replace(history[0], mean=None)] + history[1:]), "generation 0's mean=None"),
+            (replace(result, history=[history[0], replace(history[1], evaluations=history[0].evaluations - 1)]),
+             "history evaluations .*: the episodes spent so far, cumulative")):
+        with pytest.raises(PluginResultError, match=message):
+            check_training_result(broken, "trainer 'x'")
+    given = layered_network(3, [2], 1)
+    check_training_result(result, "trainer 'x'", trained=given)  # weights changed, topology kept
+    with pytest.raises(PluginResultError, match="trainer 'x' returned a network of another topology than the one it "
+                                                "was given .*: a trainer changes weights and biases only"):
+        check_training_result(result, "trainer 'x'", trained=layered_network(3, [3], 1))

@@ -497,9 +497,21 @@ def test_executor_checker():
         def run_chained(self, fn, items, follow):
             return self.run(fn, items)
 
+    class Raises(Serial):
+        def run(self, fn, items):
+            raise RuntimeError("no pool")
+
+    class Nones(Serial):
+        def run(self, fn, items):
+            return (None for _ in items)
+
     check_executor(Serial)  # run_chained: the default, in waves
     with pytest.raises(AssertionError, match="exactly once"):
         check_executor(DropsOne)
+    with pytest.raises(AssertionError, match=r"Raises.*raised RuntimeError: no pool"):
+        check_executor(Raises)
+    with pytest.raises(AssertionError, match=r"yielded \[None, None, None, None, None\]; expected each item's result"):
+        check_executor(Nones)
     with pytest.raises(AssertionError, match="each item and each follow-up item once"):
         check_executor(LosesFollowUps)
 

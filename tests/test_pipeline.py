@@ -121,6 +121,9 @@ def test_resume_skips_finished_stages_and_refuses_other_configs(tmp_path):
     with pytest.raises(ConfigError, match="holds a run of a different config .*differs in repeats: 2 there, 3 here"):
         run_pipeline(other, out, LocalExecutor(workers=1))
     assert before == {p: p.stat().st_mtime_ns for p in (out / "stages").glob("*.parquet")}
+    longer = load_pipeline(str(path), overrides={"trainer.generations": 4})  # one key of a table: named, not the table
+    with pytest.raises(ConfigError, match="differs in trainer_settings.generations: 3 there, 4 here"):
+        run_pipeline(longer, out, LocalExecutor(workers=1))
     fresh = run_pipeline(other, out, LocalExecutor(workers=1), fresh=True)
     assert (fresh.ran, fresh.total_stages) == (6, 6)
 
@@ -786,6 +789,26 @@ def test_a_worker_that_dies_is_an_executor_error_and_the_executor_can_go_on():
         executor.close()
 
 
+def test_a_pool_broken_between_two_submissions_is_an_executor_error_too():
+    """A worker that dies while no item is being waited for breaks the pool before the next submit: that submit
+    raises, and it must become the same ExecutorError (it was a raw BrokenProcessPool traceback)."""
+    from ncframe.errors import ExecutorError
+
+    executor = LocalExecutor(workers=2)
+    try:
+        assert sorted(executor.run_chained(_die, [0.01, 0.02], lambda r: [])) == [0.01, 0.02]  # the pool is up
+        pool = executor._pool
+        os.kill(next(iter(pool._processes)), signal.SIGKILL)
+        deadline = time.monotonic() + 30
+        while not pool._broken and time.monotonic() < deadline:  # the pool notices on its own thread
+            time.sleep(0.05)
+        with pytest.raises(ExecutorError, match="a worker process died.*run the same command again to resume"):
+            list(executor.run_chained(_die, [0.1], lambda r: []))
+        assert list(executor.run_chained(_die, [0.1], lambda r: [])) == [0.1]  # a new pool
+    finally:
+        executor.close()
+
+
 class _Splitter(GrowthStrategy):
     """Splits the first enabled connection; raises while ``broken`` (a plugin with a bug, then fixed)."""
 
@@ -1041,3 +1064,103 @@ def test_a_stray_part_of_no_planned_stage_is_not_said_to_run_again(tmp_path):
     assert run_pipeline(config, out, LocalExecutor(workers=1), stream=loud).ran == 0
     assert "stages/fixed-r009-s0.parquet (rows of another stage" in loud.getvalue()
     assert "no stage of this run has that name" in loud.getvalue() and "runs again" not in loud.getvalue()
+
+
+class _Faulty:
+    """Executors that break the contract (each item run and yielded once, fn(item) unchanged) the ways a plugin's
+    can: each must stop the run with an error naming the executor, the run left unfinished and resumable."""
+
+    @staticmethod
+    def make(fault: str):
+        from ncframe.api import Executor
+
+        class Faulty(Executor):
+            name = "faulty"
+
+            def start(self):
+                if fault == "start":
+                    raise RuntimeError("no workers here")
+
+            def run(self, fn, items):
+                results = [fn(item) for item in items]
+                if fault == "drop":
+                    results = results[:-1]
+                elif fault == "twice":
+                    results = results + results[:1]
+                elif fault == "wrap":
+                    results = [(r,) for r in results]
+                elif fault == "raise":
+                    raise RuntimeError("lost the pool")
+                yield from results
+
+        return Faulty()
+
+
+@pytest.mark.parametrize("fault, message", [
+    ("drop", "executor 'faulty' ended without the results of 1 stage(s) (wide-r001-s0.parquet): run(fn, items) "
+             "must yield one result per item"),
+    ("twice", "executor 'faulty' yielded stage fixed-r000-s0.parquet twice: each item must be run and yielded exactly "
+              "once"),
+    ("wrap", "executor 'faulty' yielded a tuple, not what run_stage returned"),
+    ("raise", "executor 'faulty' failed: RuntimeError: lost the pool; the stages written so far are kept"),
+    ("start", "executor 'faulty' could not start: RuntimeError: no workers here; nothing in"),
+])
+def test_an_executor_that_breaks_its_contract_stops_the_run_unfinished(tmp_path, fault, message):
+    from ncframe.errors import ExecutorError
+
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    out = tmp_path / "out"
+    with pytest.raises(ExecutorError, match=re.escape(message)):
+        run_pipeline(config, out, _Faulty.make(fault), stream=io.StringIO())
+    manifest = out / "manifest.json"
+    assert not manifest.exists() if fault == "start" else not json.loads(manifest.read_text())["finished"]
+    summary = run_pipeline(config, out, LocalExecutor(workers=1), stream=io.StringIO())  # resumes, and finishes
+    assert summary.ran + summary.skipped == 4 and json.loads(manifest.read_text())["finished"]
+
+
+class _SerialPlugin:
+    """Two plugin executors: one that takes --workers (as ``workers``), one that chooses its own."""
+
+    @hookimpl
+    def register_executors(self, register):
+        from ncframe.api import Executor
+
+        class Serial(Executor):
+            name = "serial-test"
+
+            def __init__(self, workers: int | None = None):
+                self.workers = workers
+
+            def run(self, fn, items):
+                return (fn(item) for item in items)
+
+            def settings(self):
+                return {"workers": self.workers}
+
+        class Fixed(Serial):
+            name = "fixed-test"
+
+            def __init__(self):
+                super().__init__(workers=1)
+
+        register(Serial)
+        register(Fixed)
+
+
+def test_workers_reach_a_plugin_executor_and_one_that_takes_none_is_named(tmp_path):
+    path = write_pipeline(tmp_path)
+    plugins.reset(extra_plugins=((_SerialPlugin(), "serial-test"),))
+    try:
+        out = tmp_path / "out"
+        result = CliRunner().invoke(main, ["pipeline", str(path), "--executor", "serial-test", "--workers", "3",
+                                           "--no-report", "--out", str(out)])
+        assert result.exit_code == 0, result.output
+        manifest = json.loads((out / "manifest.json").read_text())
+        assert manifest["executor_settings"] == {"workers": 3} and manifest["finished"]
+        result = CliRunner().invoke(main, ["pipeline", str(path), "--executor", "fixed-test", "--workers", "3",
+                                           "--no-report", "--out", str(tmp_path / "other")])
+        assert result.exit_code != 0 and "executor 'fixed-test' could not be made with workers=3: TypeError" in \
+            result.output and "leave out --workers if it chooses its own" in result.output, result.output
+        assert not (tmp_path / "other").exists()
+    finally:
+        plugins.reset()

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from ..errors import ConfigError
+from ..errors import ConfigError, NcframeError
 from . import Terminated, out_folder, terminate_unwinds
 from ..pipeline import list_pipelines, load_pipeline, run_pipeline
 from ..plugins import get_executor
@@ -68,13 +68,20 @@ def command(name, list_only, preset, repeats, generations, seed, arm_names, out,
     subset = "-" + "+".join(a.name for a in config.arms) if arms else ""
     out = out or DEFAULT_RUNS / f"{config.name}-{config.preset}{subset}"
     settings = {}
-    if executor_name == "local" and workers is not None:
+    if executor_name != "dask" and workers is not None:  # any executor that takes workers (a plugin's too)
         settings["workers"] = workers
     if executor_name == "dask":
         settings = {"scheduler": scheduler, "workers": workers}
     elif scheduler is not None:
         raise ConfigError("--scheduler applies to --executor dask only")
-    executor = get_executor(executor_name)(**settings)
+    try:
+        executor = get_executor(executor_name)(**settings)
+    except NcframeError:
+        raise
+    except Exception as exc:  # a plugin's executor that does not take --workers, say
+        given = ", ".join(f"{k}={v!r}" for k, v in settings.items()) or "no settings"
+        raise ConfigError(f"executor {executor_name!r} could not be made with {given}: {type(exc).__name__}: {exc}"
+                          + ("; leave out --workers if it chooses its own" if "workers" in settings else "")) from exc
     try:
         with terminate_unwinds():
             summary = run_pipeline(config, out, executor, fresh=fresh, resume=resume, stream=sys.stderr)

@@ -34,7 +34,7 @@ from ..api import (
     check_training_result,
     json_compatible,
 )
-from ..errors import ConfigError, NcframeError, PluginError, failure_text, plugin_frame
+from ..errors import ConfigError, NcframeError, PluginError, PluginResultError, failure_text, plugin_frame
 from . import out_folder, terminate_unwinds
 from ..lineage import Stage, run_lineage
 from ..atomic import atomic_write_text, check_writable_folder, remove_temporaries
@@ -289,6 +289,14 @@ def made_by(plan: Plan) -> dict[str, Any]:
     return {"ncframe": NCFRAME_SOURCE, **{d: v for d, v in plugin_sources().items() if d in used}}
 
 
+def _reported(record: Any, who: str) -> GenerationRecord:
+    """What a plugin passed to its ``progress`` callback, which must be a GenerationRecord (it is read here)."""
+    if not isinstance(record, GenerationRecord):
+        raise PluginResultError(f"{who} called progress with a {type(record).__name__}, not an "
+                                "ncframe.api.GenerationRecord (one per generation, as in its history)")
+    return record
+
+
 def _identity(record: dict[str, Any], simulator: Any) -> dict[str, Any]:
     """What a plan must keep to be resumed: all but its number of steps (which may grow) and the simulator's
     speed settings (api.Simulator.speed_settings: a thread count changes no result)."""
@@ -509,6 +517,7 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
         assert isinstance(plan.strategy, TopologyEvolver) and plan.evaluations is not None
         with Progress(plan.evaluations, f"{plan.strategy_name} on {plan.task}", quiet=quiet) as bar:
             def on_generation(record: GenerationRecord) -> None:
+                record = _reported(record, f"strategy {plan.strategy_name!r}")
                 bar.advance(record.evaluations - bar.done, f"gen {record.generation} best {record.best:.3f}")
 
             result = check_training_result(
@@ -537,11 +546,12 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
         with Progress(total, f"{plan.task}/{label}", quiet=quiet) as bar:
             if plan.mode == "train":
                 def on_generation(record: GenerationRecord) -> None:
+                    record = _reported(record, f"trainer {plan.trainer.name!r}")
                     bar.advance(1, f"gen {record.generation} best {record.best:.3f} mean {record.mean:.3f}")
 
                 result = check_training_result(
                     plan.trainer.train(plan.network, plan.simulator, seed=plan.seed, warm_start=plan.warm_start,
-                                       progress=on_generation), f"trainer {plan.trainer.name!r}")
+                                       progress=on_generation), f"trainer {plan.trainer.name!r}", trained=plan.network)
                 write_single(plan.out, result, constants)
                 summary.update(run_summary(result))
             else:
@@ -551,6 +561,7 @@ def execute(plan: Plan, *, quiet: bool = False) -> dict[str, Any]:
                                strategy_settings=_jsonable(plan.strategy.settings()))
 
                 def on_stage_generation(step: int, record: GenerationRecord) -> None:
+                    record = _reported(record, f"trainer {plan.trainer.name!r}")
                     bar.advance(1, f"stage {step} gen {record.generation} best {record.best:.3f}")
 
                 if plan.start_step == 0:  # what --resume compares, written before the first stage

@@ -85,6 +85,10 @@ def config_difference(old: Any, new: dict[str, Any]) -> str:
                                     if old_arms[name].get(k) != new_arms[name].get(k))
                     if fields:
                         out.append(f"arm {name!r}: {', '.join(fields)}")
+        elif isinstance(old.get(key), dict) and isinstance(new.get(key), dict):  # e.g. trainer_settings: the keys
+            a, b = old[key], new[key]
+            for k in sorted(k for k in set(a) | set(b) if a.get(k, ...) != b.get(k, ...)):
+                out.append(f"{key}.{k}: {_short(a.get(k, '(unset)'))} there, {_short(b.get(k, '(unset)'))} here")
         elif old.get(key) != new.get(key):
             out.append(f"{key}: {_short(old.get(key))} there, {_short(new.get(key))} here")
     return "differs in " + "; ".join(out[:4]) + (f" and {len(out) - 4} more" if len(out) > 4 else "") if out else ""

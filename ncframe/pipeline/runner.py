@@ -13,12 +13,13 @@ import json
 import statistics
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
 from ..api import Executor
+from ..errors import ExecutorError, NcframeError
 from .config import PipelineConfig
 from .dataset import RunFolder, describe_code, now, part_name, session_entry
 from .stage import StageOutput, StageTask, run_stage
@@ -111,7 +112,13 @@ def run_pipeline(
             and len(folder.finished()) == total:
         err.write(f"{out}: every stage of this run is finished; nothing to run\n")
         return RunSummary(Path(out), True, total, total, 0, 0.0)
-    executor.start()  # an executor that cannot start (a cluster out of reach) fails here, before any change
+    try:
+        executor.start()  # an executor that cannot start (a cluster out of reach) fails here, before any change
+    except NcframeError:
+        raise
+    except Exception as exc:  # a plugin's executor that did not say why in ncframe's terms
+        raise ExecutorError(f"executor {executor.name!r} could not start: {type(exc).__name__}: {exc}; nothing in "
+                            f"{out} was changed") from exc
     folder.check_writable()
     with folder.lock():  # one run per folder; checked again now that no other run can change it
         resumed = folder.check(config, fresh=fresh, resume=resume)
@@ -158,13 +165,18 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
     first = _first_unfinished(config, finished)
     in_flight = len(first)
 
+    followed: set[tuple[str, int, int]] = set()
+
     def follow(output: StageOutput) -> list[StageTask]:
         """The stages this one's network starts, now that it is written (see :func:`_follow_ups`)."""
+        if not isinstance(output, StageOutput) or output.task_key in followed:
+            return []  # refused in the loop below; never submit a lineage's next stage twice
+        followed.add(output.task_key)
         return _follow_ups(config, finished, output.task_key)
 
     progress.update(running=min(in_flight, workers), force=True,
                     remaining_seconds=_remaining_seconds(config, finished, costs, workers))
-    for output in executor.run_chained(run_stage, first, follow):
+    for output in _checked(executor, first, follow):
         arm, repeat, step = output.task_key
         folder.write_stage(arm, repeat, step, {
             "stages": output.stages, "generations": output.generations, "growth": output.growth,
@@ -179,8 +191,49 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
         progress.update(done=len(finished), running=min(in_flight, workers),
                         remaining_seconds=_remaining_seconds(config, finished, costs, workers))
     progress.close()
+    missing = sorted(planned - {part_name(*key) for key in finished})
+    if missing:  # the executor's iterator ended early: the run is not finished, whatever it says
+        raise ExecutorError(f"executor {executor.name!r} ended without the results of {len(missing)} stage(s) "
+                            f"({', '.join(missing[:5])}{', ...' if len(missing) > 5 else ''}): run(fn, items) must "
+                            f"yield one result per item; {KEPT}")
     folder.write_manifest(config, started=started, finished=now(), extra=extra, sessions=sessions)
     return RunSummary(Path(out), resumed, total, skipped, ran, time.monotonic() - begin, stage_seconds)
+
+
+KEPT = "the stages written so far are kept, and the same command resumes"
+
+
+def _checked(executor: Executor, first: list[StageTask],
+             follow: Callable[[StageOutput], list[StageTask]]) -> Iterator[StageOutput]:
+    """The executor's results, each checked before it is written: an executor (a plugin's, say) that raises
+    something other than an ncframe error, yields something else than run_stage's output, or yields a stage twice
+    is stopped with an error naming it, instead of a traceback from inside ncframe or a lineage run twice over."""
+    who = f"executor {executor.name!r}"
+    written: set[tuple[str, int, int]] = set()
+    outputs = None
+    try:
+        outputs = iter(executor.run_chained(run_stage, first, follow))
+        while True:
+            try:
+                output = next(outputs)
+            except StopIteration:
+                return
+            if not isinstance(output, StageOutput):
+                raise ExecutorError(f"{who} yielded a {type(output).__name__}, not what run_stage returned: "
+                                    f"run(fn, items) must yield fn(item) unchanged, once per item; {KEPT}")
+            if output.task_key in written:
+                raise ExecutorError(f"{who} yielded stage {part_name(*output.task_key)} twice: each item must be "
+                                    f"run and yielded exactly once; {KEPT}")
+            written.add(output.task_key)
+            yield output
+    except NcframeError:
+        raise
+    except Exception as exc:
+        raise ExecutorError(f"{who} failed: {type(exc).__name__}: {exc}; {KEPT}") from exc
+    finally:  # stopped early (an error while writing, Ctrl-C): the executor's own clean-up runs now
+        close = getattr(outputs, "close", None)
+        if close is not None:
+            close()
 
 
 def resolved_settings(config: PipelineConfig) -> dict[str, Any]:

@@ -118,7 +118,7 @@ def _run_stage(task: StageTask) -> StageOutput:
                                         source=f"{grown_from}, repeat {task.repeat} (the start of stage {task.key})")
         if arm.kind == "fixed":
             result = check_training_result(trainer.train(network, simulator, seed=seed),
-                                           f"trainer {config.trainer!r}")
+                                           f"trainer {config.trainer!r}", trained=network)
         else:
             [stage] = run_lineage(
                 network, simulator, trainer, strategy, steps=task.step, start_step=task.step, seed=seed
