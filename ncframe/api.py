@@ -303,6 +303,25 @@ def check_training_result(result: Any, who: str, *, trained: Network | None = No
     return result
 
 
+def check_settings_reported(component: Any, given: Mapping[str, Any], who: str) -> None:
+    """Refuse a component built with settings its ``settings()`` does not report: it may have swallowed a
+    misspelt name (``**kwargs``), and a manifest built from ``settings()`` would not say what ran."""
+    from .errors import ConfigError
+
+    try:
+        reported = component.settings()
+    except Exception as exc:
+        raise ConfigError(f"{who}: settings() raised {type(exc).__name__}: {exc}") from exc
+    if not isinstance(reported, Mapping):
+        raise ConfigError(f"{who}: settings() returned a {type(reported).__name__}, not a dict of its settings")
+    missing = [key for key in given if key not in reported]
+    if missing:
+        raise ConfigError(f"{who} was given {', '.join(map(repr, missing))} but its settings() does not report "
+                          f"{'it' if len(missing) == 1 else 'them'}: it may have ignored {'it' if len(missing) == 1 else 'them'} "
+                          "(a misspelt name it accepted?). Check the name; a plugin's settings() must return every "
+                          "setting it was given, resolved")
+
+
 def same_topology(a: Network, b: Network) -> bool:
     """The same neurons (ids, in order) and connections (source, target, enabled, in order): what a trainer
     must keep."""

@@ -33,6 +33,7 @@ from .api import (
     TrainingResult,
     check_fitness,
     check_growth_result,
+    check_settings_reported,
     check_training_result,
     json_compatible,
 )
@@ -70,6 +71,10 @@ def _construct_checked(cls: type, settings: dict[str, Any]) -> Any:
     """The checks every plugin kind shares once its class passed: construct it, JSON settings, unknown key refused."""
     instance = _construct(cls, settings)
     _check_settings_json(cls, instance)
+    try:
+        check_settings_reported(instance, settings, cls.__name__)
+    except NcframeError as exc:
+        raise _fail(cls, str(exc)) from None
     _check_refuses_unknown_setting(cls, settings)
     return instance
 

@@ -416,3 +416,40 @@ def test_the_training_result_check_accepts_what_is_storable_and_names_what_is_no
     with pytest.raises(PluginResultError, match="trainer 'x' returned a network of another topology than the one it "
                                                 "was given .*: a trainer changes weights and biases only"):
         check_training_result(result, "trainer 'x'", trained=layered_network(3, [3], 1))
+
+
+class _Lax(GATrainer):
+    """A trainer that swallows settings it does not know (``**kwargs``): a misspelt name would be lost silently."""
+
+    name: ClassVar[str] = "lax"
+
+    def __init__(self, **settings):
+        known = {k: v for k, v in settings.items() if k in GATrainer().settings()}
+        super().__init__(**known)
+
+
+def test_a_setting_a_component_does_not_report_is_refused_by_the_checker_and_by_run(tmp_path) -> None:
+    from click.testing import CliRunner
+
+    from ncframe import hookimpl, plugins
+    from ncframe.cli import main
+    from ncframe.testing import check_trainer
+
+    with pytest.raises(AssertionError, match="was given 'sigmaa' but its settings\\(\\) does not report it"):
+        check_trainer(_Lax, generations=2, population=4, sigmaa=0.3)
+
+    class LaxPlugin:
+        @hookimpl
+        def register_trainers(self, register):
+            register(_Lax)
+
+    plugins.reset(extra_plugins=((LaxPlugin(), "lax-test"),))
+    try:
+        layered_network(3, [2], 1).save(tmp_path / "xor.json")
+        result = CliRunner().invoke(main, ["run", "--task", "xor", "--topology", str(tmp_path / "xor.json"), "--trainer", "lax",
+                                           "--trainer-setting", "sigmaa=0.3", "--out", str(tmp_path / "o")])
+        assert result.exit_code != 0 and "trainer 'lax' was given 'sigmaa' but its settings() does not report it" \
+            in result.output, result.output
+        assert not (tmp_path / "o").exists()
+    finally:
+        plugins.reset()

@@ -31,6 +31,7 @@ from ..api import (
     TopologyEvolver,
     Trainer,
     TrainingResult,
+    check_settings_reported,
     check_training_result,
     json_compatible,
 )
@@ -156,6 +157,7 @@ def make_plan(
 ) -> Plan:
     """Resolve names, build every object and check the output folder; raise before any work."""
     simulator = get_simulator(task)(**(simulator_settings or {}))
+    check_settings_reported(simulator, simulator_settings or {}, f"simulator {task!r}")
     simulator.check_counts()
     if not 0 <= seed <= MAX_SEED:
         raise ConfigError(f"--seed must be an integer from 0 to {MAX_SEED} (it is stored as a 64-bit integer), "
@@ -207,6 +209,7 @@ def make_plan(
                               "give it once")
         settings.update(flags)
         trainer = get_trainer(trainer_name)(**settings)
+        check_settings_reported(trainer, settings, f"trainer {trainer_name!r}")
         label = Path(topology).stem if topology.endswith(".json") else topology
         if strategy_obj is None:
             out = out or Path("runs") / f"{task}-{label}-seed{seed}"

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..api import GrowthStrategy, TopologyEvolver
+from ..api import GrowthStrategy, TopologyEvolver, check_settings_reported
 from ..errors import ConfigError, NcframeError, NetworkFormatError
 from ..network import Network
 from ..plugins import get_growth_strategy, get_simulator, get_trainer
@@ -549,7 +549,9 @@ def _lookup(get: Any, where: str, key: str) -> Any:
 def _construct(get: Any, settings: dict[str, Any], where: str, key: str) -> Any:
     cls = _lookup(get, where, key)
     try:
-        return cls(**settings)
+        component = cls(**settings)
+        check_settings_reported(component, settings, repr(cls.name))
+        return component
     except NcframeError as exc:
         raise ConfigError(f"{where}: {key}: {exc}") from None
     except TypeError as exc:
