@@ -19,7 +19,7 @@ from typing import Any, ClassVar, TextIO
 from .api import Executor
 from .errors import ConfigError, ExecutorError
 from .executors import _chained, _refuse_unknown, describe_item
-from .fingerprint import differences, environment_fingerprint
+from .fingerprint import differences, environment_fingerprint, machine_differences
 
 RECOUNT_S = 5.0  # how often a waiting executor counts the cluster's workers again
 NO_WORKER_NOTICE_S = 60.0  # how often it says so while no usable worker is there
@@ -112,6 +112,11 @@ class DaskExecutor(Executor):
                 refused.append(f"worker {worker} runs another environment than this process ({'; '.join(problems)})")
             else:
                 self._good.add(worker)
+                other = machine_differences(expected.get("machine") or {}, there.get("machine") or {})
+                if other:  # the same code on another kind of machine: said, not refused (the digits usually agree)
+                    self._notice(f"worker {worker} runs on another kind of machine than this process "
+                                 f"({'; '.join(other)}): its stages may differ from a local run's in the last bits "
+                                 "(docs/output-schema.md, \"Determinism\")")
         if refused:
             raise ExecutorError(
                 f"executor 'dask': {'; '.join(refused)}. Its stages could differ from a local run's, so no stage "

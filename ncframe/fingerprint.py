@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import os
 import platform
 import sys
 from importlib.metadata import PackageNotFoundError, version
@@ -22,7 +23,47 @@ from typing import Any
 IN_PROCESS = "(registered in-process)"  # plugins a test registers in its own process: no worker can have them
 
 #: The numerical libraries whose versions decide results besides ncframe and its plugins.
-PACKAGES = ("numpy", "scipy", "mujoco", "numba", "pyarrow")
+PACKAGES = ("numpy", "scipy", "mujoco", "numba", "llvmlite", "pyarrow")
+
+
+#: Environment variables that choose numerical code paths (OpenBLAS kernels, numpy SIMD loops, glibc's maths
+#: variants, numba's target): a run's last bits may depend on them, so they are recorded where set.
+NUMERICS_ENV = ("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES", "NPY_ENABLE_CPU_FEATURES", "GLIBC_TUNABLES",
+                "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES", "NUMBA_OPT")
+#: The x86-64 CPU features by which numpy, OpenBLAS and glibc pick their kernels (docs/output-schema.md).
+CPU_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f")
+
+
+def cpu_flags() -> list[str] | None:
+    """Which of :data:`CPU_FLAGS` this CPU has (from /proc/cpuinfo; None where it cannot be read, or not x86)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text(encoding="utf-8")
+    except OSError:
+        return None
+    for line in text.splitlines():
+        if line.startswith("flags"):
+            have = set(line.split(":", 1)[1].split())
+            return [flag for flag in CPU_FLAGS if flag in have]
+    return None
+
+
+def numerics_env() -> dict[str, str]:
+    """The :data:`NUMERICS_ENV` variables set in this process."""
+    return {name: os.environ[name] for name in NUMERICS_ENV if name in os.environ}
+
+
+def machine_fingerprint() -> dict[str, Any]:
+    """What of the machine may change a result's last bits without changing any package: architecture, C library,
+    CPU features, the environment variables above."""
+    return {"machine": platform.machine(), "libc": " ".join(platform.libc_ver()).strip() or None,
+            "cpu_flags": cpu_flags(), "numerics_env": numerics_env()}
+
+
+def machine_differences(here: dict[str, Any], there: dict[str, Any]) -> list[str]:
+    """What differs between two machine fingerprints, in words (a warning: the results may still agree)."""
+    return [f"{key} {there.get(key)} there, {here.get(key)} here" for key in ("machine", "libc", "cpu_flags",
+                                                                           "numerics_env")
+            if here.get(key) != there.get(key)]
 
 
 @functools.lru_cache(maxsize=1)
@@ -45,7 +86,7 @@ def environment_fingerprint() -> dict[str, Any]:
         except PackageNotFoundError:
             packages[name] = None
     return {"python": platform.python_version(), "ncframe": __version__, "ncframe_source": NCFRAME_SOURCE,
-            "plugins": plugins, "packages": packages}
+            "plugins": plugins, "packages": packages, "machine": machine_fingerprint()}
 
 
 def differences(here: dict[str, Any], there: dict[str, Any]) -> list[str]:

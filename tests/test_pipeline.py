@@ -93,6 +93,16 @@ def test_runs_write_every_stage_and_a_manifest(tmp_path):
     machine = manifest["platform"]
     assert machine["processor"] and machine["cpus"] >= 1 and machine["blas"]  # what decides results' last bits
     assert machine["numpy_simd"] is None or all(isinstance(name, str) for name in machine["numpy_simd"])
+    assert machine["cpu_flags"] is None or set(machine["cpu_flags"]) <= {"sse4_2", "avx", "avx2", "fma", "avx512f"}
+    assert isinstance(machine["numerics_env"], dict) and "llvmlite" in manifest["versions"]
+    session = manifest["sessions"][-1]
+    assert session["cpu_flags"] == machine["cpu_flags"] and session["numerics_env"] == machine["numerics_env"]
+    import hashlib  # each topology file's text, as read: the run can be made again if the file moves or changes
+
+    for arm in manifest["config"]["arms"]:
+        text = manifest["topology_files"][arm["name"]]
+        assert text == (tmp_path / arm["topology"]).read_text()
+        assert hashlib.sha256(text.encode()).hexdigest() == arm["topology_sha256"]
     for table in ("stages", "generations"):
         for part in (tmp_path / "out" / table).glob("*.parquet"):
             assert pq.read_schema(part).equals(TABLES[table], check_metadata=False)
@@ -158,6 +168,15 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
     _drop_one_stage(out)
     run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=loud)
     assert "processor Some Other CPU ->" in loud.getvalue() and "numpy 0.0.1 ->" in loud.getvalue()
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["sessions"][-1]["numerics_env"] = {"OPENBLAS_CORETYPE": "Haswell"}  # as if run with other kernels
+    del manifest["sessions"][-1]["versions"]["llvmlite"]  # as sessions before llvmlite was recorded: no warning
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    kernels = io.StringIO()
+    _drop_one_stage(out)
+    run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=kernels)
+    assert "numerics_env {'OPENBLAS_CORETYPE': 'Haswell'} ->" in kernels.getvalue()
+    assert "llvmlite" not in kernels.getvalue()
     resolved = json.loads((out / "manifest.json").read_text())["resolved_settings"]
     assert resolved["trainer"]["crossover"] == 0.8 and resolved["strategies"] == {}  # defaults filled in
     manifest = json.loads((out / "manifest.json").read_text())
@@ -170,7 +189,7 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
     if here["code"]["commit"]:  # a git checkout (CI's clone is one)
         assert "ncframe commit 000000000000 ->" in loud.getvalue()
     sessions = json.loads((out / "manifest.json").read_text())["sessions"]
-    assert len(sessions) == 4 and sessions[1]["processor"] == "Some Other CPU"
+    assert len(sessions) == 5 and sessions[1]["processor"] == "Some Other CPU"  # one more: the kernels
     # As if the last session had run from a wheel install of other code (no git commit, another source digest):
     manifest = json.loads((out / "manifest.json").read_text())
     manifest["sessions"][-1]["code"] = {"commit": None, "dirty": None, "source": "feedfacefeedface"}
@@ -936,6 +955,16 @@ def test_dask_workers_of_another_environment_are_refused_before_any_stage():
         with pytest.raises(ExecutorError, match=r"runs another environment than this process \(mujoco "
                                                 rf"{re.escape(here['packages']['mujoco'])} there, 0.0.1 here\)"):
             executor._check_new_workers()
+        # the same code on another kind of machine (here: as if this process ran with other OpenBLAS kernels) is
+        # used, and said: its stages may differ in the last bits
+        executor._good.clear()
+        executor._expected = {**here, "machine": {**here["machine"], "numerics_env": {"OPENBLAS_CORETYPE": "Haswell"}}}
+        executor.notices = io.StringIO()
+        executor._check_new_workers()
+        assert len(executor._good) == 1
+        assert re.search(r"worker tcp://127.0.0.1:\d+ runs on another kind of machine than this process \("
+                         r"numerics_env \{.*\} there, \{'OPENBLAS_CORETYPE': 'Haswell'\} here\): its stages may "
+                         r"differ", executor.notices.getvalue()), executor.notices.getvalue()
     finally:
         executor.close()
     assert differences(here, {**here, "ncframe_source": "x"}) == [f"ncframe's source files x there, "

@@ -33,6 +33,7 @@ import pyarrow.parquet as pq
 
 from ..errors import ConfigError
 from ..atomic import atomic_write_text, check_writable_folder, remove_temporaries
+from ..fingerprint import cpu_flags, numerics_env
 from ..folderlock import LOCK, folder_lock
 from ..storage import write_table
 from .config import PipelineConfig
@@ -45,7 +46,7 @@ CORRUPT = "corrupt"  # DIR/corrupt/<table>/<part>: parts that could not be read,
 REPORT_FILES = ("report.md", "report.html", "report.json", "table1.csv", "table1.tex", "tests.csv")
 REPORT_FOLDERS = {"figures": ("*.png",), "routes": ("*.rrd", "*.json")}  # routes: recordings, their networks
 MAIN_DEPENDENCIES = (
-    "numpy", "scipy", "numba", "mujoco", "pluggy", "click", "pyarrow", "rerun-sdk", "statsmodels", "dask",
+    "numpy", "scipy", "numba", "llvmlite", "mujoco", "pluggy", "click", "pyarrow", "rerun-sdk", "statsmodels", "dask",
 )
 
 
@@ -397,6 +398,9 @@ class RunFolder:
             "sessions": sessions,
             "started": started,
             "finished": finished,
+            # each topology file's text as the run read it (the config has its path and SHA-256 only): the
+            # run can be made again when the file has moved or changed
+            "topology_files": {arm.name: arm.topology_json for arm in config.arms if arm.topology_json},
             **extra,
         }
         atomic_write_text(self.manifest_path, json.dumps(doc, indent=2, sort_keys=True) + "\n")
@@ -532,6 +536,8 @@ def session_entry(started: str) -> dict[str, Any]:
         "numpy_simd": machine["numpy_simd"],
         "blas": machine["blas"],
         "libc": machine["libc"],
+        "cpu_flags": machine["cpu_flags"],
+        "numerics_env": machine["numerics_env"],
     }
 
 
@@ -558,6 +564,8 @@ def platform_info() -> dict[str, Any]:
         "numpy_simd": _numpy_simd(),
         "blas": _numpy_blas(),
         "libc": " ".join(platform.libc_ver()).strip() or None,
+        "cpu_flags": cpu_flags(),  # the features the kernels are picked by (numpy_simd can be narrowed by a variable)
+        "numerics_env": numerics_env(),  # OPENBLAS_CORETYPE, NPY_DISABLE_CPU_FEATURES... where set
     }
 
 

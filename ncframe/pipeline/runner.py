@@ -21,7 +21,7 @@ from typing import Any, TextIO
 from ..api import Executor
 from ..errors import ExecutorError, NcframeError
 from .config import PipelineConfig
-from .dataset import RunFolder, describe_code, now, part_name, session_entry
+from .dataset import MAIN_DEPENDENCIES, RunFolder, describe_code, now, part_name, session_entry
 from .stage import StageOutput, StageTask, run_stage
 
 
@@ -287,7 +287,7 @@ def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: Text
                            f"{old_source} -> {new_source}")
     elif old_code.get("dirty") or new_code["dirty"]:  # same commit, but uncommitted edits on one side
         changes.append(f"ncframe commit {str(new_commit)[:12]} with uncommitted changes")
-    for key in ("processor", "numpy_simd", "blas", "libc"):
+    for key in ("processor", "numpy_simd", "blas", "libc", "cpu_flags", "numerics_env"):  # older sessions: fewer
         if earlier.get(key) is not None and current[key] is not None and earlier[key] != current[key]:
             changes.append(f"{key} {earlier[key]} -> {current[key]}")
     old_sources, new_sources = earlier.get("plugin_sources") or {}, current.get("plugin_sources") or {}
@@ -297,6 +297,8 @@ def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: Text
     old_versions, new_versions = earlier.get("versions") or {}, current.get("versions") or {}
     if old_versions:  # sessions recorded before versions were have none to compare
         for dist in sorted(set(old_versions) | set(new_versions)):
+            if dist in MAIN_DEPENDENCIES and dist not in old_versions:
+                continue  # a dependency sessions began to record later (llvmlite), not a new one
             if dist != "ncframe" and old_versions.get(dist) != new_versions.get(dist):
                 changes.append(f"{dist} {old_versions.get(dist) or '(absent)'} -> {new_versions.get(dist) or '(absent)'}")
     if changes:
