@@ -848,3 +848,14 @@ def test_p_values_near_the_threshold_keep_the_digits_that_decide_them_and_tests_
     step2 = tests[(tests["family"] == "steps") & (tests["a"] == "complexity:2")].iloc[0]
     assert step2["paper_mean_a"] == 11.23 and step2["paper_mean_b"] == 8.26 and step2["paper_student_p"] < 0.001
     assert step2["sd_a"] > 0 and step2["pct_of_a"] == pytest.approx(100 * step2["diff"] / step2["mean_a"])
+
+
+def test_the_protocol_names_a_plugin_trainer_rather_than_describing_the_ga(tmp_path):
+    fake_run(tmp_path, repeats=2)
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    manifest["config"]["trainer"] = "es"
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    assert CliRunner().invoke(main, ["report", str(tmp_path), "--no-routes"]).exit_code == 0
+    md = (tmp_path / "report.md").read_text()
+    assert "trainer `es`'s trained network is the one it returned" in md and "the GA's trained network" not in md
+    assert "for a network trained by `es` usually above" in md and "GA-trained" not in md

@@ -44,15 +44,18 @@ def make_figures(run: RunData, drives: dict[str, Any] | None = None) -> dict[str
         path, drops = fig7
         data["fig7"] = {"path": str(path.relative_to(run.root)), "drop_after_growth": drops}
         evolvers = [a.label for a in run.arms if a.kind not in ("fixed", "growth")]
+        trainer = str(((run.manifest or {}).get("config") or {}).get("trainer") or "ga")
+        trained = "GA-trained network" if trainer == "ga" else f"network trained by `{trainer}`"
+        generations = "GA generations" if trainer == "ga" else f"`{trainer}`'s generations"
         blocks.append(Image(path, "Fig. 7: learning curves",
                             "Fig. 7 (ours): training fitness, the best single noisy episode of each generation's "
-                            "population, mean over repeats (for a GA-trained network usually above Table 1's final "
+                            f"population, mean over repeats (for a {trained} usually above Table 1's final "
                             "fitness, which re-evaluates the trained network on fresh episodes); band = one standard "
                             "deviation across repeats, clipped to the range the repeats reached. Growth lineages "
                             "continue across their steps (dotted lines mark a structural change); a lineage that grows "
                             "another arm's trained networks begins where that arm's curve ends. Right: the same "
                             "against episodes spent"
-                            + (f", where {' and '.join(evolvers)} (whose generations are not GA generations) "
+                            + (f", where {' and '.join(evolvers)} (whose generations are not {generations}) "
                                "is comparable. An evolver's curve is its population's best of each generation, "
                                "which falls when that genome fails its one episode and no copy of it survives (NEAT "
                                "copies one champion per species); Table 1 scores the best genome seen, on fresh "
