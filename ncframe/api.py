@@ -31,6 +31,12 @@ def as_seed_sequence(seed: SeedLike) -> np.random.SeedSequence:
     raise TypeError(f"seed must be a non-negative int or numpy.random.SeedSequence, got {seed!r}")
 
 
+def derive_seed(root: np.random.SeedSequence, *key: int) -> np.random.SeedSequence:
+    """The child of ``root`` at ``key``: a pure function of (root, key). ``root.spawn`` counts its calls on the
+    object, so a trainer that spawns from the seed it was given would draw other numbers if called twice with it."""
+    return np.random.SeedSequence(root.entropy, spawn_key=tuple(root.spawn_key) + tuple(key))
+
+
 # --------------------------------------------------------------------- simulators
 @runtime_checkable
 class Policy(Protocol):
@@ -357,9 +363,10 @@ class Trainer(ABC):
       ``evaluation = simulator.evaluate(policy, seeds=[...P SeedSequences...])`` and
       ``fitness = ncframe.api.check_fitness(simulator, evaluation, P)`` (refuses NaN or a wrong length,
       naming the simulator); higher fitness is better;
-    - every random draw from ``as_seed_sequence(seed)``: e.g. ``root.spawn(2)`` for a breeding stream
-      (``numpy.random.default_rng``) and a stream of per-episode seeds, so the same seed gives the same
-      result on any executor;
+    - every random draw from ``root = as_seed_sequence(seed)`` through ``ncframe.api.derive_seed(root, *key)``:
+      e.g. ``numpy.random.default_rng(derive_seed(root, 0))`` for breeding and ``derive_seed(root, 1, generation,
+      i)`` for individual i's episode, so the same seed gives the same result on any executor (not
+      ``root.spawn``, which counts its calls on the object);
     - ``warm_start=True``: start from ``network``'s own parameters (a growth step's retraining) instead of
       random ones;
     - ``progress(record)`` after each generation, if given;

@@ -28,6 +28,7 @@ from .api import (
     TrainingResult,
     as_seed_sequence,
     check_fitness,
+    derive_seed,
 )
 from .compiled import CompiledNetwork
 from .errors import ConfigError
@@ -117,11 +118,6 @@ def next_generation(
 
 
 # ------------------------------------------------------------------ seeding
-def derive_seed(root: np.random.SeedSequence, *key: int) -> np.random.SeedSequence:
-    """The child of ``root`` at ``key``: a pure function of (root, key), unlike ``spawn`` which counts calls."""
-    return np.random.SeedSequence(root.entropy, spawn_key=tuple(root.spawn_key) + tuple(key))
-
-
 def episode_seeds(root: np.random.SeedSequence, generation: int, size: int) -> list[np.random.SeedSequence]:
     """Seeds of the ``size`` episodes of ``generation``: individual i's noise is the same whatever the batch."""
     return [derive_seed(root, _EPISODE, generation, i) for i in range(size)]
