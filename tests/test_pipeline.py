@@ -181,11 +181,14 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
     assert resolved["trainer"]["crossover"] == 0.8 and resolved["strategies"] == {}  # defaults filled in
     manifest = json.loads((out / "manifest.json").read_text())
     manifest["resolved_settings"]["trainer"]["sigma"] = 99.0  # as if the trainer's defaults had been others
+    manifest["sessions"][-1]["resolved_settings"]["trainer"]["sigma"] = 99.0
     (out / "manifest.json").write_text(json.dumps(manifest))
     changed = io.StringIO()
     _drop_one_stage(out)
     run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=changed)
     assert "defaults the components filled in changed since the last session (trainer" in changed.getvalue()
+    sessions = json.loads((out / "manifest.json").read_text())["sessions"]  # each session's own defaults
+    assert sessions[-2]["resolved_settings"]["trainer"]["sigma"] == 99.0 != sessions[-1]["resolved_settings"]["trainer"]["sigma"]
     if here["code"]["commit"]:  # a git checkout (CI's clone is one)
         assert "ncframe commit 000000000000 ->" in loud.getvalue()
     sessions = json.loads((out / "manifest.json").read_text())["sessions"]

@@ -142,7 +142,8 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
              "resolved_settings": resolved_settings(config)}
     # each session's executor too: a run may be resumed on another one (the manifest's top level keeps the last)
     sessions = (list(previous.get("sessions") or []) if resumed else []) + [
-        {**session_entry(now()), "executor": executor.name, "workers": _workers(executor)}]
+        {**session_entry(now()), "executor": executor.name, "workers": _workers(executor),
+         "resolved_settings": extra["resolved_settings"]}]  # a resume may run plugins with other defaults
     if resumed and previous:
         _warn_if_code_or_machine_changed(previous, sessions[-1], stream, used=_distributions(config))
         old = previous.get("resolved_settings")
