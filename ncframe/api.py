@@ -536,3 +536,9 @@ class Executor(ABC):
 
     def settings(self) -> dict[str, Any]:
         return {}
+
+    def capacity(self) -> int:
+        """How many items it runs at once now: the progress line's count and estimate, and the manifest's
+        ``workers``. The default reads ``settings()["workers"]`` (1 without one); a cluster counts its workers."""
+        workers = self.settings().get("workers")
+        return workers if isinstance(workers, int) and not isinstance(workers, bool) and workers > 0 else 1

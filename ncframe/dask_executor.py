@@ -9,6 +9,7 @@ stage: the run stops (its running stages finish first) rather than use one that 
 from __future__ import annotations
 
 import functools
+import logging
 import os
 import sys
 import time
@@ -41,6 +42,9 @@ class DaskExecutor(Executor):
         _refuse_unknown("dask", unknown, ["scheduler", "workers"])
         if scheduler is not None and not isinstance(scheduler, str):
             raise ConfigError(f"executor 'dask': scheduler must be an address string, got {scheduler!r}")
+        if scheduler is not None and not scheduler.strip():  # an unset shell variable: not a local cluster
+            raise ConfigError("executor 'dask': --scheduler is empty; give the scheduler's address (e.g. "
+                              "tcp://10.0.0.5:8786), or leave it out for a local cluster (is a shell variable unset?)")
         if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool) or workers < 1):
             raise ConfigError(f"executor 'dask': workers must be a positive integer, got {workers!r}")
         try:
@@ -69,8 +73,9 @@ class DaskExecutor(Executor):
         if self._client is None:
             if self.scheduler:
                 try:
+                    _check_it_speaks(self.scheduler, CONNECT_TIMEOUT_S)
                     self._client = Client(self.scheduler, timeout=CONNECT_TIMEOUT_S)
-                except (OSError, ValueError, TypeError) as exc:  # unreachable, or not an address
+                except Exception as exc:  # unreachable, not an address, or something else listening there
                     raise ExecutorError(
                         f"executor 'dask': cannot connect to the scheduler at {self.scheduler!r} ({exc}); start one "
                         "there (`dask scheduler` and `dask worker ADDRESS`), check --scheduler (e.g. "
@@ -179,6 +184,10 @@ class DaskExecutor(Executor):
             except DaskTimeout:  # nothing finished: count the workers again
                 return set()
 
+        # a lost scheduler is said once, as an ExecutorError below: not also as the client's reconnection tracebacks
+        client_log = logging.getLogger("distributed.client")
+        level = client_log.level
+        client_log.setLevel(logging.CRITICAL)
         try:
             yield from _chained(lambda item: self._submit(fn, item), any_done, self._slots, deque(items), follow,
                                 set(), self._raise)
@@ -188,6 +197,8 @@ class DaskExecutor(Executor):
             if not _is_cluster_failure(exc):
                 raise
             self._raise(exc, None)
+        finally:
+            client_log.setLevel(level)
 
     def _raise(self, failure: BaseException, item: Any) -> None:
         """Raise ``failure``; the cluster's own failures as an ExecutorError that says what to do."""
@@ -219,6 +230,40 @@ class DaskExecutor(Executor):
 
     def settings(self) -> dict[str, Any]:
         return {"scheduler": self.scheduler, "workers": self.workers}
+
+    def capacity(self) -> int:
+        """The cluster's worker threads now (an existing scheduler's workers are not in ``settings()``)."""
+        if self._client is not None:
+            try:
+                threads = sum(self._client.nthreads().values())
+            except Exception:  # the scheduler went away: the run's own loop says so
+                threads = 0
+            if threads:
+                return threads
+        return self.workers or 1
+
+
+def _check_it_speaks(address: str, seconds: float) -> None:
+    """Raise unless something at the TCP ``address`` speaks first within ``seconds``, as a Dask scheduler does (its
+    handshake): ``Client(timeout=)`` bounds the connect, not the handshake, so a port where another service
+    accepts and stays silent would hang the pipeline for good. Other transports (tls://, ...) are left to dask."""
+    import socket
+
+    from distributed.comm import parse_address, parse_host_port
+
+    scheme, location = parse_address(address)
+    if scheme != "tcp":
+        return
+    host, port = parse_host_port(location)
+    with socket.create_connection((host, port), timeout=seconds) as probe:
+        probe.settimeout(seconds)
+        try:
+            first = probe.recv(1)
+        except socket.timeout:
+            raise TimeoutError(f"something accepted the connection but said nothing for {seconds:.0f} s, which a "
+                               "Dask scheduler would have; is another service listening on that port?") from None
+    if not first:
+        raise ConnectionError("something accepted the connection and closed it without a word: not a Dask scheduler")
 
 
 def _run_checked(fn: Callable[[Any], Any], expected: dict[str, Any], item: Any) -> Any:

@@ -167,6 +167,9 @@ def _chained(submit: Callable[[Any], Any], any_done: Callable[[set], set], slots
                 failure = failure or (future.exception(), item)
                 continue
             result = future.result()
+            release = getattr(future, "release", None)  # a dask future: let the cluster drop its result now
+            if release is not None:
+                release()
             yield result
             if failure is None:
                 ready.extendleft(reversed(list(follow(result))))

@@ -1196,3 +1196,94 @@ def test_workers_reach_a_plugin_executor_and_one_that_takes_none_is_named(tmp_pa
         assert not (tmp_path / "other").exists()
     finally:
         plugins.reset()
+
+
+def _listener(answer: bytes | None):
+    """A TCP port where something else than a Dask scheduler listens: it says ``answer`` and hangs up, or (None)
+    accepts and never says anything."""
+    import socket
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+    held = []
+
+    def serve():
+        while True:
+            try:
+                connection, _ = server.accept()
+            except OSError:
+                return
+            if answer is None:
+                held.append(connection)  # keep it open, silent
+            else:
+                connection.sendall(answer)
+                connection.close()
+
+    threading.Thread(target=serve, daemon=True).start()
+    return server, f"tcp://127.0.0.1:{server.getsockname()[1]}"
+
+
+def test_a_scheduler_address_where_another_service_listens_is_refused_in_bounded_time(monkeypatch, tmp_path):
+    """Client(timeout=) bounds the TCP connect, not the handshake: a silent service hung the pipeline for good, and
+    one that answered in another protocol gave a raw traceback. Both are an ExecutorError now; so is an empty
+    address, which had started a local cluster."""
+    import ncframe.dask_executor as dask_executor
+    from ncframe.errors import ExecutorError
+
+    monkeypatch.setattr(dask_executor, "CONNECT_TIMEOUT_S", 1.0)
+    server, address = _listener(None)
+    try:
+        with pytest.raises(ExecutorError, match=f"cannot connect to the scheduler at '{re.escape(address)}' \\("
+                                                "something accepted the connection but said nothing for 1 s"):
+            DaskExecutor(scheduler=address).start()
+    finally:
+        server.close()
+    # another protocol: in a process of its own, as a user meets it (a failed dask Client leaves this one's
+    # event loop unusable for the tests after it)
+    server, address = _listener(b"SSH-2.0-OpenSSH_9.2p1 Debian-2\r\n" * 4)
+    try:
+        done = subprocess.run([sys.executable, "-m", "ncframe", "pipeline", "table1", "--preset", "smoke", "--no-report",
+                               "--executor", "dask", "--scheduler", address, "--out", str(tmp_path / "o")],
+                              capture_output=True, text=True, timeout=120)
+    finally:
+        server.close()
+    assert done.returncode == 1 and f"cannot connect to the scheduler at '{address}'" in done.stderr, done.stderr
+    assert "Traceback" not in done.stderr and not (tmp_path / "o").exists()
+    with pytest.raises(ConfigError, match="--scheduler is empty; give the scheduler's address"):
+        DaskExecutor(scheduler=" ")
+
+
+def _sleep_then(item: float) -> float:
+    time.sleep(item)
+    return item
+
+
+def test_dask_results_are_released_once_taken_and_the_cluster_counts_its_workers():
+    """A finished stage's result, once written, is dropped from the cluster (held, a worker's death made dask
+    compute it again); the progress line counts an existing scheduler's workers (it said 1 whatever they were)."""
+    local = DaskExecutor(workers=2)
+    try:
+        local.start()
+        executor = DaskExecutor(scheduler=local._cluster.scheduler_address)
+        executor.start()
+        assert executor.settings()["workers"] is None and executor.capacity() == 2
+
+        def held_results(dask_scheduler):
+            return sum(1 for task in dask_scheduler.tasks.values() if task.state == "memory")
+
+        seen = []
+
+        def follow(result):
+            deadline = time.monotonic() + 20
+            while executor._client.run_on_scheduler(held_results) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            seen.append(executor._client.run_on_scheduler(held_results))
+            return [result / 2] if result > 0.1 else []
+
+        assert sorted(executor.run_chained(_sleep_then, [0.2], follow)) == [0.1, 0.2]
+        assert seen == [0, 0]
+        executor.close()
+    finally:
+        local.close()

@@ -187,6 +187,7 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
         costs.setdefault((arm, step), []).append(output.stages[0]["wall_seconds"])
         ran += 1
         in_flight += len(_follow_ups(config, finished, output.task_key)) - 1  # what follow() submits next
+        workers = _workers(executor)  # a cluster's workers may have come or gone
         if on_stage is not None:
             on_stage(output)
         progress.update(done=len(finished), running=min(in_flight, workers),
@@ -405,4 +406,7 @@ def _remaining_seconds(config: PipelineConfig, finished: dict, costs: dict[tuple
 
 
 def _workers(executor: Executor) -> int:
-    return int(executor.settings().get("workers") or 1)
+    try:
+        return max(1, int(executor.capacity()))
+    except Exception:  # a plugin's count is a nicety for the progress line, never a reason to stop a run
+        return 1
