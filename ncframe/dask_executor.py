@@ -15,6 +15,7 @@ import sys
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from typing import Any, ClassVar, TextIO
 
 from .api import Executor
@@ -184,21 +185,16 @@ class DaskExecutor(Executor):
             except DaskTimeout:  # nothing finished: count the workers again
                 return set()
 
-        # a lost scheduler is said once, as an ExecutorError below: not also as the client's reconnection tracebacks
-        client_log = logging.getLogger("distributed.client")
-        level = client_log.level
-        client_log.setLevel(logging.CRITICAL)
         try:
-            yield from _chained(lambda item: self._submit(fn, item), any_done, self._slots, deque(items), follow,
-                                set(), self._raise)
+            with _quiet_client_log():
+                yield from _chained(lambda item: self._submit(fn, item), any_done, self._slots, deque(items), follow,
+                                    set(), self._raise, taken=lambda future: future.release())
         except ExecutorError:
             raise
         except Exception as exc:  # the connection to the scheduler lost while waiting
             if not _is_cluster_failure(exc):
                 raise
             self._raise(exc, None)
-        finally:
-            client_log.setLevel(level)
 
     def _raise(self, failure: BaseException, item: Any) -> None:
         """Raise ``failure``; the cluster's own failures as an ExecutorError that says what to do."""
@@ -222,7 +218,8 @@ class DaskExecutor(Executor):
         the cluster for nobody, and a resume started at once queues behind it."""
         self._good = set()
         if self._client is not None:
-            self._client.close()
+            with _quiet_client_log():  # closing a client that lost its scheduler logs the cancelled reconnection
+                self._client.close()
             self._client = None
         if self._cluster is not None:
             self._cluster.close()
@@ -243,6 +240,19 @@ class DaskExecutor(Executor):
         return self.workers or 1
 
 
+@contextmanager
+def _quiet_client_log() -> Iterator[None]:
+    """A lost scheduler is said once, as the ExecutorError the run raises: not also as the client's reconnection
+    tracebacks (logged by distributed while the run waits, and when the client is closed)."""
+    client_log = logging.getLogger("distributed.client")
+    level = client_log.level
+    client_log.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        client_log.setLevel(level)
+
+
 def _check_it_speaks(address: str, seconds: float) -> None:
     """Raise unless something at the TCP ``address`` speaks first within ``seconds``, as a Dask scheduler does (its
     handshake): ``Client(timeout=)`` bounds the connect, not the handshake, so a port where another service
@@ -255,6 +265,7 @@ def _check_it_speaks(address: str, seconds: float) -> None:
     if scheme != "tcp":
         return
     host, port = parse_host_port(location)
+    # (the scheduler logs "Connection from ... closed before handshake completed" for this probe, at INFO: harmless)
     with socket.create_connection((host, port), timeout=seconds) as probe:
         probe.settimeout(seconds)
         try:

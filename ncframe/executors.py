@@ -136,11 +136,14 @@ def _exit_with_parent(parent: int) -> None:
 
 def _chained(submit: Callable[[Any], Any], any_done: Callable[[set], set], slots: Callable[[], int],
              ready: deque, follow: Callable[[Any], Iterable[Any]], running: set,
-             raise_failure: Callable[[BaseException, Any], None]) -> Iterator[Any]:
+             raise_failure: Callable[[BaseException, Any], None],
+             taken: Callable[[Any], None] | None = None) -> Iterator[Any]:
     """The submission loop of both executors' ``run_chained``: at most ``slots()`` futures in flight, a
     result's follow-up items ahead of the items waiting; after a failure nothing more is submitted, the
     running futures finish and their results are yielded, then ``raise_failure(first failure, its item)``.
-    ``slots()`` may raise an ExecutorError to stop the run the same way (a worker that must not be used)."""
+    ``slots()`` may raise an ExecutorError to stop the run the same way (a worker that must not be used);
+    ``taken(future)`` is called once a result is taken (dask releases it: a finished stage held on a worker
+    would be computed again if that worker died)."""
     failure: tuple[BaseException, Any] | None = None
     item_of: dict[Any, Any] = {}
     while running or (ready and failure is None):
@@ -167,9 +170,8 @@ def _chained(submit: Callable[[Any], Any], any_done: Callable[[set], set], slots
                 failure = failure or (future.exception(), item)
                 continue
             result = future.result()
-            release = getattr(future, "release", None)  # a dask future: let the cluster drop its result now
-            if release is not None:
-                release()
+            if taken is not None:  # e.g. a dask future: the cluster may drop its result now
+                taken(future)
             yield result
             if failure is None:
                 ready.extendleft(reversed(list(follow(result))))

@@ -380,9 +380,23 @@ def check_executor(cls: type, **settings: Any) -> None:
         results = attempt(f"run(abs, {items})", lambda: executor.run(abs, items))
         if Counter(results) != Counter(abs(i) for i in items):
             raise _fail(cls, f"run(abs, {items}) yielded {results}; expected each item's result exactly once")
-        chained = attempt("run_chained(abs, [3, -2], follow)", lambda: executor.run_chained(abs, [3, -2], _count_down))
+        chained: list[Any] = []
+        early: list[Any] = []  # results followed before they were yielded (the pipeline writes a result when taken)
+
+        def follow(result: Any) -> list[int]:
+            if Counter(chained)[result] <= followed[result]:
+                early.append(result)
+            followed[result] += 1
+            return _count_down(result)
+
+        followed: Counter = Counter()
+        attempt("run_chained(abs, [3, -2], follow)",
+                lambda: chained.extend(r for r in executor.run_chained(abs, [3, -2], follow)) or chained)
     finally:
         executor.close()
+    if early:
+        raise _fail(cls, f"run_chained called follow({early[0]!r}) before yielding that result: yield each result "
+                         "first (the pipeline writes it then), and follow it once the caller has taken it")
     if Counter(chained) != Counter([1, 1, 2, 2, 3]):
         raise _fail(cls, f"run_chained(abs, [3, -2], follow) yielded {chained}; expected 3, 2, 2, 1, 1 in any "
                          "order: each item and each follow-up item once")

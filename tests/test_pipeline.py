@@ -463,7 +463,7 @@ def test_editing_a_topology_file_makes_another_config(tmp_path):
     assert load_pipeline(str(moved / "xortest.toml")).config_hash == load_pipeline(str(path)).config_hash
 
 
-def test_a_simulator_speed_setting_is_not_part_of_the_config_hash():
+def test_a_simulator_speed_setting_is_not_part_of_the_config_hash(tmp_path):
     """A thread count changes no result (api.Simulator.speed_settings), so a run may resume with another."""
     from dataclasses import replace
 
@@ -473,6 +473,17 @@ def test_a_simulator_speed_setting_is_not_part_of_the_config_hash():
     assert more_threads.config_hash == config.config_hash
     assert replace(config, simulator_settings={**config.simulator_settings, "noise": 0.1}).config_hash != \
         config.config_hash
+    # a run hashed by ncframe up to session 11 (threads in the hash) is recognised, and the refusal says why
+    from ncframe.pipeline.dataset import RunFolder
+
+    assert more_threads.hash_with_speed_settings != more_threads.config_hash
+    folder = RunFolder(tmp_path / "old")
+    folder.root.mkdir()
+    folder.manifest_path.write_text(json.dumps({"config_hash": more_threads.hash_with_speed_settings,
+                                                "config": more_threads.to_dict()}))
+    with pytest.raises(ConfigError, match=r"holds a run of this very config, hashed by an older ncframe that counted "
+                                          r"the simulator's speed setting \(threads\)"):
+        folder.check(more_threads, fresh=False, resume=None)
 
 
 def test_an_executor_that_cannot_start_changes_nothing_on_disk(tmp_path):
@@ -1287,3 +1298,53 @@ def test_dask_results_are_released_once_taken_and_the_cluster_counts_its_workers
         executor.close()
     finally:
         local.close()
+
+
+def test_another_thread_count_is_the_same_experiment_on_resume_and_in_a_combined_report(tmp_path):
+    """threads changes no result: resuming with another says nothing about changed defaults, and two runs that
+    differ only in it combine into one report."""
+    from dataclasses import replace
+
+    config = load_pipeline("table1", preset="smoke", arms=["start"])
+    one, two = (replace(config, simulator_settings={**config.simulator_settings, "threads": n}) for n in (1, 2))
+    run_pipeline(one, tmp_path / "a", LocalExecutor(workers=1), stream=io.StringIO())
+    run_pipeline(two, tmp_path / "b", LocalExecutor(workers=1), stream=io.StringIO())
+    for table in ("stages", "generations"):
+        pd.testing.assert_frame_equal(read(tmp_path / "a", table), read(tmp_path / "b", table))
+    _drop_one_stage(tmp_path / "a")
+    said = io.StringIO()
+    assert run_pipeline(two, tmp_path / "a", LocalExecutor(workers=1), stream=said).ran == 1
+    assert "warning" not in said.getvalue(), said.getvalue()
+    result = CliRunner().invoke(main, ["report", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "c"),
+                                       "--no-figures", "--no-routes"])
+    assert result.exit_code == 0, result.output
+    report = (tmp_path / "c" / "report.md").read_text()
+    assert "resolved settings differ" not in report
+
+
+def test_an_executor_that_follows_a_result_before_yielding_it_is_named(tmp_path):
+    """The next stage of a lineage starts from this one's network, which is written when the result is yielded:
+    following first failed inside the next stage, blaming it and its plugins."""
+    from ncframe.api import Executor
+    from ncframe.errors import ExecutorError
+
+    class Eager(Executor):
+        name = "eager"
+
+        def run(self, fn, items):
+            return (fn(item) for item in items)
+
+        def run_chained(self, fn, items, follow):
+            queue = list(items)
+            while queue:
+                result = fn(queue.pop(0))
+                queue.extend(follow(result))  # before the caller has taken it
+                yield result
+
+    text = PIPELINE.format(repeats=1, generations=2).replace(
+        'name = "wide"\ntopology = "wide.json"', 'name = "wide"\ntopology = "wide.json"\nstrategy = "random"\nsteps = 1')
+    config = load_pipeline(str(write_pipeline(tmp_path, text=text)))
+    with pytest.raises(ExecutorError, match="executor 'eager' called follow\\(result\\) before yielding the result of "
+                                            "stage wide-r000-s0.parquet"):
+        run_pipeline(config, tmp_path / "out", Eager(), stream=io.StringIO())
+    assert run_pipeline(config, tmp_path / "out", LocalExecutor(workers=1), stream=io.StringIO()).ran >= 1

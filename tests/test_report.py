@@ -830,7 +830,7 @@ def test_a_run_starting_while_a_report_looks_at_its_lock_is_not_refused(tmp_path
 
     looker = open(tmp_path / LOCK, "a+", encoding="utf-8")
     fcntl.flock(looker, fcntl.LOCK_SH | fcntl.LOCK_NB)  # as lock_holder does, for longer than it ever would
-    threading.Timer(0.15, lambda: fcntl.flock(looker, fcntl.LOCK_UN)).start()
+    threading.Timer(0.05, lambda: fcntl.flock(looker, fcntl.LOCK_UN)).start()  # well inside the 0.5 s patience
     with folder_lock(tmp_path):
         assert (tmp_path / LOCK).read_text().startswith("pid ")
     looker.close()
@@ -840,6 +840,7 @@ def test_p_values_near_the_threshold_keep_the_digits_that_decide_them_and_tests_
     from ncframe.report.stats import format_p
 
     assert (format_p(0.04996), format_p(0.05004), format_p(0.0499999)) == ("0.04996", "0.0500", "0.0499999")
+    assert float(format_p(math.nextafter(0.05, 0))) < 0.05  # one float step below: still printed below
     assert format_p(0.0496) == "0.0496" and format_p(0.0504) == "0.0504" and format_p(0.0312) == "0.0312"
     assert format_p(0.1234) == "0.123" and format_p(3e-6) == "3.0e-06" and format_p(None) == format_p(math.nan) == "-"
     fake_run(tmp_path, repeats=3)

@@ -123,9 +123,19 @@ class PipelineConfig:
         it changes what the report compares, not a single result. Nor are the simulator's speed settings (a
         thread count), for the same reason.
         """
+        return self._hash(with_speed_settings=False)
+
+    @property
+    def hash_with_speed_settings(self) -> str:
+        """The hash as ncframe computed it before speed settings left it (up to session 11): runs made then with
+        one set in ``[simulator]`` are recognised, not called another config."""
+        return self._hash(with_speed_settings=True)
+
+    def _hash(self, *, with_speed_settings: bool) -> str:
         doc = self.to_dict()
         doc.pop("report", None)
-        doc["simulator"] = {k: v for k, v in doc["simulator"].items() if k not in self.speed_settings}
+        if not with_speed_settings:
+            doc["simulator"] = {k: v for k, v in doc["simulator"].items() if k not in self.speed_settings}
         for arm in doc["arms"]:
             if arm.get("topology_sha256"):
                 arm["topology"] = None

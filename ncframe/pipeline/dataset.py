@@ -182,6 +182,13 @@ class RunFolder:
                 if old_hash is None:
                     raise ConfigError(f"{self.manifest_path} records no config_hash, so which config made this run "
                                       "is unknown; choose another --out DIR, or pass --fresh to discard it")
+                if old_hash == config.hash_with_speed_settings:  # same config, hashed by older ncframe
+                    speed = ", ".join(k for k in config.speed_settings if k in config.simulator_settings)
+                    raise ConfigError(
+                        f"{self.root} holds a run of this very config, hashed by an older ncframe that counted the "
+                        f"simulator's speed setting ({speed}) in the hash (hash {str(old_hash)[:12]}, now "
+                        f"{config.config_hash[:12]}); its stages carry the old hash, so resume it with the ncframe "
+                        "that started it (up to session 11), or pass --fresh to run it again")
                 if _descriptions_only(manifest.get("config"), config.to_dict()):
                     raise ConfigError(
                         f"{self.root} holds a run of this config but for its descriptions (hash {str(old_hash)[:12]}, "

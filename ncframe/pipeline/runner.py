@@ -146,10 +146,10 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
          "resolved_settings": extra["resolved_settings"]}]  # a resume may run plugins with other defaults
     if resumed and previous:
         _warn_if_code_or_machine_changed(previous, sessions[-1], stream, used=_distributions(config))
-        old = previous.get("resolved_settings")
-        if old is not None and old != extra["resolved_settings"]:
-            changed = sorted(k for k in set(old) | set(extra["resolved_settings"])
-                             if old.get(k) != extra["resolved_settings"].get(k))
+        old = _without_speed(previous.get("resolved_settings"), config.speed_settings)
+        new = _without_speed(extra["resolved_settings"], config.speed_settings)
+        if old is not None and old != new:
+            changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
             err.write(f"warning: the defaults the components filled in changed since the last session ({', '.join(changed)}"
                       " in resolved_settings: a plugin or ncframe version with other defaults); stages run from here on "
                       "use the new ones. Use --fresh for a run made with one set of settings.\n")
@@ -172,6 +172,9 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
         """The stages this one's network starts, now that it is written (see :func:`_follow_ups`)."""
         if not isinstance(output, StageOutput) or output.task_key in followed:
             return []  # refused in the loop below; never submit a lineage's next stage twice
+        if output.task_key not in finished:  # the next stage starts from this one's network, written when yielded
+            raise ExecutorError(f"executor {executor.name!r} called follow(result) before yielding the result of "
+                                f"stage {part_name(*output.task_key)}: yield a result first, then follow it; {KEPT}")
         followed.add(output.task_key)
         return _follow_ups(config, finished, output.task_key)
 
@@ -236,6 +239,13 @@ def _checked(executor: Executor, first: list[StageTask],
         close = getattr(outputs, "close", None)
         if close is not None:
             close()
+
+
+def _without_speed(resolved: Any, speed_settings: tuple[str, ...]) -> Any:
+    """``resolved_settings`` less the simulator's speed settings (a thread count is no default that changed)."""
+    if not isinstance(resolved, dict) or not isinstance(resolved.get("simulator"), dict):
+        return resolved
+    return {**resolved, "simulator": {k: v for k, v in resolved["simulator"].items() if k not in speed_settings}}
 
 
 def resolved_settings(config: PipelineConfig) -> dict[str, Any]:

@@ -161,11 +161,25 @@ def _written_by_a_report(out: Path) -> bool:
     return isinstance(doc, dict) and "ncframe" in doc and isinstance(doc.get("sources"), list) and bool(doc["sources"])
 
 
+def _speed_settings(task: Any) -> tuple[str, ...]:
+    """The task's simulator's speed settings (api.Simulator.speed_settings: a thread count), which change no
+    result, so runs that differ only in them are one experiment; none when the simulator is not installed."""
+    from ..plugins import get_simulator
+
+    try:
+        return tuple(get_simulator(str(task)).speed_settings)
+    except Exception:  # an uninstalled task: compare every setting
+        return ()
+
+
 def _check_same_experiment(folders: list[Folder]) -> None:
     first = folders[0].run
+    speed = _speed_settings(first.manifest["config"].get("task"))
     for f in folders[1:]:
         for key in SHARED:
             here, there = f.run.manifest["config"].get(key), first.manifest["config"].get(key)
+            if key == "simulator" and isinstance(here, dict) and isinstance(there, dict):
+                here, there = ({k: v for k, v in d.items() if k not in speed} for d in (here, there))
             if here != there:
                 raise ReportError(
                     f"{f.run.root} ran another experiment than {first.root}: its {key} is {here!r}, there {there!r}; "
@@ -335,10 +349,12 @@ def _setting_differences(runs: list[RunData]) -> list[str]:
     parts = [("simulator", "the simulator", None), ("trainer", "the trainer", None)] + [
         (f"strategies.{name}", f"arm {name}'s strategy", name)
         for name in sorted({n for _, r, _ in resolved for n in (r.get("strategies") or {})})]
+    speed = _speed_settings(runs[0].manifest.get("config", {}).get("task")) if runs else ()
     for key, what, arm in parts:  # an arm's strategy only where the arm is taken from (DIR:ARM leaves others out)
         found = [(root, _lookup(r, key)) for root, r, arms in resolved
                  if _lookup(r, key) is not None and (arm is None or arm in arms)]
-        differing = sorted({k for _, s in found for k in {*s, *found[0][1]} if s.get(k) != found[0][1].get(k)})
+        differing = sorted({k for _, s in found for k in {*s, *found[0][1]} if s.get(k) != found[0][1].get(k)
+                            and not (key == "simulator" and k in speed)})
         if differing:
             notes.append(f"{what}'s resolved settings differ between the folders although their configs agree (a "
                          "default changed between the commits that made them): " + "; ".join(

@@ -435,7 +435,7 @@ def format_p(p: float | None) -> str:
     if p is None or not math.isfinite(p):
         return "-"
     if abs(p - ALPHA) < 0.005:
-        for decimals in range(4, 17):
+        for decimals in range(4, 20):
             text = f"{p:.{decimals}f}"
             if (float(text) < ALPHA) == (p < ALPHA):
                 return text
