@@ -40,7 +40,8 @@ def test_guide_names_every_hook_and_the_example_files():
     assert {"ncframe-growth-sprout/pyproject.toml", "ncframe-growth-sprout/ncframe_growth_sprout.py",
             "ncframe-growth-sprout/tests/test_sprout.py", "ncframe-growth-sprout/sprout-xor.toml",
             "ncframe-task-lead/pyproject.toml", "ncframe-task-lead/ncframe_task_lead.py",
-            "ncframe-task-lead/tests/test_lead.py"} <= set(files)
+            "ncframe-task-lead/tests/test_lead.py", "ncframe-trainer-hill/pyproject.toml",
+            "ncframe-trainer-hill/ncframe_trainer_hill.py", "ncframe-trainer-hill/tests/test_hill.py"} <= set(files)
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +63,8 @@ def sprout_env(tmp_path_factory):
     env.pop("PYTHONPATH", None)
     install = subprocess.run(
         [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps",
-         "-e", str(root / "ncframe-growth-sprout"), "-e", str(root / "ncframe-task-lead")],
+         "-e", str(root / "ncframe-growth-sprout"), "-e", str(root / "ncframe-task-lead"),
+         "-e", str(root / "ncframe-trainer-hill")],
         capture_output=True, text=True, env=env,
     )
     assert install.returncode == 0, install.stdout + install.stderr
@@ -149,3 +151,27 @@ def test_the_guides_task_conforms_and_trains_with_a_bundled_strategy(sprout_env)
     summary = json.loads(ncframe(sprout_env, "run", *args).stdout)
     assert summary["task"] == "lead" and summary["simulator_settings"] == {"steps": 16, "lead": 0.5}
     assert [stage["hidden"] for stage in summary["stages"]][0] == 3 and len(summary["stages"]) == 3
+
+
+def test_the_guides_trainer_conforms_and_trains_alone_and_in_a_lineage(sprout_env):
+    """The trainer example: listed, its own tests pass, the guide's command trains with it, and a growth lineage
+    retrains every step with it."""
+    root, python, env = sprout_env
+    listing = json.loads(ncframe(sprout_env, "plugins", "--json").stdout)
+    hill = {(p["kind"], p["name"]): p for p in listing["plugins"]}[("trainer", "hill")]
+    assert hill["distribution"] == "ncframe-trainer-hill" and not listing["broken"]
+    done = subprocess.run([str(python), "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"],
+                          cwd=root / "ncframe-trainer-hill", capture_output=True, text=True, env=env)
+    assert done.returncode == 0 and "3 passed" in done.stdout, done.stdout + done.stderr
+    command = re.search(r"^python -c (\".*?\")\nncframe run (--task xor .*--trainer hill.*)$",
+                        GUIDE.read_text(encoding="utf-8"), re.M)
+    assert command, "the guide's commands for the trainer example"
+    subprocess.run([str(python), "-c", command.group(1).strip('"')], cwd=root, check=True, env=env)
+    summary = json.loads(ncframe(sprout_env, "run", *command.group(2).split(), "--out", "runs/hill", "--json",
+                                 "--quiet").stdout)
+    assert summary["trainer"] == "hill" and summary["trainer_settings"]["sigma"] == 0.5
+    assert summary["evaluations"] == 31 * 9 + 5  # 31 generations of 1 + 8, then 5 final episodes
+    lineage = json.loads(ncframe(sprout_env, "run", "--task", "xor", "--topology", "xor-2.json", "--trainer", "hill",
+                                 "--strategy", "sprout", "--steps", "1", "--generations", "2", "--out",
+                                 "runs/hill-sprout", "--json", "--quiet").stdout)
+    assert [stage["hidden"] for stage in lineage["stages"]] == [2, 3]
