@@ -370,6 +370,7 @@ def check_executor(cls: type, **settings: Any) -> None:
     _check_class(cls, Executor)
     executor = _construct_checked(cls, settings)
     items = [3, -1, 4, -1, 5]
+
     def attempt(call: str, run: Callable[[], Iterable[Any]]) -> list[Any]:
         try:
             return list(run())
@@ -380,7 +381,8 @@ def check_executor(cls: type, **settings: Any) -> None:
         results = attempt(f"run(abs, {items})", lambda: executor.run(abs, items))
         if Counter(results) != Counter(abs(i) for i in items):
             raise _fail(cls, f"run(abs, {items}) yielded {results}; expected each item's result exactly once")
-        chained: list[Any] = []
+        chained: list[Any] = []  # what the caller has taken so far
+        followed: Counter = Counter()
         early: list[Any] = []  # results followed before they were yielded (the pipeline writes a result when taken)
 
         def follow(result: Any) -> list[int]:
@@ -389,9 +391,12 @@ def check_executor(cls: type, **settings: Any) -> None:
             followed[result] += 1
             return _count_down(result)
 
-        followed: Counter = Counter()
-        attempt("run_chained(abs, [3, -2], follow)",
-                lambda: chained.extend(r for r in executor.run_chained(abs, [3, -2], follow)) or chained)
+        def take_each() -> list[Any]:
+            for result in executor.run_chained(abs, [3, -2], follow):
+                chained.append(result)
+            return chained
+
+        attempt("run_chained(abs, [3, -2], follow)", take_each)
     finally:
         executor.close()
     if early:
