@@ -505,16 +505,6 @@ def test_executor_checker():
         def run(self, fn, items):
             return (None for _ in items)
 
-    class Eager(Serial):
-        def run_chained(self, fn, items, follow):
-            queue = list(items)
-            while queue:
-                result = fn(queue.pop(0))
-                queue.extend(follow(result))  # before the caller has taken it
-                yield result
-
-    with pytest.raises(AssertionError, match=r"called follow\(3\) before yielding that result"):
-        check_executor(Eager)
     check_executor(Serial)  # run_chained: the default, in waves
     with pytest.raises(AssertionError, match="exactly once"):
         check_executor(DropsOne)

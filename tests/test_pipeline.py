@@ -1330,6 +1330,11 @@ def test_an_executor_that_follows_a_result_before_yielding_it_is_named(tmp_path)
 
     class Eager(Executor):
         name = "eager"
+        description = "follows too early"
+
+        def __init__(self, **settings):
+            if settings:
+                raise ConfigError(f"executor 'eager': unknown setting(s) {sorted(settings)}")
 
         def run(self, fn, items):
             return (fn(item) for item in items)
@@ -1347,4 +1352,8 @@ def test_an_executor_that_follows_a_result_before_yielding_it_is_named(tmp_path)
     with pytest.raises(ExecutorError, match="executor 'eager' called follow\\(result\\) before yielding the result of "
                                             "stage wide-r000-s0.parquet"):
         run_pipeline(config, tmp_path / "out", Eager(), stream=io.StringIO())
+    from ncframe.testing import check_executor
+
+    with pytest.raises(AssertionError, match=r"called follow\(3\) before yielding that result"):
+        check_executor(Eager)  # the conformance checker finds it too, in a plugin author's own tests
     assert run_pipeline(config, tmp_path / "out", LocalExecutor(workers=1), stream=io.StringIO()).ran >= 1

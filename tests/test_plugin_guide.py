@@ -133,20 +133,26 @@ def _first_json(text: str) -> dict:
     return json.JSONDecoder().raw_decode(text.lstrip())[0]
 
 
-def test_the_guides_task_conforms_and_trains_with_a_bundled_strategy(sprout_env):
-    """The simulator example: listed, its own conformance tests pass, and `ncframe run` grows a network on it."""
+def _listed_tested_and_its_command(sprout_env, key: tuple[str, str], distribution: str, run_args: str) -> list[str]:
+    """An example plugin of the guide is listed by `ncframe plugins`, its own tests pass, and the guide's
+    `python -c ...` line before its `ncframe run RUN_ARGS` command has run: returns that command's arguments."""
     root, python, env = sprout_env
     listing = json.loads(ncframe(sprout_env, "plugins", "--json").stdout)
-    lead = {(p["kind"], p["name"]): p for p in listing["plugins"]}[("simulator", "lead")]
-    assert lead["distribution"] == "ncframe-task-lead" and not listing["broken"]
+    entry = {(p["kind"], p["name"]): p for p in listing["plugins"]}[key]
+    assert entry["distribution"] == distribution and not listing["broken"]
     done = subprocess.run([str(python), "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"],
-                          cwd=root / "ncframe-task-lead", capture_output=True, text=True, env=env)
+                          cwd=root / distribution, capture_output=True, text=True, env=env)
     assert done.returncode == 0 and "3 passed" in done.stdout, done.stdout + done.stderr
-    command = re.search(r"^python -c (\".*?\")\nncframe run (--task lead .*)$", GUIDE.read_text(encoding="utf-8"),
-                        re.M)
-    assert command, "the guide's commands for the task example"
+    command = re.search(rf"^python -c (\".*?\")\nncframe run ({run_args})$", GUIDE.read_text(encoding="utf-8"), re.M)
+    assert command, f"the guide's commands for the {key[0]} example"
     subprocess.run([str(python), "-c", command.group(1).strip('"')], cwd=root, check=True, env=env)
-    args = command.group(2).split() + ["--population", "4", "--generations", "2", "--out", "runs/lead",
+    return command.group(2).split()
+
+
+def test_the_guides_task_conforms_and_trains_with_a_bundled_strategy(sprout_env):
+    """The simulator example: listed, its own conformance tests pass, and `ncframe run` grows a network on it."""
+    args = _listed_tested_and_its_command(sprout_env, ("simulator", "lead"), "ncframe-task-lead",
+                                          r"--task lead .*") + ["--population", "4", "--generations", "2", "--out", "runs/lead",
                                        "--json", "--quiet"]  # the guide's command, at a tiny budget
     summary = json.loads(ncframe(sprout_env, "run", *args).stdout)
     assert summary["task"] == "lead" and summary["simulator_settings"] == {"steps": 16, "lead": 0.5}
@@ -156,19 +162,9 @@ def test_the_guides_task_conforms_and_trains_with_a_bundled_strategy(sprout_env)
 def test_the_guides_trainer_conforms_and_trains_alone_and_in_a_lineage(sprout_env):
     """The trainer example: listed, its own tests pass, the guide's command trains with it, and a growth lineage
     retrains every step with it."""
-    root, python, env = sprout_env
-    listing = json.loads(ncframe(sprout_env, "plugins", "--json").stdout)
-    hill = {(p["kind"], p["name"]): p for p in listing["plugins"]}[("trainer", "hill")]
-    assert hill["distribution"] == "ncframe-trainer-hill" and not listing["broken"]
-    done = subprocess.run([str(python), "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"],
-                          cwd=root / "ncframe-trainer-hill", capture_output=True, text=True, env=env)
-    assert done.returncode == 0 and "3 passed" in done.stdout, done.stdout + done.stderr
-    command = re.search(r"^python -c (\".*?\")\nncframe run (--task xor .*--trainer hill.*)$",
-                        GUIDE.read_text(encoding="utf-8"), re.M)
-    assert command, "the guide's commands for the trainer example"
-    subprocess.run([str(python), "-c", command.group(1).strip('"')], cwd=root, check=True, env=env)
-    summary = json.loads(ncframe(sprout_env, "run", *command.group(2).split(), "--out", "runs/hill", "--json",
-                                 "--quiet").stdout)
+    args = _listed_tested_and_its_command(sprout_env, ("trainer", "hill"), "ncframe-trainer-hill",
+                                          r"--task xor .*--trainer hill.*")
+    summary = json.loads(ncframe(sprout_env, "run", *args, "--out", "runs/hill", "--json", "--quiet").stdout)
     assert summary["trainer"] == "hill" and summary["trainer_settings"]["sigma"] == 0.5
     assert summary["evaluations"] == 31 * 9 + 5  # 31 generations of 1 + 8, then 5 final episodes
     lineage = json.loads(ncframe(sprout_env, "run", "--task", "xor", "--topology", "xor-2.json", "--trainer", "hill",
