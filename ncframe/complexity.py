@@ -190,9 +190,10 @@ def _checked(cov: np.ndarray) -> np.ndarray:
     try:
         np.linalg.cholesky(c)
     except np.linalg.LinAlgError:
-        low = float(np.min(np.linalg.eigvalsh(c)))
+        low = float(np.min(np.linalg.eigvalsh(c)))  # may come out positive where Cholesky failed: float64 limits
         raise ComplexityError(
-            f"covariance is not positive definite (smallest eigenvalue {low:.3g}, largest entry {scale:.3g}); "
+            f"covariance is not positive definite to float64 precision (smallest eigenvalue computed as {low:.3g}, "
+            f"largest entry {scale:.3g}); "
             "entropy needs |COV| > 0. A perfectly redundant or constant neuron causes this (remove it or add "
             "independent noise), and so does a covariance spanning more orders of magnitude than float64 resolves "
             "(e.g. a very large connection weight: use a smaller one)"
@@ -285,7 +286,18 @@ def network_complexity(
     Trained weights are ignored on purpose (the paper sets them to one constant), so C_N
     depends on the topology only.
     """
-    cov = covariance_from_connections(network.adjacency(), weight)
+    adjacency = network.adjacency()
+    cov = covariance_from_connections(adjacency, weight)
+    if _is_acyclic(adjacency != 0):
+        # Feed-forward: |COV| = 1 exactly, so ln|R| = -sum ln COV_ii; a float64 log-determinant that
+        # disagrees means the covariance is too ill-conditioned for a trustworthy C_N.
+        exact = -float(np.sum(np.log(np.diag(cov))))
+        got = _logdet(_correlation(_checked(cov)))
+        if abs(got - exact) > 1e-8 * max(1.0, abs(exact)):
+            raise ComplexityError(
+                f"at weight {weight:g} this network's covariance is too ill-conditioned for float64 "
+                f"(ln|R| = {got:.6g}, should be {exact:.6g}); C_N would be inaccurate: use a smaller weight"
+            )
     return neural_complexity(cov, method, samples=samples, seed=seed)
 
 

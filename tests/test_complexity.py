@@ -340,3 +340,31 @@ def test_a_weight_too_large_for_float64_is_a_named_error(weight):
 
     with pytest.raises(ComplexityError, match="overflows or cannot be solved in float64; use a smaller weight"):
         network_complexity(layered_network(5, [10, 10, 3], 2), weight=weight)
+
+
+def _chain(n: int) -> Network:
+    neurons = [Neuron(0, "input")] + [Neuron(i, "hidden") for i in range(1, n - 1)] + [Neuron(n - 1, "output")]
+    return Network(neurons, [Connection(i, i + 1, 1.0, True, i) for i in range(n - 1)])
+
+
+def test_a_c_n_that_float64_cannot_resolve_is_refused_not_returned():
+    """A feed-forward covariance has |COV| = 1 exactly; large weights on a deep graph make float64 lose that (a
+    10-neuron chain: 1.4 % off at weight 7, against an exact reference) and the C_N with it: refused, naming
+    the weight. Where float64 holds (weight 4), the value stands."""
+    chain = _chain(10)
+    assert math.isfinite(cx.network_complexity(chain, weight=4.0))
+    with pytest.raises(cx.ComplexityError, match="at weight 7 this network's covariance is too ill-conditioned"):
+        cx.network_complexity(chain, weight=7.0)
+
+
+def test_a_neuron_without_connections_multiplies_c_n_by_n_plus_2_over_n_plus_1():
+    """Why every default growth step raises C_N (docs/growth.md): each neuron brings its own noise source, and C_N
+    grows with the number of neurons even for one connected to nothing."""
+    from ncframe.topologies import load_topology
+
+    start = load_topology("start")
+    n = len(start.neurons)
+    lonely = Network(list(start.neurons) + [Neuron(start.next_neuron_id(), "hidden")], list(start.connections))
+    before, after = cx.network_complexity(start), cx.network_complexity(lonely)
+    assert before == pytest.approx(2.7817590690, abs=1e-9)
+    assert after == pytest.approx(before * (n + 2) / (n + 1), rel=1e-12)

@@ -279,7 +279,7 @@ def _step_test(tests: Tests | None, keys: list[tuple[str, int]]) -> tuple[Compar
 def _criterion_never_bound(run: RunData, treatment: str | None, baseline: str | None) -> str | None:
     """Said when complexification's acceptance test never rejected a step: its arm then grew as random growth does.
 
-    Under ncframe's C_N convention a random step from a small feed-forward network always raises C_N
+    Under ncframe's C_N convention a random step that adds a neuron (every default step does) always raises C_N
     (docs/growth.md), so in `random` mode the criterion can be inert; comparing the arms then compares two samples
     of one process, and a reader must not take a difference for the criterion's effect. The two arms may be given
     either way round (``--compare random:complexity``).
@@ -304,7 +304,8 @@ def _criterion_never_bound(run: RunData, treatment: str | None, baseline: str | 
             f"{b.label[:1].lower() + b.label[1:]}'s do{alike}, from other seeds: differences between the two arms "
             f"are chance{' (and those settings)' if differing else ''}, not the criterion, and this run does not "
             "test the paper's claim that complexification beats random growth. Under ncframe's C_N convention a "
-            "random step from these small feed-forward networks raises C_N (docs/growth.md, \"What this means\"); "
+            "random step that adds a neuron, as every default step does, raises C_N (docs/growth.md, \"What this "
+            "means\"); "
             "`mode = \"greedy\"` (`pipelines/greedy.toml`) or a `min_increase` make the criterion decide.")
 
 
