@@ -267,7 +267,7 @@ def check_training_result(result: Any, who: str, *, trained: Network | None = No
     if wrong:
         raise refuse(f"a history holding {wrong[0]} items, not ncframe.api.GenerationRecord")
     numbers = [h.generation for h in history]
-    if any(isinstance(g, bool) or not isinstance(g, (int, np.integer)) for g in numbers) or any(
+    if not all(_is_int(g) for g in numbers) or any(
             b <= a for a, b in zip(numbers, numbers[1:])):
         # each is one row of the stage's generations table, keyed by its number
         raise refuse(f"a history whose generation numbers are not increasing integers ({numbers[:6]}"
@@ -275,23 +275,19 @@ def check_training_result(result: Any, who: str, *, trained: Network | None = No
     for h in history:  # every field is a column of the stage's generations table (and Fig. 7)
         for name in ("best", "mean", "sd"):
             value = getattr(h, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-                    or not math.isfinite(value):
+            if not _is_real(value) or not math.isfinite(value):
                 raise refuse(f"generation {h.generation}'s {name}={value!r}: a finite number")
     counts = [h.evaluations for h in history]
-    if any(isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 0 for c in counts) \
-            or counts != sorted(counts):
+    if not all(_is_int(c) and c >= 0 for c in counts) or counts != sorted(counts):
         raise refuse(f"history evaluations {counts[:6]}{', ...' if len(counts) > 6 else ''}: the episodes spent "
                      "so far, cumulative (non-decreasing whole numbers)")
     evaluations = result.evaluations
-    whole = (not isinstance(evaluations, bool) and isinstance(evaluations, (int, float, np.integer, np.floating))
-             and math.isfinite(evaluations) and float(evaluations).is_integer() and evaluations > 0)
+    whole = (_is_real(evaluations) and math.isfinite(evaluations) and float(evaluations).is_integer() and evaluations > 0)
     if not whole:
         raise refuse(f"evaluations={evaluations!r}: the episodes spent, a positive whole number")
     for name, finite_only in (("final_fitness", True), ("training_best_fitness", False)):
         value = getattr(result, name)
-        ok = (not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
-              and (math.isfinite(value) or (not finite_only and not value > 0)))  # NaN/-inf: stored as null; a str is no number
+        ok = _is_real(value) and (math.isfinite(value) or (not finite_only and not value > 0))  # NaN/-inf: stored as null; a str is no number
         if not ok:
             raise refuse(f"{name}={value!r}: {'a finite number' if finite_only else 'a number, not +inf'}")
     if not isinstance(result.final_evaluation, Evaluation):
@@ -307,6 +303,22 @@ def check_training_result(result: Any, who: str, *, trained: Network | None = No
             except (TypeError, ValueError) as exc:
                 raise refuse(f"{label}[{key!r}] that is not JSON-compatible ({exc})") from None
     return result
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+
+def _is_real(value: Any) -> bool:
+    """A number, not a bool and not a string that reads as one ("4.0")."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
+def result_settings(settings: Mapping[str, Any], speed_settings: Iterable[str]) -> dict[str, Any]:
+    """A simulator's settings less its speed settings (:attr:`Simulator.speed_settings`): what its results depend
+    on, and so what identifies a run (config hash, resume plan, same experiment)."""
+    speed = set(speed_settings)
+    return {key: value for key, value in settings.items() if key not in speed}
 
 
 def check_settings_reported(component: Any, given: Mapping[str, Any], who: str) -> None:

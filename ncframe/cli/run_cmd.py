@@ -34,6 +34,7 @@ from ..api import (
     check_settings_reported,
     check_training_result,
     json_compatible,
+    result_settings,
 )
 from ..errors import ConfigError, NcframeError, PluginError, PluginResultError, failure_text, plugin_frame
 from . import out_folder, terminate_unwinds
@@ -305,8 +306,7 @@ def _identity(record: dict[str, Any], simulator: Any) -> dict[str, Any]:
     speed settings (api.Simulator.speed_settings: a thread count changes no result)."""
     out = {k: v for k, v in record.items() if k != "steps"}
     if isinstance(out.get("simulator_settings"), dict):
-        out["simulator_settings"] = {k: v for k, v in out["simulator_settings"].items()
-                                     if k not in simulator.speed_settings}
+        out["simulator_settings"] = result_settings(out["simulator_settings"], simulator.speed_settings)
     return out
 
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..api import GrowthStrategy, TopologyEvolver, check_settings_reported
+from ..api import GrowthStrategy, TopologyEvolver, check_settings_reported, result_settings
 from ..errors import ConfigError, NcframeError, NetworkFormatError
 from ..network import Network
 from ..plugins import get_growth_strategy, get_simulator, get_trainer
@@ -135,7 +135,7 @@ class PipelineConfig:
         doc = self.to_dict()
         doc.pop("report", None)
         if not with_speed_settings:
-            doc["simulator"] = {k: v for k, v in doc["simulator"].items() if k not in self.speed_settings}
+            doc["simulator"] = result_settings(doc["simulator"], self.speed_settings)
         for arm in doc["arms"]:
             if arm.get("topology_sha256"):
                 arm["topology"] = None

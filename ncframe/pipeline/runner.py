@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from ..api import Executor
+from ..api import Executor, result_settings
 from ..errors import ExecutorError, NcframeError
 from .config import PipelineConfig
 from .dataset import MAIN_DEPENDENCIES, RunFolder, describe_code, now, part_name, session_entry
@@ -166,17 +166,16 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
     first = _first_unfinished(config, finished)
     in_flight = len(first)
 
-    followed: set[tuple[str, int, int]] = set()
+    next_stages: dict[tuple[str, int, int], list[StageTask]] = {}  # of each stage written, until followed
 
     def follow(output: StageOutput) -> list[StageTask]:
-        """The stages this one's network starts, now that it is written (see :func:`_follow_ups`)."""
-        if not isinstance(output, StageOutput) or output.task_key in followed:
-            return []  # refused in the loop below; never submit a lineage's next stage twice
+        """The stages this one's network starts, now that it is written (see :func:`_follow_ups`), once."""
+        if not isinstance(output, StageOutput):
+            return []  # refused in the loop below
         if output.task_key not in finished:  # the next stage starts from this one's network, written when yielded
             raise ExecutorError(f"executor {executor.name!r} called follow(result) before yielding the result of "
                                 f"stage {part_name(*output.task_key)}: yield a result first, then follow it; {KEPT}")
-        followed.add(output.task_key)
-        return _follow_ups(config, finished, output.task_key)
+        return next_stages.pop(output.task_key, [])  # followed again: never submit a lineage's next stage twice
 
     progress.update(running=min(in_flight, workers), force=True,
                     remaining_seconds=_remaining_seconds(config, finished, costs, workers))
@@ -189,7 +188,8 @@ def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, r
         stage_seconds.setdefault(arm, []).append(output.stages[0]["wall_seconds"])
         costs.setdefault((arm, step), []).append(output.stages[0]["wall_seconds"])
         ran += 1
-        in_flight += len(_follow_ups(config, finished, output.task_key)) - 1  # what follow() submits next
+        next_stages[output.task_key] = _follow_ups(config, finished, output.task_key)
+        in_flight += len(next_stages[output.task_key]) - 1  # what follow() hands the executor next
         workers = _workers(executor)  # a cluster's workers may have come or gone
         if on_stage is not None:
             on_stage(output)
@@ -245,7 +245,7 @@ def _without_speed(resolved: Any, speed_settings: tuple[str, ...]) -> Any:
     """``resolved_settings`` less the simulator's speed settings (a thread count is no default that changed)."""
     if not isinstance(resolved, dict) or not isinstance(resolved.get("simulator"), dict):
         return resolved
-    return {**resolved, "simulator": {k: v for k, v in resolved["simulator"].items() if k not in speed_settings}}
+    return {**resolved, "simulator": result_settings(resolved["simulator"], speed_settings)}
 
 
 def resolved_settings(config: PipelineConfig) -> dict[str, Any]:

@@ -543,13 +543,13 @@ def _protocol(doc: Document, run: RunData) -> None:
         return ", ".join(f"{k} {v if v != '' else chr(34) * 2}" for k, v in sorted(values.items()))
 
     trainer = resolved.get("trainer") if isinstance(resolved.get("trainer"), dict) else {}
-    if config.get("trainer", "ga") == "ga":
+    if run.trainer == "ga":
         candidates = trainer.get("final_candidates") or 1
         picked = ("the best individual of its last generation" if candidates == 1 else
                   f"the best of its last generation's {candidates} fittest on separate selection episodes")
         which = f"the GA's trained network is {picked}"
     else:  # a plugin's trainer: what it returns is its own rule
-        which = f"trainer `{config.get('trainer')}`'s trained network is the one it returned"
+        which = f"trainer `{run.trainer}`'s trained network is the one it returned"
     items = ["final fitness (Table 1 and every test): each trained network re-evaluated on fresh episodes never "
              f"used in training (the trainer's or evolver's `final_episodes`), averaged; {which}, NEAT's its "
              "champion (docs/ga.md, docs/neat.md). Fig. 7 plots training fitness instead: the best single noisy "

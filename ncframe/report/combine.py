@@ -18,6 +18,7 @@ from typing import Any
 
 import pandas as pd
 
+from ..api import result_settings
 from ..errors import ReportError
 from ..pipeline.dataset import MANIFEST, REPORT_FILES, REPORT_FOLDERS, describe_code, holds_single_run, report_folder_files
 from .load import ArmInfo, RunData, load_run, shared_start_note
@@ -179,7 +180,7 @@ def _check_same_experiment(folders: list[Folder]) -> None:
         for key in SHARED:
             here, there = f.run.manifest["config"].get(key), first.manifest["config"].get(key)
             if key == "simulator" and isinstance(here, dict) and isinstance(there, dict):
-                here, there = ({k: v for k, v in d.items() if k not in speed} for d in (here, there))
+                here, there = result_settings(here, speed), result_settings(there, speed)
             if here != there:
                 raise ReportError(
                     f"{f.run.root} ran another experiment than {first.root}: its {key} is {here!r}, there {there!r}; "
@@ -353,8 +354,9 @@ def _setting_differences(runs: list[RunData]) -> list[str]:
     for key, what, arm in parts:  # an arm's strategy only where the arm is taken from (DIR:ARM leaves others out)
         found = [(root, _lookup(r, key)) for root, r, arms in resolved
                  if _lookup(r, key) is not None and (arm is None or arm in arms)]
-        differing = sorted({k for _, s in found for k in {*s, *found[0][1]} if s.get(k) != found[0][1].get(k)
-                            and not (key == "simulator" and k in speed)})
+        if key == "simulator":
+            found = [(root, result_settings(s, speed)) for root, s in found]
+        differing = sorted({k for _, s in found for k in {*s, *found[0][1]} if s.get(k) != found[0][1].get(k)})
         if differing:
             notes.append(f"{what}'s resolved settings differ between the folders although their configs agree (a "
                          "default changed between the commits that made them): " + "; ".join(

@@ -44,7 +44,7 @@ def make_figures(run: RunData, drives: dict[str, Any] | None = None) -> dict[str
         path, drops = fig7
         data["fig7"] = {"path": str(path.relative_to(run.root)), "drop_after_growth": drops}
         evolvers = [a.label for a in run.arms if a.kind not in ("fixed", "growth")]
-        trainer = str(((run.manifest or {}).get("config") or {}).get("trainer") or "ga")
+        trainer = run.trainer
         trained = "GA-trained network" if trainer == "ga" else f"network trained by `{trainer}`"
         generations = "GA generations" if trainer == "ga" else f"`{trainer}`'s generations"
         blocks.append(Image(path, "Fig. 7: learning curves",

@@ -89,6 +89,11 @@ class RunData:
         return ((self.manifest or {}).get("config") or {}).get("task")
 
     @property
+    def trainer(self) -> str:
+        """The trainer's name ("ga" where a manifest does not say: the only one before plugins could add one)."""
+        return str(((self.manifest or {}).get("config") or {}).get("trainer") or "ga")
+
+    @property
     def is_paper_task(self) -> bool:
         """The paper's figures apply: the racecar task (or a run that does not say its task)."""
         return self.task in (None, "racecar")
