@@ -309,11 +309,21 @@ def test_recording_round_trip(sim, tmp_path):
     path = write_route_recording(tmp_path / "route.rrd", ev.trajectories[0], summary=ev.row(0))
     entities = recorded_entities(path)
     steps = len(ev.trajectories[0]["time"])
-    for name in ("/track/sections", "/track/edges", "/episode"):
+    for name in ("/track/sections", "/track/edges", "/track/start_line", "/track/direction", "/episode"):
         assert entities[name] == 1
-    # one static row each names the series (legend, colour); then one row per step
-    assert entities["/car/speed"] == steps + 1 and entities["/car/steering"] == steps + 1
-    assert entities["/car/position"] == steps and 1 < entities["/car/route"] <= steps
+    # one static row each (a series' name and colour; a point's size), then one row per step; the route one
+    # segment per step after the first; the network's inputs and outputs at every step but the last (the car
+    # stopped before its network was asked)
+    for name in ("speed", "steering", "position", "heading"):
+        assert entities[f"/car/{name}"] == steps + 1, name
+    assert entities["/car/route"] == steps
+    for name in ("inputs/front", "inputs/left", "inputs/right", "inputs/speed", "inputs/steering",
+                 "outputs/speed", "outputs/steering"):
+        assert entities[f"/car/{name}"] == steps, name
+    inputs, outputs = ev.trajectories[0]["inputs"], ev.trajectories[0]["outputs"]
+    assert inputs.shape == (steps, 5) and outputs.shape == (steps, 2)
+    assert np.isfinite(inputs[:-1]).all() and np.isnan(inputs[-1]).all() and np.isnan(outputs[-1]).all()
+    assert np.all(np.abs(outputs[:-1]) <= 1.0)  # the reference controller answers commands in -1..1
 
 
 def test_recording_opens_on_a_plan_of_the_track(sim, tmp_path):
@@ -334,14 +344,21 @@ def test_recording_opens_on_a_plan_of_the_track(sim, tmp_path):
         for name in batch.schema.names:
             columns.setdefault(name, []).extend(batch.column(name).to_pylist())
     names = {str(n[0] if isinstance(n, list) else n) for n in columns["ViewBlueprint:display_name"]}
-    assert names == {"track and route (seen from above)", "speed (m/s)", "steering (rad)", "episode"}
+    assert names == {"track and route (seen from above)", "speed (m/s)", "steering angle (rad)", "network inputs",
+                     "network outputs", "episode"}
     (x0, y0), (x1, y1) = TRACK.outer
     eye = columns["EyeControls3D:position"][0][0]
     target = columns["EyeControls3D:look_target"][0][0]
     centre = [(x0 + x1) / 2, (y0 + y1) / 2]
     assert eye[:2] == pytest.approx(centre) and target[:2] == pytest.approx(centre)
     assert eye[2] > max(x1 - x0, y1 - y0) and target[2] == 0
-    assert len(columns["TimeAxis:view_range"]) == 2 and "TimePanelBlueprint:play_state" in columns
+    assert len(columns["TimeAxis:view_range"]) == 4 and "TimePanelBlueprint:play_state" in columns
+    # the route is drawn up to the time cursor: every segment so far, not only the latest one
+    upto = [(str(c.entity_path), c.to_record_batch().column("VisibleTimeRanges:ranges").to_pylist())
+            for c in reader.stream(store=reader.blueprints()[0]).to_chunks()
+            if "VisibleTimeRanges:ranges" in c.to_record_batch().schema.names]
+    assert len(upto) == 1 and "/overrides/car/route/" in upto[0][0]
+    assert upto[0][1] == [[{"timeline": "time", "range": {"start": None, "end": 0}}]]
     text = next(c for c in reader.stream().to_chunks() if str(c.entity_path) == "/episode")
     assert "fitness: 0.3333" in str(text.to_record_batch().column("TextDocument:text").to_pylist())
 
@@ -450,4 +467,4 @@ def test_batch_threads_change_no_result_so_they_are_a_speed_setting():
     for key in runs[0].details:
         np.testing.assert_array_equal(runs[0].details[key], runs[1].details[key])
     for one, two in zip(runs[0].trajectories, runs[1].trajectories):
-        assert one.keys() == two.keys() and all(np.array_equal(one[k], two[k]) for k in one)
+        assert one.keys() == two.keys() and all(np.array_equal(one[k], two[k], equal_nan=True) for k in one)

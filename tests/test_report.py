@@ -630,6 +630,18 @@ def test_fig8_and_fig9_are_a_pair_whose_drives_both_finish(tmp_path):
     assert fallback["good"] == keys[0] and fallback["poor"] in below_mean
 
 
+def _positions(path, entity: str) -> np.ndarray:
+    """The time-stamped points of ``entity`` in an .rrd file, in time order."""
+    from rerun.chunk import RrdReader
+
+    rows = []
+    for c in RrdReader(path).stream().to_chunks():
+        if str(c.entity_path) == entity and not c.is_static:
+            batch = c.to_record_batch()
+            rows += zip(batch.column("time").cast("int64").to_pylist(), batch.column("Points3D:positions").to_pylist())
+    return np.array([p[0] for _, p in sorted(rows)])
+
+
 def test_racecar_routes_are_recorded_and_read_back(tmp_path, monkeypatch):
     from rerun.chunk import RrdReader
 
@@ -645,7 +657,7 @@ def test_racecar_routes_are_recorded_and_read_back(tmp_path, monkeypatch):
     routes = tmp_path / "routes"
     assert {p.name for p in routes.glob("*.rrd")} == {"learning_curves.rrd", "benchmark1-best.rrd",
                                                       "benchmark1-worst.rrd", "complexity-best.rrd",
-                                                      "complexity-worst.rrd"}
+                                                      "complexity-worst.rrd", "fig8-fig9.rrd"}
     assert {"fig8_route_good.png", "fig9_route_poor.png"} <= {p.name for p in (tmp_path / "figures").glob("*.png")}
     reader = RrdReader(routes / "complexity-best.rrd")
     assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
@@ -657,7 +669,8 @@ def test_racecar_routes_are_recorded_and_read_back(tmp_path, monkeypatch):
     assert all(names == ["time"] for names in timed.values())  # no wall-clock log_time beside the drive's time
     names = [n for c in chunks if "RecordingInfo:name" in c.to_record_batch().schema.names
              for n in c.to_record_batch().column("RecordingInfo:name").to_pylist()]
-    assert names == [[f"complexity-best ({tmp_path.name})"]]  # told apart from the other files when several are open in one viewer
+    # told apart from the other files when several are open in one viewer; here it is also Fig. 9's controller
+    assert names == [[f"complexity-best = Fig. 9 ({tmp_path.name})"]]
     times = [t for c in chunks if str(c.entity_path) == "/car/speed" and not c.is_static
              for t in c.to_record_batch().column("time").cast("int64").to_pylist()]
     assert all(t % 40_000_000 == 0 for t in times)  # the 25 Hz control steps, exact to the nanosecond
@@ -681,8 +694,15 @@ def test_racecar_routes_are_recorded_and_read_back(tmp_path, monkeypatch):
     md = (tmp_path / "report.md").read_text()
     assert "Fig. 8" in md and "overshoot" in md.lower() and "routes/complexity-best.rrd" in md
     assert "these drives ran on" in md  # the fake run's manifest records no code: the drives may differ
-    # Fig. 8's and 9's controllers are named (here each is some arm's best or worst; otherwise fig8-good.rrd ...)
-    assert md.count("is also Fig. 8's controller") == 1 and md.count("is also Fig. 9's controller") == 1
+    # Fig. 8's and 9's controllers (here each is also some arm's best or worst) drive together in one recording
+    assert md.count("also Fig. 8's controller (routes/fig8-fig9.rrd)") == 1
+    assert md.count("also Fig. 9's controller (routes/fig8-fig9.rrd)") == 1
+    fig8 = next(line for line in md.splitlines() if "also Fig. 8's controller" in line).split("`")[1]
+    for prefix, alone in (("/good", fig8), ("/poor", "routes/complexity-best.rrd")):  # the very drives, together
+        together = _positions(routes / "fig8-fig9.rrd", f"{prefix}/position")
+        assert len(together) > 10
+        np.testing.assert_array_equal(together, _positions(tmp_path / alone, "/car/position"))
+    assert (routes / "fig8-good.json").is_file() and (routes / "fig9-poor.json").is_file()
     # each recorded controller's network is written beside it, and the command the recording names drives it again
     texts = [t for c in chunks if str(c.entity_path) == "/episode"
              for t in c.to_record_batch().column("TextDocument:text").to_pylist()]
@@ -715,6 +735,11 @@ def test_view_without_a_display_says_how_to_open_elsewhere(tmp_path, monkeypatch
     (tmp_path / "fake.rrd").write_text("not a recording")
     fake = CliRunner().invoke(main, ["view", str(tmp_path / "fake.rrd")])
     assert fake.exit_code != 0 and "is named .rrd but is not a Rerun recording" in fake.output
+    # a file cut short keeps Rerun's header; the viewer would open on nothing, its error only in its own log
+    (tmp_path / "cut.rrd").write_bytes(path.read_bytes()[: path.stat().st_size * 2 // 3])
+    cut = CliRunner().invoke(main, ["view", str(tmp_path / "cut.rrd")])
+    assert cut.exit_code == 1 and "is a damaged Rerun recording" in cut.output and "cut short" in cut.output
+    assert "no display" not in cut.output  # refused before anything else is said
 
 
 def test_view_with_an_unreachable_display_fails_instead_of_saying_opened(tmp_path, monkeypatch):

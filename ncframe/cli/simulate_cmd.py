@@ -49,10 +49,12 @@ def command(network: str | None, reference: bool, seed: int, noise: float | None
     row = {"controller": controller, "seed": seed, "noise": sim.settings()["noise"], **evaluation.row(0)}
     if record_path is not None:
         from ..racecar.recording import episode_summary, write_route_recording
+        from ..report.overshoot import lap_index
 
         trajectory = evaluation.trajectories[0]
         summary = {"controller": controller, "seed": seed, "noise": row["noise"], **episode_summary(row, trajectory)}
-        write_route_recording(record_path, trajectory, summary=summary)
+        write_route_recording(record_path, trajectory, summary=summary, lap=lap_index(trajectory, sim.track),
+                              name=f"{Path(record_path).stem} ({controller}, seed {seed})")
         row["recording"] = record_path
     if as_json:
         click.echo(json.dumps(row, indent=2))

@@ -38,6 +38,23 @@ def elsewhere_hint(path: Path) -> str:
             f"the source tree's `tools/viewer_screenshot.sh {path} out.png` renders it headlessly (software Vulkan)")
 
 
+def _check_readable(path: Path) -> None:
+    """Read every message of the file: one cut short keeps its header, and the viewer would then open on
+    nothing (its error only in its own log)."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "no footer": what a cut file lacks; the read below says more
+            RrdReader(str(path)).recordings()
+    except Exception as exc:  # rerun raises its own types (and ValueError) for a damaged stream
+        raise click.ClickException(f"{path} is a damaged Rerun recording ({exc}); was it cut short (a copy "
+                                   "or a run that stopped while writing)? Write it again: `ncframe report DIR` "
+                                   "rewrites DIR/routes/, `ncframe simulate ... --record` a single drive") from None
+
+
 @click.command("view", short_help="Open a Rerun recording (.rrd) in the viewer.")
 @click.argument("path", metavar="FILE.rrd", type=click.Path(path_type=Path))
 @click.option("--wait/--no-wait", default=False, show_default=True,
@@ -56,6 +73,7 @@ def command(path: Path, wait: bool) -> None:
         if not handle.read(3) == RRD_MAGIC:  # the viewer would open and show an error, or nothing
             raise click.ClickException(f"{path} is named .rrd but is not a Rerun recording (it does not start "
                                        "with Rerun's file header); was it written by something else, or cut short?")
+    _check_readable(path)
     if not has_display():
         click.echo(f"no display here ($DISPLAY and $WAYLAND_DISPLAY are unset), so the viewer cannot open; "
                    f"{elsewhere_hint(path)}", err=True)

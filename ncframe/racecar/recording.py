@@ -1,17 +1,25 @@
-"""Rerun recordings of a racecar episode: the track's sections, and the car's route over time.
+"""Rerun recordings of racecar episodes: the track, and each car's route over time.
 
-Entities: ``track/sections`` (a static mesh of the 32 section polygons, alternating colours),
-``track/edges`` and ``track/centreline`` (static lines), ``car/route`` (the route so far,
-growing along the ``time`` timeline), ``car/position`` (the car now), ``car/speed`` (m/s) and
-``car/steering`` (rad) as scalars, and ``episode`` (a static text summary). Coordinates are
-paper units in the plane z = 0. The default blueprint (:func:`route_blueprint`) looks straight
-down on the track, like the paper's Fig. 8/9, and opens at the end of the drive so the whole
-route is on screen; press play (or drag the time cursor) to watch it grow.
+Entities of a one-car recording (:func:`write_route_recording`): ``track/sections`` (a static mesh of
+the 32 section polygons, alternating colours), ``track/edges``, ``track/centreline``,
+``track/start_line`` and ``track/direction`` (static: where the lap starts and which way it runs);
+under ``car/``: ``route`` (one segment per control step, coloured by lap when the laps are given),
+``position`` and ``heading`` (the car now: a point and an arrow), ``speed`` (m/s) and ``steering``
+(the steering joint's angle, rad) as scalars, ``inputs/NAME`` (the five noisy values the network
+was given) and ``outputs/NAME`` (its two answers, -1..1, before actuator noise); and ``episode`` (a
+static text summary). :func:`write_pair_recording` puts two cars on one track (Fig. 8's good and
+Fig. 9's poor controller), under ``good/`` and ``poor/``. Coordinates are paper units in the plane
+z = 0 (speed is in m/s: 1 m/s is 20 paper units a second). The default blueprint looks straight
+down on the track and the routes, like the paper's Fig. 8/9, and opens at the end of the drive; the
+route view shows every segment up to the time cursor, so pressing play (or dragging the cursor)
+grows the route with the car.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -19,10 +27,26 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from ..topologies import INPUT_LABELS, OUTPUT_LABELS
 from .track import TRACK, Track
 
 APPLICATION_ID = "ncframe-racecar"
-_MAX_ROUTE_UPDATES = 300  # route strips logged at most this often per episode (file size stays linear-ish)
+CAR_COLOUR = (30, 90, 220)
+POOR_COLOUR = (230, 90, 20)
+_PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189)]  # inputs, outputs
+
+
+@dataclass(frozen=True)
+class Car:
+    """One car in a recording: its entity prefix, its trajectory (``evaluate(..., record=True)``), the
+    colour of its route and point, a label shown beside it when the recording holds several cars, and
+    optionally each step's lap index (0 for the first lap), which colours a lone car's route by lap."""
+
+    prefix: str
+    trajectory: dict[str, np.ndarray]
+    colour: tuple[int, int, int] = CAR_COLOUR
+    label: str | None = None
+    lap: np.ndarray | None = None
 
 
 def _section_mesh(track: Track):
@@ -37,34 +61,54 @@ def _section_mesh(track: Track):
     return np.array(verts), np.array(tris, dtype=np.uint32), np.array(colours, dtype=np.uint8)
 
 
-def route_blueprint(track: Track = TRACK) -> rrb.Blueprint:
-    """Track and route seen from above on the left, speed / steering / summary on the right.
-
-    A 3D view because the sections are a mesh (2D views draw no filled polygons); its eye is
-    placed above the track's centre with +y up so it reads as a plan, not a perspective.
-    """
+def _eye(track: Track, cars: Sequence[Car]) -> rrb.EyeControls3D:
+    """Above the centre of the track and every route (a car that left the track stays on screen), +y up,
+    so the 3D view reads as a plan, not a perspective."""
     (x0, y0), (x1, y1) = track.outer
+    for car in cars:
+        x, y = np.asarray(car.trajectory["x"], float), np.asarray(car.trajectory["y"], float)
+        if np.isfinite(x).any():
+            x0, x1 = min(x0, np.nanmin(x)), max(x1, np.nanmax(x))
+            y0, y1 = min(y0, np.nanmin(y)), max(y1, np.nanmax(y))
     centre = ((x0 + x1) / 2, (y0 + y1) / 2, 0.0)
     # Rerun's eye sees about 1.1 x height vertically; views are about 1.2 times as wide as tall here
     height = 1.05 * max(x1 - x0, 1.3 * (y1 - y0))
+    return rrb.EyeControls3D(position=(centre[0], centre[1], height), look_target=centre, eye_up=(0.0, 1.0, 0.0))
+
+
+def _series_view(name: str, paths: list[str], legend: bool) -> rrb.TimeSeriesView:
     whole = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
                                                   end=rrb.TimeRangeBoundary.infinite()))  # the whole drive
-    eye = rrb.EyeControls3D(position=(centre[0], centre[1], height), look_target=centre, eye_up=(0.0, 1.0, 0.0))
+    return rrb.TimeSeriesView(name=name, origin="/", contents=[f"+ {p}" for p in paths], axis_x=whole,
+                              plot_legend=rrb.PlotLegend(visible=legend))
+
+
+def route_blueprint(track: Track = TRACK, cars: Sequence[Car] = ()) -> rrb.Blueprint:
+    """Track and routes seen from above on the left; speed, steering, the network's inputs and outputs
+    (one car) and the summary on the right.
+
+    A 3D view because the sections are a mesh (2D views draw no filled polygons). ``cars`` (default: one
+    ``car``) name the entities and place the eye so that every route is on screen.
+    """
+    prefixes = [c.prefix for c in cars] or ["car"]
+    several = len(prefixes) > 1
+    upto_cursor = rrb.VisibleTimeRanges(timeline="time", start=rrb.TimeRangeBoundary.infinite(),
+                                        end=rrb.TimeRangeBoundary.cursor_relative())
+    plan = rrb.Spatial3DView(
+        name="track and route (seen from above)" if not several else "track and routes (seen from above)",
+        origin="/", contents=["+ /track/**"] + [f"+ /{p}/{e}" for p in prefixes for e in ("route", "position", "heading")],
+        overrides={f"/{p}/route": upto_cursor for p in prefixes},  # the route so far, not only its last segment
+        eye_controls=_eye(track, cars), line_grid=rrb.LineGrid3D(visible=False))
+    panels = [_series_view("speed (m/s)", [f"/{p}/speed" for p in prefixes], several),
+              _series_view("steering angle (rad)", [f"/{p}/steering" for p in prefixes], several)]
+    if not several:
+        p = prefixes[0]
+        panels.append(rrb.Tabs(_series_view("network inputs", [f"/{p}/inputs/**"], True),
+                               _series_view("network outputs", [f"/{p}/outputs/**"], True)))
+    panels.append(rrb.TextDocumentView(name="episode", origin="/episode"))
     return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(name="track and route (seen from above)", origin="/",
-                              contents=["+ /track/**", "+ /car/route", "+ /car/position"],
-                              eye_controls=eye, line_grid=rrb.LineGrid3D(visible=False)),
-            rrb.Vertical(
-                rrb.TimeSeriesView(name="speed (m/s)", origin="/car/speed", plot_legend=rrb.PlotLegend(visible=False),
-                                   axis_x=whole),
-                rrb.TimeSeriesView(name="steering (rad)", origin="/car/steering",
-                                   plot_legend=rrb.PlotLegend(visible=False), axis_x=whole),
-                rrb.TextDocumentView(name="episode", origin="/episode"),
-                row_shares=[3, 3, 2],
-            ),
-            column_shares=[3, 2],
-        ),
+        rrb.Horizontal(plan, rrb.Vertical(*panels, row_shares=[2, 2, 2, 3] if not several else [2, 2, 3]),
+                       column_shares=[3, 2]),
         rrb.TimePanel(state="collapsed", timeline="time", play_state="following"),
         collapse_panels=True,
     )
@@ -107,22 +151,7 @@ def _flat(points) -> np.ndarray:
     return np.column_stack([points, np.full(len(points), 0.02)])
 
 
-def write_route_recording(
-    path: str | os.PathLike, trajectory: dict[str, np.ndarray], *, summary: dict[str, Any] | None = None,
-    track: Track = TRACK, blueprint: Any = None, name: str | None = None,
-) -> Path:
-    """Write one episode's ``trajectory`` (from ``evaluate(..., record=True)``) to an .rrd file.
-
-    Written to a temporary file in the same folder and moved into place, so a reader never
-    sees half a recording. ``blueprint`` (a ``rerun.blueprint.Blueprint``) is the layout the
-    viewer opens on; ``name`` (default: the file name without ``.rrd``) is the recording's name in
-    the viewer, which tells several files opened together apart.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    rec = named_stream(APPLICATION_ID, name or path.stem)
-    rec.save(str(tmp), default_blueprint=route_blueprint(track) if blueprint is None else blueprint)
+def _log_track(rec: rr.RecordingStream, track: Track) -> None:
     rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     verts, tris, colours = _section_mesh(track)
     rec.log("track/sections", rr.Mesh3D(vertex_positions=verts, triangle_indices=tris, vertex_colors=colours),
@@ -133,31 +162,129 @@ def write_route_recording(
     rec.log("track/edges", rr.LineStrips3D(strips, colors=[(40, 40, 40)], radii=0.05), static=True)
     rec.log("track/centreline", rr.LineStrips3D([_flat(track.centreline)], colors=[(120, 120, 120)], radii=0.02),
             static=True)
-    if summary:
-        text = "\n".join(f"{k}: {_readable(v)}" for k, v in summary.items())
-        rec.log("episode", rr.TextDocument(text), static=True)
+    # the start line across the strip where the lap begins (arc length 0), and the way the lap runs
+    (sx, sy), heading = track.point_at(0.0)
+    across = np.array([-np.sin(heading), np.cos(heading)]) * track.width / 2
+    along = np.array([np.cos(heading), np.sin(heading)])
+    rec.log("track/start_line", rr.LineStrips3D([_flat([(sx, sy) - across, (sx, sy) + across])], colors=[(20, 20, 20)],
+                                                 radii=0.15, labels=["start"], show_labels=True), static=True)
+    tail = np.array([sx, sy]) + across * 1.5 + along * 1.0  # in the infield beside the start, along the lap
+    rec.log("track/direction", rr.Arrows3D(origins=[(*tail, 0.03)], vectors=[(*(along * 4.0), 0.0)],
+                                           colors=[(230, 230, 230)], radii=0.15, labels=["lap direction"],
+                                           show_labels=True), static=True)
 
-    t = _nanoseconds(trajectory["time"])
-    xyz = np.column_stack([trajectory["x"], trajectory["y"], np.full(len(trajectory["x"]), 0.05)])
+
+def _lap_colours(lap: np.ndarray) -> np.ndarray:
+    """One colour per lap from viridis, as the report's Fig. 8/9 pictures, but from its blue part on (its dark
+    purple end is lost on the viewer's black background, where a car that left the track drives)."""
+    from matplotlib import colormaps
+
+    n_laps = int(lap.max()) + 1 if len(lap) else 1
+    rgba = colormaps["viridis"](0.35 + 0.6 * lap / max(1, n_laps - 1))
+    return np.round(rgba[:, :3] * 255).astype(np.uint8)
+
+
+def _log_car(rec: rr.RecordingStream, car: Car) -> None:
+    """One car's entities, each sent as whole columns over the ``time`` timeline."""
+    traj, p = car.trajectory, car.prefix
+    t = _nanoseconds(traj["time"])
     n = len(t)
-    if n:
-        times = rr.TimeColumn("time", duration=t)
-        rec.log("car/speed", rr.SeriesLines(names="speed (m/s)", colors=[(230, 160, 40)]), static=True)
-        rec.log("car/steering", rr.SeriesLines(names="steering (rad)", colors=[(120, 200, 80)]), static=True)
-        rec.send_columns("car/speed", indexes=[times], columns=rr.Scalars.columns(scalars=trajectory["speed"]))
-        rec.send_columns("car/steering", indexes=[times],
-                         columns=rr.Scalars.columns(scalars=trajectory["steering"]))
-        every = max(1, int(np.ceil(n / _MAX_ROUTE_UPDATES)))
-        for i in range(n):
-            rec.set_time("time", duration=t[i])
-            rec.log("car/position", rr.Points3D([xyz[i]], radii=0.4, colors=[(30, 90, 220)]))
-            if i % every == 0 or i == n - 1:
-                rec.log("car/route", rr.LineStrips3D([xyz[: i + 1]], radii=0.08, colors=[(30, 90, 220)]))
-    rec.flush()
-    rec.disconnect()
-    del rec
-    os.replace(tmp, path)
+    if n == 0:
+        return
+    times = rr.TimeColumn("time", duration=t)
+    xyz = np.column_stack([traj["x"], traj["y"], np.full(n, 0.05)])
+    labels = {} if car.label is None else {"labels": [car.label], "show_labels": True}
+    rec.log(f"{p}/position", rr.Points3D.from_fields(radii=[0.4], colors=[car.colour], **labels), static=True)
+    rec.send_columns(f"{p}/position", indexes=[times], columns=rr.Points3D.columns(positions=xyz))
+    if "heading" in traj:  # which way the car points, not only where it is
+        a = np.asarray(traj["heading"], float)
+        rec.log(f"{p}/heading", rr.Arrows3D.from_fields(radii=[0.12], colors=[car.colour]), static=True)
+        rec.send_columns(f"{p}/heading", indexes=[times], columns=rr.Arrows3D.columns(
+            origins=xyz, vectors=np.column_stack([1.8 * np.cos(a), 1.8 * np.sin(a), np.zeros(n)])))
+    if n > 1:  # segment i joins step i-1 to step i, logged at step i's time
+        segments = np.stack([xyz[:-1], xyz[1:]], axis=1)
+        rec.log(f"{p}/route", rr.LineStrips3D.from_fields(radii=[0.08]), static=True)
+        colours = (_lap_colours(np.asarray(car.lap)[1:]) if car.lap is not None and len(car.lap) == n
+                   else np.tile(np.array(car.colour, dtype=np.uint8), (n - 1, 1)))
+        rec.send_columns(f"{p}/route", indexes=[rr.TimeColumn("time", duration=t[1:])],
+                         columns=rr.LineStrips3D.columns(strips=segments, colors=colours))
+    who = "" if car.label is None else f"{car.label}: "
+    series = [("speed", f"{who}speed (m/s)", car.colour, traj["speed"]),
+              ("steering", f"{who}steering angle (rad)", car.colour, traj["steering"])]
+    for k, name in enumerate(INPUT_LABELS if "inputs" in traj else ()):
+        series.append((f"inputs/{name}", f"input {k}: {name}", _PALETTE[k], traj["inputs"][:, k]))
+    for k, name in enumerate(OUTPUT_LABELS if "outputs" in traj else ()):
+        series.append((f"outputs/{name}", f"output {k}: {name}", _PALETTE[k], traj["outputs"][:, k]))
+    for path, name, colour, values in series:
+        values = np.asarray(values, float)
+        asked = np.isfinite(values)  # a car's last step has no network inputs or outputs
+        rec.log(f"{p}/{path}", rr.SeriesLines(names=name, colors=[colour]), static=True)
+        rec.send_columns(f"{p}/{path}", indexes=[rr.TimeColumn("time", duration=t[asked])],
+                         columns=rr.Scalars.columns(scalars=values[asked]))
+
+
+def write_cars_recording(
+    path: str | os.PathLike, cars: Sequence[Car], *, text: str | None = None, track: Track = TRACK,
+    blueprint: Any = None, name: str | None = None,
+) -> Path:
+    """Write the ``cars`` driving on ``track`` to an .rrd file, with ``text`` as its episode summary.
+
+    Written to a temporary file in the same folder and moved into place, so a reader never
+    sees half a recording. ``blueprint`` (a ``rerun.blueprint.Blueprint``; default
+    :func:`route_blueprint` for these cars) is the layout the viewer opens on; ``name`` (default: the
+    file name without ``.rrd``) is the recording's name in the viewer, which tells several files opened
+    together apart.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    rec = named_stream(APPLICATION_ID, name or path.stem)
+    try:
+        rec.save(str(tmp), default_blueprint=route_blueprint(track, cars) if blueprint is None else blueprint)
+        _log_track(rec, track)
+        if text:
+            rec.log("episode", rr.TextDocument(text), static=True)
+        for car in cars:
+            _log_car(rec, car)
+        rec.flush()
+        rec.disconnect()
+        del rec
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
     return path
+
+
+def summary_text(summary: dict[str, Any]) -> str:
+    return "\n".join(f"{k}: {_readable(v)}" for k, v in summary.items())
+
+
+def write_route_recording(
+    path: str | os.PathLike, trajectory: dict[str, np.ndarray], *, summary: dict[str, Any] | None = None,
+    track: Track = TRACK, blueprint: Any = None, name: str | None = None, lap: np.ndarray | None = None,
+) -> Path:
+    """Write one episode's ``trajectory`` (from ``evaluate(..., record=True)``) to an .rrd file, as the
+    car ``car``; ``summary`` becomes the episode text, ``lap`` (each step's lap index) colours the route
+    by lap. See :func:`write_cars_recording` for the rest."""
+    return write_cars_recording(path, [Car("car", trajectory, lap=lap)], text=summary_text(summary) if summary else None,
+                                track=track, blueprint=blueprint, name=name)
+
+
+def write_pair_recording(
+    path: str | os.PathLike, good: dict[str, np.ndarray], poor: dict[str, np.ndarray] | None, *,
+    good_summary: dict[str, Any], poor_summary: dict[str, Any] | None, track: Track = TRACK,
+    name: str | None = None,
+) -> Path:
+    """The paper's Fig. 8 and Fig. 9 in one recording: the good controller's car (``good/``, blue) and the
+    poor one's (``poor/``, orange; left out when there is none) on one track, started together, with both
+    summaries."""
+    cars = [Car("good", good, CAR_COLOUR, "Fig. 8 (good)")]
+    summaries = [good_summary]
+    if poor is not None:
+        cars.append(Car("poor", poor, POOR_COLOUR, "Fig. 9 (poor)"))
+        summaries.append(poor_summary or {})
+    text = "\n\n".join(f"{car.label}\n{summary_text(s)}" for car, s in zip(cars, summaries))
+    return write_cars_recording(path, cars, text=text, track=track, name=name)
 
 
 def recorded_entities(path: str | os.PathLike) -> dict[str, int]:

@@ -232,6 +232,8 @@ class _Episode:
         drag_off = np.zeros((n, 3))
         drag_speed = np.zeros(n)
         rec = np.full((8, n, self.max_steps + 1) if self.record else (8, 1, 1), np.nan)
+        # what the networks were given (noisy inputs) and what they answered, per car and step: only recorded
+        io = np.full((7, n, self.max_steps + 1), np.nan) if self.record else None
         rules = (s["laps"] * n_sec, n_sec, s["too_slow"], self.cos_tilt, SCALE)
         grid = sim._grid
         grid_args = (float(grid.origin[0]), float(grid.origin[1]), float(grid.inv),
@@ -260,6 +262,9 @@ class _Episode:
                 raise SimulationError(
                     f"the controller returned outputs of shape {out.shape}; expected ({n_run}, 2)"
                 )
+            if io is not None:
+                io[:5, ids[:n_run], step] = obs_buf[:n_run].T
+                io[5:, ids[:n_run], step] = out.T
             n_run, n_drag = kernels.command(
                 out, ids, n_run, reason, noise_buf, k, amp, out_scale, self.ctrl, self.qvel, pose, cell,
                 dragging, grid.margin_flat, sim._wheel_reach, grid.section_flat, grid_args, sim._wheel_xy,
@@ -283,7 +288,7 @@ class _Episode:
             "reason": np.array([REASONS[r] for r in reason], dtype=object),
         }
         return Evaluation(fitness=result["fitness"], details=details,
-                          trajectories=_trajectories(rec) if self.record else None)
+                          trajectories=_trajectories(rec, io) if self.record else None)
 
 
 @functools.cache
@@ -299,12 +304,15 @@ def _quat(yaw: np.ndarray, roll: np.ndarray) -> np.ndarray:
     return np.stack([cy * cr, cy * sr, sy * sr, sy * cr], axis=1)
 
 
-def _trajectories(rec: np.ndarray) -> list[dict[str, np.ndarray]]:
-    """Per-car trajectories from the (8, cars, steps) table :func:`kernels.sense` fills (NaN: not running)."""
+def _trajectories(rec: np.ndarray, io: np.ndarray) -> list[dict[str, np.ndarray]]:
+    """Per-car trajectories from the (8, cars, steps) table :func:`kernels.sense` fills (NaN: not running)
+    and the (7, cars, steps) table of the networks' inputs and outputs (NaN at a car's last step, when it
+    stopped before the network was asked)."""
     out = []
     for i in range(rec.shape[1]):
         c = int(np.count_nonzero(~np.isnan(rec[0, i])))  # recorded steps are 0..c-1
         r = rec[:, i, :c]
         out.append({"time": r[0].copy(), "x": r[1].copy(), "y": r[2].copy(), "heading": kernels.headings(r[4], r[3]),
-                    "speed": r[5].copy(), "steering": r[6].copy(), "section": r[7].astype(np.int64)})
+                    "speed": r[5].copy(), "steering": r[6].copy(), "section": r[7].astype(np.int64),
+                    "inputs": io[:5, i, :c].T.copy(), "outputs": io[5:, i, :c].T.copy()})
     return out

@@ -63,6 +63,7 @@ def curves_blueprint(arms: list[str]) -> rrb.Blueprint:
 
 
 FIGURE_OF_ROLE = {"good": "Fig. 8", "poor": "Fig. 9"}
+PAIR_FILE = "fig8-fig9.rrd"
 
 
 def _redrive_options(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
@@ -81,6 +82,21 @@ def _redrive_command(network: Path, redrive: dict[str, Any]) -> str:
     return shlex.join(["ncframe", "simulate", str(network), "--seed", str(ROUTE_SEED), *noise])
 
 
+def _summary(run: RunData, c: Any, d: dict[str, Any], network: Path, redrive: dict[str, Any],
+             why: str) -> dict[str, str]:
+    """The episode text beside a route: which controller, how this drive went, and how to drive it again."""
+    from ..racecar.recording import episode_summary
+
+    mean = d["overshoot"]["mean"]
+    return {"controller": f"{d['label']}, repeat {c.repeat} ({why})",
+            **episode_summary(d, d["trajectory"]),
+            "final fitness (training's final evaluation)": f"{d['stored_fitness']:.4g}",
+            "mean overshoot": "n/a" if mean is None else f"{mean:.3f} paper units",
+            "episode seed": str(ROUTE_SEED), "noise": f"{redrive['noise']:g}",
+            "network": network.name,
+            "drive it again": _redrive_command(network.relative_to(run.root), redrive)}
+
+
 def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
     """Write the recordings; returns report blocks and a data summary."""
     folder = run.root / "routes"
@@ -95,35 +111,49 @@ def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
     if drives.get("note") and not drives.get("drives"):
         blocks.append(Para(drives["note"] + "."))
     else:
-        from ..racecar.recording import episode_summary, route_blueprint, write_route_recording
+        from ..racecar.recording import write_pair_recording, write_route_recording
 
-        bp = route_blueprint()
         redrive = _redrive_options(run, drives)
-        files: dict[tuple[str, int, int], Path] = {}  # controller -> its recording, written once
+        summaries: dict[tuple[str, int, int], dict[str, str]] = {}
+        files: list[Path] = []  # the route recordings written
+        figure_of = {(c.arm, c.repeat, c.step): FIGURE_OF_ROLE[c.role] for c in drives["choices"]
+                     if c.role in FIGURE_OF_ROLE}
         for c in drives["choices"]:
             key = (c.arm, c.repeat, c.step)
             d = drives["drives"][key]
-            figure = FIGURE_OF_ROLE.get(c.role)
-            if key in files:  # Fig. 8's or 9's controller is already some arm's best or worst
-                written.append(f"`{files[key].relative_to(run.root)}` is also {figure}'s controller")
+            if c.role in FIGURE_OF_ROLE:  # Fig. 8/9's controllers are recorded together, below
+                stem = f"fig{FIGURE_OF_ROLE[c.role][-1]}-{c.role}"
+                network = folder / f"{stem}.json"
+                atomic_write_text(network, d["network_json"].rstrip("\n") + "\n")
+                summaries[key] = _summary(run, c, d, network, redrive, f"{FIGURE_OF_ROLE[c.role]}'s {c.role} controller")
                 continue
-            stem = f"{c.arm}-{c.role}" if figure is None else f"fig{figure[-1]}-{c.role}"
+            stem = f"{c.arm}-{c.role}"
             path, network = folder / f"{stem}.rrd", folder / f"{stem}.json"
             atomic_write_text(network, d["network_json"].rstrip("\n") + "\n")
-            why = f"the {c.role} final controller of its arm" if figure is None else f"{figure}'s {c.role} controller"
-            summary = {"controller": f"{d['label']}, repeat {c.repeat} ({why})",
-                       **episode_summary(d, d["trajectory"]),
-                       "final fitness (training's final evaluation)": f"{d['stored_fitness']:.4g}",
-                       "mean overshoot": "n/a" if d["overshoot"]["mean"] is None else f"{d['overshoot']['mean']:.3f}",
-                       "episode seed": str(ROUTE_SEED), "noise": f"{redrive['noise']:g}",
-                       "network": network.name,
-                       "drive it again": _redrive_command(network.relative_to(run.root), redrive)}
-            write_route_recording(path, d["trajectory"], summary=summary, blueprint=bp,
-                                  name=f"{stem} ({run.root.name})")
-            files[key] = path
+            why = f"the {c.role} final controller of its arm"
+            if key in figure_of:  # the usual case: Fig. 8's good controller is some arm's best
+                why += f"; also {figure_of[key]}'s controller (routes/{PAIR_FILE})"
+            summary = _summary(run, c, d, network, redrive, why)
+            write_route_recording(path, d["trajectory"], summary=summary, lap=d.get("lap_index"),
+                                  name=f"{stem}{' = ' + figure_of[key] if key in figure_of else ''} ({run.root.name})")
+            files.append(path)
             data["files"].append(str(path.relative_to(run.root)))
             written.append(f"`{path.relative_to(run.root)}`: {d['label']}, repeat {c.repeat}, {why} (fitness "
                            f"{d['fitness']:.3g} on this drive; its network `{network.relative_to(run.root)}`)")
+        pair = {c.role: (c.arm, c.repeat, c.step) for c in drives["choices"] if c.role in FIGURE_OF_ROLE}
+        if "good" in pair:
+            good, poor = drives["drives"][pair["good"]], drives["drives"].get(pair.get("poor"))
+            path = write_pair_recording(folder / PAIR_FILE, good["trajectory"], poor and poor["trajectory"],
+                                        good_summary=summaries[pair["good"]], poor_summary=summaries.get(pair.get("poor")),
+                                        name=f"Fig. 8 and Fig. 9 ({run.root.name})")
+            files.append(path)
+            data["files"].append(str(path.relative_to(run.root)))
+            written.append(f"`{path.relative_to(run.root)}`: Fig. 8's good controller ({good['label']}, repeat "
+                           f"{pair['good'][1]}; fitness {good['fitness']:.3g} on this drive) and " + (
+                               f"Fig. 9's poor one ({poor['label']}, repeat {pair['poor'][1]}; {poor['fitness']:.3g}) "
+                               "on one track, started together; their networks `routes/fig8-good.json`, "
+                               "`routes/fig9-poor.json`" if poor else
+                               "no Fig. 9 controller (a single final controller); its network `routes/fig8-good.json`"))
         if files:
             blocks.append(Para(f"Every route is one episode on seed {ROUTE_SEED} (sensor and actuator noise "
                                f"{redrive['noise']:g}); " + (
@@ -136,8 +166,10 @@ def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
     if written:
         routes_written = len(written) > (1 if curves is not None else 0)
         blocks.append(Para("Open one with `ncframe view FILE.rrd` (or `rerun FILE.rrd`)." + (
-            " Route recordings: the track's sections in alternating kerb colours, the route growing along the "
-            "`time` timeline, speed and steering as scalar series." if routes_written else "")))
+            " Route recordings: the track's sections in alternating kerb colours, the start line and the lap's "
+            "direction, the route (coloured by lap; in the Fig. 8/9 recording one colour per car) growing along "
+            "the `time` timeline, the car's heading, and as scalar series its speed, steering angle and the "
+            "network's inputs and outputs." if routes_written else "")))
         blocks.append(Bullets(written))
     return {"blocks": blocks, "data": data}
 
