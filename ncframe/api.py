@@ -82,6 +82,18 @@ class Evaluation:
         return out
 
 
+def _result_error(message: str) -> SimulationError:
+    """An error about what a simulator returned: its caller (a trainer or evolver plugin that called
+    check_fitness) is not the culprit, so no "raised by a call from plugin code" frame is shown for it."""
+    exc = SimulationError(message)
+    exc.about_result = True  # read by ncframe.errors.plugin_frame
+    return exc
+
+
+def _some(indices: list[int], limit: int = 10) -> str:
+    return str(indices) if len(indices) <= limit else f"{indices[:limit]} and {len(indices) - limit} more"
+
+
 def check_fitness(simulator: "Simulator", evaluation: Evaluation, size: int) -> np.ndarray:
     """Refuse an evaluation whose fitness would silently corrupt selection; returns it as floats.
 
@@ -90,33 +102,35 @@ def check_fitness(simulator: "Simulator", evaluation: Evaluation, size: int) -> 
     its key (found here, not after a whole training when the results are written).
     """
     if not isinstance(evaluation, Evaluation):
-        raise SimulationError(
+        raise _result_error(
             f"simulator {simulator.name!r}: evaluate returned a {type(evaluation).__name__}; it must return "
             "ncframe.api.Evaluation(fitness=array of one value per individual, details={...})"
         )
     fitness = np.asarray(evaluation.fitness, dtype=float)
     if fitness.shape != (size,):
-        raise SimulationError(
-            f"simulator {simulator.name!r} returned {fitness.shape} fitness values for a batch of {size}"
+        raise _result_error(
+            f"simulator {simulator.name!r} returned fitness of shape {fitness.shape} for a batch of {size}; "
+            f"expected shape ({size},), one value per individual"
         )
     if not np.isfinite(fitness).all():
-        raise SimulationError(
+        raise _result_error(
             f"simulator {simulator.name!r} returned non-finite fitness for individuals "
-            f"{np.flatnonzero(~np.isfinite(fitness)).tolist()}; fitness must be a finite number"
+            f"{_some(np.flatnonzero(~np.isfinite(fitness)).tolist())}; fitness must be a finite number (a "
+            "penalty for an episode that failed, never NaN or inf)"
         )
     if not isinstance(evaluation.details, Mapping):
-        raise SimulationError(
+        raise _result_error(
             f"simulator {simulator.name!r}: Evaluation.details is a {type(evaluation.details).__name__}; it must be "
             "a dict of column name -> array of one value per individual"
         )
     for key, values in evaluation.details.items():
         if not isinstance(key, str):
-            raise SimulationError(f"simulator {simulator.name!r}: Evaluation.details has the key {key!r}; keys are "
+            raise _result_error(f"simulator {simulator.name!r}: Evaluation.details has the key {key!r}; keys are "
                                   "column names, strings")
         n = _length(values)
         if n != size:
             got = "a single value" if n is None else f"{n} values"
-            raise SimulationError(
+            raise _result_error(
                 f"simulator {simulator.name!r}: detail {key!r} holds {got} for a batch of {size}; each detail "
                 "must be an array of one value per individual"
             )

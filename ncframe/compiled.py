@@ -117,7 +117,11 @@ class PopulationPolicy:
                 raise NetworkError(f"got {k} observation rows for a population of {self.size}; pass rows=")
             select = self._everyone
         else:
-            select = np.asarray(rows, dtype=np.intp)
+            given = np.asarray(rows)
+            if given.size and given.dtype.kind not in "iu":  # a bool mask or floats would be cast silently
+                hint = " (for a boolean mask pass np.flatnonzero(mask))" if given.dtype.kind == "b" else ""
+                raise NetworkError(f"rows has dtype {given.dtype}; expected integer indices of individuals{hint}")
+            select = given.astype(np.intp, copy=False)
             if select.shape != (k,):
                 raise NetworkError(f"rows has shape {select.shape}; expected ({k},), one per observation row")
         out = np.empty((k, batch, self.n_outputs))

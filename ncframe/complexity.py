@@ -43,6 +43,7 @@ __all__ = [
     "mean_subset_integrations",
     "network_complexity",
     "neural_complexity",
+    "trusted_covariance",
 ]
 
 Method = Literal["exact", "sampled", "auto"]
@@ -286,9 +287,14 @@ def network_complexity(
     Trained weights are ignored on purpose (the paper sets them to one constant), so C_N
     depends on the topology only.
     """
-    adjacency = network.adjacency()
+    cov = trusted_covariance(network.adjacency(), weight)
+    return neural_complexity(cov, method, samples=samples, seed=seed)
+
+
+def trusted_covariance(adjacency: np.ndarray, weight: float) -> np.ndarray:
+    """:func:`covariance_from_connections`, refused where float64 cannot give a trustworthy C_N of it."""
     cov = covariance_from_connections(adjacency, weight)
-    if _is_acyclic(adjacency != 0):
+    if _is_acyclic(np.asarray(adjacency) != 0):
         # Feed-forward: |COV| = 1 exactly, so ln|R| = -sum ln COV_ii; a float64 log-determinant that
         # disagrees means the covariance is too ill-conditioned for a trustworthy C_N.
         exact = -float(np.sum(np.log(np.diag(cov))))
@@ -296,9 +302,9 @@ def network_complexity(
         if abs(got - exact) > 1e-8 * max(1.0, abs(exact)):
             raise ComplexityError(
                 f"at weight {weight:g} this network's covariance is too ill-conditioned for float64 "
-                f"(ln|R| = {got:.6g}, should be {exact:.6g}); C_N would be inaccurate: use a smaller weight"
+                f"(ln|R| = {got:.10g}, should be {exact:.10g}); C_N would be inaccurate: use a smaller weight"
             )
-    return neural_complexity(cov, method, samples=samples, seed=seed)
+    return cov
 
 
 def _refuse_large_exact(n: int) -> None:

@@ -101,6 +101,8 @@ def plugin_frame(exc: BaseException) -> str | None:
         return filename.startswith("<") or path.startswith(own) or (
             path.startswith(stdlib) and not path.startswith(installed))
 
+    if getattr(exc, "about_result", False):  # the simulator's result was refused, not the caller's call
+        return None
     frames = traceback.extract_tb(exc.__traceback__)
     if not frames or not os.path.abspath(frames[-1].filename).startswith(own):
         return None

@@ -396,7 +396,9 @@ def _label(labels: Sequence[str] | None, i: int) -> str | None:
 
 
 def _list(doc: Mapping[str, Any], key: str, source: str) -> list[Any]:
-    value = doc.get(key)
+    if key not in doc:
+        raise NetworkFormatError(f"{source}: missing {key!r} (a list)")
+    value = doc[key]
     if not isinstance(value, list):
         raise NetworkFormatError(f"{source}: {key!r} must be a list")
     return value

@@ -350,11 +350,32 @@ def _chain(n: int) -> Network:
 def test_a_c_n_that_float64_cannot_resolve_is_refused_not_returned():
     """A feed-forward covariance has |COV| = 1 exactly; large weights on a deep graph make float64 lose that (a
     10-neuron chain: 1.4 % off at weight 7, against an exact reference) and the C_N with it: refused, naming
-    the weight. Where float64 holds (weight 4), the value stands."""
+    the weight. Where float64 holds (weight 2.5, well below the first refusal at 3.3), the value stands."""
     chain = _chain(10)
-    assert math.isfinite(cx.network_complexity(chain, weight=4.0))
+    assert math.isfinite(cx.network_complexity(chain, weight=2.5))
     with pytest.raises(cx.ComplexityError, match="at weight 7 this network's covariance is too ill-conditioned"):
         cx.network_complexity(chain, weight=7.0)
+
+
+def test_a_sampled_c_n_that_sampled_nothing_says_it_is_exact(tmp_path):
+    path = tmp_path / "chain6.json"
+    _chain(6).save(path)  # at most 20 subsets of a size, fewer than the samples asked for
+    out = CliRunner().invoke(main, ["complexity", str(path), "--method", "sampled", "--samples", "50"])
+    assert out.exit_code == 0 and "so every one was computed: exact" in out.output and "+/-" not in out.output
+    out = CliRunner().invoke(main, ["complexity", str(path), "--method", "sampled", "--samples", "10"])
+    assert out.exit_code == 0 and "+/-" in out.output
+
+
+def test_the_complexity_command_refuses_what_the_library_refuses(tmp_path):
+    """`ncframe complexity` printed an inaccurate C_N labelled "(exact)" where network_complexity refuses."""
+    path = tmp_path / "chain12.json"
+    _chain(12).save(path)
+    refused = CliRunner().invoke(main, ["complexity", str(path), "--weight", "5"])
+    assert refused.exit_code == 1 and "too ill-conditioned for float64" in refused.output, refused.output
+    assert str(path) in refused.output and "C_N" not in refused.output.split("ill-conditioned")[0]
+    fine = CliRunner().invoke(main, ["complexity", str(path), "--weight", "2.5", "--json"])
+    assert fine.exit_code == 0
+    assert json.loads(fine.output)["complexity"] == pytest.approx(cx.network_complexity(_chain(12), weight=2.5))
 
 
 def test_a_neuron_without_connections_multiplies_c_n_by_n_plus_2_over_n_plus_1():

@@ -365,6 +365,22 @@ def test_an_evaluate_returning_the_wrong_type_is_named() -> None:
         check_fitness(XorSimulator(), np.zeros(3), 3)
 
 
+def test_bad_fitness_blames_the_simulator_not_the_plugin_that_checked_it() -> None:
+    """A trainer or evolver plugin (NEAT) calls check_fitness: its frame is not "the call from plugin code" that
+    failed, the simulator's result is; a long list of individuals is cut short."""
+    from ncframe.api import Evaluation, check_fitness
+    from ncframe.errors import failure_text, plugin_frame
+
+    sim = XorSimulator()
+    with pytest.raises(SimulationError) as caught:
+        check_fitness(sim, Evaluation(np.full(150, np.nan), details={}), 150)
+    assert plugin_frame(caught.value) is None and "raised by a call" not in failure_text(caught.value)
+    assert "individuals [0, 1, 2, 3, 4, 5, 6, 7, 8, 9] and 140 more" in str(caught.value)
+    with pytest.raises(SimulationError, match=r"returned fitness of shape \(4, 1\) for a batch of 4; expected "
+                                              r"shape \(4,\)"):
+        check_fitness(sim, Evaluation(np.zeros((4, 1)), details={}), 4)
+
+
 def test_a_detail_that_is_not_one_value_per_individual_is_named_on_the_batch() -> None:
     """Found on the first batch, naming the key, not after a whole training when the results are written."""
     from ncframe.api import Evaluation, check_fitness

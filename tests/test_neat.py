@@ -308,6 +308,35 @@ def test_structural_mutation_is_undone_when_the_score_does_not_rise():
     assert stats.added_nodes == 30  # a score that always rises keeps every split
 
 
+def test_an_offspring_whose_structural_mutations_were_all_undone_still_gets_its_weights_mutated():
+    """docs/neat.md: it keeps its structure, and is not an exact copy of its parent (structural_excludes_weights
+    had skipped its weight mutation when the structural one was drawn)."""
+    from ncframe_growth_neat.reproduction import ReproductionStats, mutate
+
+    tracker = InnovationTracker(3, 1)
+    genomes = Genomes.initial(30, tracker, np.random.default_rng(0), 1.0)
+    config = NeatConfig.from_mapping({"add_node": 1.0, "add_connection": 0.0, "weight_mutation": 1.0,
+                                      "add_node_older_below": 0})
+    assert config.structural_excludes_weights
+    before = genomes.take(np.arange(30))
+    stats = ReproductionStats()
+    mutate(genomes, np.arange(30), config, tracker, np.random.default_rng(1), stats, score=lambda g, i: 0.0)
+    n = before.present.shape[1]
+    assert stats.structural_rejections == 30 * config.complexity_attempts and not genomes.present[:, n:].any()
+    assert (genomes.present[:, :n] == before.present).all()
+    assert (genomes.weight[:, :n] != before.weight).any(axis=1).all()  # every one of them weight-mutated
+
+
+def test_a_c_n_float64_cannot_resolve_does_not_end_a_guided_run():
+    """At a large constant weight some genomes' C_N is refused as untrustworthy (docs/complexity.md): such a
+    mutation counts as not raising C_N, and the run goes on to its budget."""
+    result = NeatEvolver(population=40, max_generations=12, complexity_guided=True, stop_when_solved=False,
+                         add_node=0.3, add_connection=0.3, complexity_weight=50.0).evolve(
+        XorSimulator(), seed=2, max_evaluations=10_000)
+    assert result.extra["complexity_unresolved"] > 0 and len(result.history) == 12
+    assert result.extra["structural_rejections"] > 0
+
+
 def test_complexity_guided_run_reports_the_champions_complexity():
     from ncframe.complexity import PAPER_MATCHING_WEIGHT, network_complexity
 
@@ -317,6 +346,7 @@ def test_complexity_guided_run_reports_the_champions_complexity():
     extra = result.extra
     assert extra["complexity_guided"] is True and extra["added_nodes"] > 0
     assert extra["champion_complexity"] == pytest.approx(float(network_complexity(result.network, PAPER_MATCHING_WEIGHT)))
+    assert extra["complexity_unresolved"] == 0
 
 
 def _reference_distance(a: dict[int, float], b: dict[int, float], config: NeatConfig) -> float:

@@ -96,6 +96,14 @@ def test_bad_documents_are_refused_with_the_field(doc_change, message):
         Network.from_dict(doc, source="net.json")
 
 
+def test_a_missing_list_is_called_missing_not_a_wrong_type():
+    for key in ("neurons", "connections"):
+        doc = small().to_dict()
+        del doc[key]
+        with pytest.raises(NetworkFormatError, match=f"net.json: missing '{key}' \\(a list\\)"):
+            Network.from_dict(doc, source="net.json")
+
+
 def test_bad_neuron_field_names_its_position():
     doc = small().to_dict()
     doc["neurons"][2]["bias"] = "high"

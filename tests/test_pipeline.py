@@ -863,6 +863,33 @@ class _SplitterPlugin:
         register(_Splitter)
 
 
+class _MissingData:
+    @hookimpl
+    def register_simulators(self, register):
+        from ncframe.xor import XorSimulator
+
+        class NeedsData(XorSimulator):
+            name = "needs-data"
+
+            def __init__(self, **settings):
+                raise FileNotFoundError(2, "No such file or directory", "table.csv")
+
+        register(NeedsData)
+
+
+def test_a_plugin_whose_constructor_raises_is_named_when_the_pipeline_loads(tmp_path):
+    """Its own exception (not an ncframe error) is a ConfigError naming the file, the plugin and its frame."""
+    plugins.reset(extra_plugins=((_MissingData(), "missing-data-test"),))
+    try:
+        path = write_pipeline(tmp_path, text=PIPELINE.format(repeats=1, generations=1).replace(
+            'task = "xor"', 'task = "needs-data"'))
+        with pytest.raises(ConfigError, match=r"(?s)xortest.toml: .*constructing 'needs-data' with \{\} failed:.*"
+                                              r"FileNotFoundError.*table.csv"):
+            load_pipeline(str(path))
+    finally:
+        plugins.reset()
+
+
 def test_a_failing_stage_is_named_and_the_stages_before_it_are_kept(tmp_path):
     from ncframe.errors import StageError
 
@@ -913,7 +940,9 @@ def test_workers_do_not_outlive_a_killed_pipeline(tmp_path, sig, group):
     while len(workers) < 3 and time.monotonic() < deadline:  # two workers plus the resource tracker
         workers = children()
         time.sleep(0.05)
-    time.sleep(1.0)  # the workers are busy with their first stages now
+    # the workers are busy with their first stages now (on a loaded machine a spawned worker can take over a
+    # second to import ncframe, and Ctrl-C in an import prints that worker's traceback; tests a later moment)
+    time.sleep(3.0)
     if group:
         os.killpg(proc.pid, sig)
     else:

@@ -363,6 +363,19 @@ def test_recording_opens_on_a_plan_of_the_track(sim, tmp_path):
     assert "fitness: 0.3333" in str(text.to_record_batch().column("TextDocument:text").to_pylist())
 
 
+def test_ctrl_c_in_any_command_exits_130_with_one_line(tmp_path, monkeypatch):
+    """The shell's convention (128 + SIGINT), as `ncframe pipeline` does, not click's "Aborted!" and status 1."""
+    from ncframe.cli import main
+
+    def interrupted(self, *args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(RacecarSimulator, "evaluate", interrupted)
+    out = CliRunner().invoke(main, ["simulate", "--reference", "--record", str(tmp_path / "r.rrd")])
+    assert out.exit_code == 130 and "ncframe: interrupted (Ctrl-C)" in out.output, out.output
+    assert "Aborted" not in out.output and not (tmp_path / "r.rrd").exists()
+
+
 def test_simulate_command(tmp_path):
     import json
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 from collections.abc import Iterator, Sequence
 from dataclasses import replace
@@ -29,6 +30,7 @@ from ncframe.cli import main
 from ncframe.errors import NcframeError
 from ncframe.ga import GATrainer
 from ncframe.lineage import run_lineage, stage_seeds
+from ncframe.compiled import CompiledNetwork
 from ncframe.network import Connection, Network, Neuron, layered_network
 from ncframe.topologies import load_topology
 
@@ -411,7 +413,81 @@ def test_a_pipeline_folder_is_never_written_into_overwrite_or_not(tmp_path: Path
     for extra in ([], ["--overwrite"]):
         code, output = run("--task", "steer", "--generations", "1", "--population", "2", "--out", str(out), *extra)
         assert code != 0 and "holds an `ncframe pipeline` run" in output, output
+    # nor a folder inside one: DIR/stages is the pipeline's Parquet dataset, which a network.json would break
+    code, output = run("--task", "steer", "--generations", "1", "--population", "2", "--out", str(out / "stages"))
+    assert code != 0 and f"is inside {out}, an `ncframe pipeline` run" in output, output
+    assert sorted(p.name for p in (out / "stages").iterdir()) == ["start-r000-s0.parquet"]
     assert (out / "stages" / "start-r000-s0.parquet").read_bytes() == b"a finished stage"
+
+
+@pytest.mark.parametrize("failure", [KeyboardInterrupt, PermissionError])
+def test_overwrite_stopped_while_setting_the_earlier_outputs_aside_loses_none_of_them(tmp_path: Path, monkeypatch,
+                                                                                      failure) -> None:
+    """Ctrl-C (or a file that cannot be moved) between two of the moves into .overwritten/: what moved goes back,
+    nothing is deleted (before, the outputs not yet moved were deleted as the new run's)."""
+    import ncframe.cli.run_cmd as run_cmd
+
+    out = tmp_path / "o"
+    args = ["--task", "steer", "--generations", "1", "--population", "2", "--out", str(out), "--quiet"]
+    assert run(*args)[0] == 0
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert len(before) >= 3
+    real_replace, moves = os.replace, []
+
+    def replace(src, dst):
+        if ".overwritten" in str(dst):
+            moves.append(src)
+            if len(moves) == 2:  # the second output being set aside
+                raise failure(13, "Permission denied") if failure is PermissionError else failure()
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(run_cmd.os, "replace", replace)
+    code, output = run(*args, "--seed", "5", "--overwrite")
+    monkeypatch.setattr(run_cmd.os, "replace", real_replace)
+    assert code != 0 and len(moves) == 2
+    if failure is PermissionError:
+        assert "--overwrite: cannot set" in output and "nothing in" in output and "was changed" in output, output
+        assert "Traceback" not in output
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert not (out / ".overwritten").exists()
+    assert run(*args, "--seed", "5", "--overwrite")[0] == 0  # and the folder is not left stuck
+
+
+class _Raises(Steer):
+    name: ClassVar[str] = "raises-on-construction"
+
+    def __init__(self, **settings):
+        raise FileNotFoundError(2, "No such file or directory", "track-data.csv")
+
+
+def test_a_plugin_whose_constructor_raises_gets_a_clean_error_naming_it(tmp_path: Path) -> None:
+    """A plugin's own exception while being built (a missing data file, a ValueError for a setting) is named
+    with the plugin and its frame, not a traceback from ncframe's internals; nothing is written."""
+    class More:
+        @hookimpl
+        def register_simulators(self, register):
+            register(_Raises)
+
+    plugins.reset(extra_plugins=((_TestPlugins(), "run-cmd-test-plugins"), (More(), "raises-plugin")))
+    out = tmp_path / "o"
+    code, output = run("--task", "raises-on-construction", "--generations", "1", "--population", "2",
+                       "--out", str(out))
+    assert code == 1 and "simulator 'raises-on-construction' could not be constructed" in output, output
+    assert "FileNotFoundError" in output and "track-data.csv" in output and "test_run_cmd.py" in output
+    assert output.startswith("Error: ") and "click" not in output and not out.exists()  # the plugin's frames only
+
+
+def test_a_boolean_mask_is_refused_as_rows():
+    """policy.act(obs, mask) would run each individual's observations through another one's controller."""
+    from ncframe.errors import NetworkError
+
+    policy = CompiledNetwork(layered_network(4, [], 1, activation="identity")).bind(np.arange(15.0).reshape(3, 5))
+    obs = np.ones((2, 4))
+    np.testing.assert_array_equal(policy.act(obs, np.array([0, 2])), [[10.0], [60.0]])
+    with pytest.raises(NetworkError, match=r"rows has dtype bool; .*np\.flatnonzero\(mask\)"):
+        policy.act(obs, np.array([True, False, True]))
+    with pytest.raises(NetworkError, match="rows has dtype float64"):
+        policy.act(obs, np.array([0.7, 1.9]))
 
 
 def test_a_second_run_into_a_folder_being_written_is_refused(tmp_path: Path) -> None:
@@ -518,8 +594,13 @@ def test_a_resume_of_another_plan_or_of_no_lineage_is_refused(tmp_path: Path) ->
     code, output = run(*args, "--seed", "1", "--out", str(out), "--quiet")  # the same, without --resume
     assert code != 0 and "--resume to go on with the lineage there" in output
     code, output = run(*args, "--seed", "1", "--out", str(tmp_path / "new"), "--resume", "--quiet")
-    assert code != 0 and "holds no plan.json" in output and "--overwrite to start the lineage again" in output
+    assert code != 0 and "new does not exist" in output and "without --resume to start it" in output, output
     assert not (tmp_path / "new").exists()
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    code, output = run(*args, "--seed", "1", "--out", str(tmp_path / "other"), "--resume", "--quiet")
+    assert code != 0 and "holds no plan.json" in output and "--overwrite to start the lineage again" in output
+    assert sorted(p.name for p in (tmp_path / "other").iterdir() if p.name != ".ncframe.lock") == ["notes.txt"]
     (out / ".overwritten").mkdir()  # what a killed --overwrite run set aside
     code, output = run(*args, "--seed", "1", "--out", str(out), "--resume", "--quiet")
     assert code != 0 and "holds the outputs a killed --overwrite run set aside" in output

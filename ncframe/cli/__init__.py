@@ -67,6 +67,9 @@ class NcframeGroup(click.Group):
         except Terminated as exc:
             click.echo(f"ncframe: {exc}", err=True)
             ctx.exit(exc.exit_code)
+        except KeyboardInterrupt:  # Ctrl-C: the shell's convention, 128 + SIGINT, as `ncframe pipeline` exits
+            click.echo("ncframe: interrupted (Ctrl-C)", err=True)
+            ctx.exit(130)
 
 
 @click.group(cls=NcframeGroup)

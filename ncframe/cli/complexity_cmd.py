@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from contextlib import nullcontext
 
@@ -11,9 +12,9 @@ import click
 from ..complexity import (
     DEFAULT_SAMPLES,
     DEFAULT_WEIGHT,
-    covariance_from_connections,
     integration,
     neural_complexity,
+    trusted_covariance,
 )
 from ..errors import ComplexityError
 from ..network import Network
@@ -52,7 +53,7 @@ def command(network_file: str, weight: float, method: str, samples: int, seed: i
     """Print the number of neurons n, the integration I(X) and the neural complexity C_N, in nats."""
     network = Network.load(network_file)
     try:
-        cov = covariance_from_connections(network.adjacency(), weight)
+        cov = trusted_covariance(network.adjacency(), weight)
     except ComplexityError as exc:  # e.g. a recurrent network at too large a weight: say which file
         raise ComplexityError(f"{network_file}: {exc}") from None
     i_x = integration(cov)
@@ -80,7 +81,10 @@ def command(network_file: str, weight: float, method: str, samples: int, seed: i
         return
     click.echo(f"n     {doc['n']}  ({doc['connections']} enabled connections, weight {weight:g})")
     click.echo(f"I(X)  {i_x:.6f} nats")
-    if c_n.method == "sampled":
+    if c_n.method == "sampled" and all(math.comb(n, k) <= samples for k in range(1, n)):
+        click.echo(f"C_N   {float(c_n):.6f} nats (sampled, but no subset size has more than {samples} subsets, "
+                   "so every one was computed: exact)")
+    elif c_n.method == "sampled":
         click.echo(f"C_N   {float(c_n):.6f} +/- {c_n.stderr:.6f} nats (sampled, {c_n.samples} subsets per size)")
     else:
         click.echo(f"C_N   {float(c_n):.6f} nats (exact)")

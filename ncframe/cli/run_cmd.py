@@ -139,6 +139,19 @@ class Plan:
         return ", ".join(parts)
 
 
+def _construct(cls: type, settings: dict[str, Any], who: str) -> Any:
+    """``cls(**settings)``; a plugin's own exception (not ncframe's) becomes a PluginError naming the plugin,
+    with the exception's type, message and last frames, instead of a raw traceback."""
+    try:
+        return cls(**settings)
+    except NcframeError:
+        raise
+    except TypeError as exc:
+        raise ConfigError(f"{who}: bad settings {sorted(settings)}: {exc}") from None
+    except Exception as exc:
+        raise PluginError(f"{who} could not be constructed with settings {settings!r}:\n{failure_text(exc)}") from None
+
+
 def make_plan(
     *,
     task: str,
@@ -157,7 +170,7 @@ def make_plan(
     simulator_settings: dict[str, Any] | None = None,
 ) -> Plan:
     """Resolve names, build every object and check the output folder; raise before any work."""
-    simulator = get_simulator(task)(**(simulator_settings or {}))
+    simulator = _construct(get_simulator(task), simulator_settings or {}, f"simulator {task!r}")
     check_settings_reported(simulator, simulator_settings or {}, f"simulator {task!r}")
     simulator.check_counts()
     if not 0 <= seed <= MAX_SEED:
@@ -165,7 +178,7 @@ def make_plan(
                           f"got {seed}")
     strategy_obj: GrowthStrategy | TopologyEvolver | None = None
     if strategy is not None:
-        strategy_obj = get_growth_strategy(strategy)()
+        strategy_obj = _construct(get_growth_strategy(strategy), {}, f"growth strategy {strategy!r}")
     if isinstance(strategy_obj, TopologyEvolver):
         given = [flag for flag, value in (("--topology", topology), ("--generations", generations),
                                           ("--population", population), ("--steps", steps),
@@ -209,7 +222,7 @@ def make_plan(
             raise ConfigError(f"{twice[0]} is given twice, as --{twice[0]} and as --trainer-setting {twice[0]}=...; "
                               "give it once")
         settings.update(flags)
-        trainer = get_trainer(trainer_name)(**settings)
+        trainer = _construct(get_trainer(trainer_name), settings, f"trainer {trainer_name!r}")
         check_settings_reported(trainer, settings, f"trainer {trainer_name!r}")
         label = Path(topology).stem if topology.endswith(".json") else topology
         if strategy_obj is None:
@@ -234,9 +247,11 @@ def check_out(out: Path) -> None:
     """Refuse an --out that is a file or holds an ``ncframe pipeline`` run (before anything is created)."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} exists and is not a folder; choose another --out")
-    if (out / MANIFEST).exists():
-        raise ConfigError(f"--out {out} holds an `ncframe pipeline` run ({MANIFEST}); `ncframe run` never writes "
-                          "into one, --overwrite or not: choose another --out")
+    for folder in (out, *out.absolute().parents):  # a pipeline run's folder, or one inside it (DIR/stages...)
+        if (folder / MANIFEST).exists():
+            where = "holds an" if folder == out else f"is inside {folder}, an"
+            raise ConfigError(f"--out {out} {where} `ncframe pipeline` run ({MANIFEST}); `ncframe run` never writes "
+                              "into one, --overwrite or not: choose another --out")
 
 
 def _prepare_out(plan: Plan, overwrite: bool) -> None:
@@ -259,13 +274,20 @@ def _prepare_out(plan: Plan, overwrite: bool) -> None:
                 f"{backup}, before overwriting again"
             )
         backup.mkdir()
-        plan.backup = backup
+        moved: list[Path] = []
         try:
             for path in existing:
                 os.replace(path, backup / path.name)
-        except BaseException:  # interrupted while setting aside: put back what moved
-            _finish_overwrite(plan, succeeded=False)
+                moved.append(path)
+        except BaseException as exc:  # interrupted or refused while setting aside: put back only what moved
+            for done in reversed(moved):
+                os.replace(backup / done.name, done)
+            backup.rmdir()
+            if isinstance(exc, OSError):
+                raise ConfigError(f"--overwrite: cannot set {path} aside into {backup} ({exc.strerror or exc}); "
+                                  f"nothing in {plan.out} was changed: make it writable, or choose another --out") from None
             raise
+        plan.backup = backup
 
 
 def plan_record(plan: Plan) -> dict[str, Any]:
@@ -679,6 +701,9 @@ def command(
         if resume and overwrite:
             raise ConfigError("--resume goes on with the lineage in --out and --overwrite replaces it: give one")
         created = not plan.out.exists()
+        if resume and created and plan.mode == "lineage":  # (other modes: _prepare_resume says they never resume)
+            raise ConfigError(f"--resume: {plan.out} does not exist, so there is no lineage to go on with; run the "
+                              "same command without --resume to start it (or check --out)")
         check_writable_folder(plan.out)
         with _removed_if_left_empty(plan.out, created), folder_lock(plan.out):  # a second `ncframe run` into
             # this folder is refused while this one runs

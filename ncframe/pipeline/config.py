@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ..api import GrowthStrategy, TopologyEvolver, check_settings_reported, result_settings
-from ..errors import ConfigError, NcframeError, NetworkFormatError
+from ..errors import ConfigError, NcframeError, NetworkFormatError, failure_text
 from ..network import Network
 from ..plugins import get_growth_strategy, get_simulator, get_trainer
 from ..shipped import shipped_path
@@ -566,6 +566,9 @@ def _construct(get: Any, settings: dict[str, Any], where: str, key: str) -> Any:
         raise ConfigError(f"{where}: {key}: {exc}") from None
     except TypeError as exc:
         raise ConfigError(f"{where}: {key}: bad settings for {cls.name!r}: {exc}") from None
+    except Exception as exc:  # a plugin's own error (a missing data file, a ValueError for a bad value)
+        raise ConfigError(f"{where}: {key}: constructing {cls.name!r} with {settings!r} failed:\n"
+                          f"{failure_text(exc)}") from None
 
 
 def _check_table(value: Any, where: str, key: str) -> None:

@@ -14,6 +14,7 @@ import numpy as np
 
 import ncframe
 from ncframe.complexity import DEFAULT_WEIGHT, network_complexity
+from ncframe.errors import ComplexityError
 
 from .config import NeatConfig
 from .genome import Genomes, to_network
@@ -30,6 +31,7 @@ class ComplexityScore:
         self.output_activation = config.output_activation_name
         self._cache: dict[bytes, float] = {}
         self.computed = 0
+        self.unresolved = 0
 
     def __call__(self, genomes: Genomes, i: int) -> float:
         n = self.tracker.count
@@ -39,7 +41,12 @@ class ComplexityScore:
             network = to_network(
                 genomes, i, self.tracker, activation=self.activation, output_activation=self.output_activation
             )
-            value = self._cache[key] = self.of_network(network)
+            try:
+                value = self.of_network(network)
+            except ComplexityError:  # float64 cannot resolve C_N here (large weight, deep graph): such a
+                value = -np.inf      # genome never counts as raising C_N, instead of ending the whole run
+                self.unresolved += 1
+            self._cache[key] = value
             self.computed += 1
         return value
 

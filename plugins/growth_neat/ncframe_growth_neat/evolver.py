@@ -18,7 +18,7 @@ import numpy as np
 
 import ncframe
 from ncframe.api import ProgressCallback, SeedLike
-from ncframe.errors import ConfigError
+from ncframe.errors import ComplexityError, ConfigError
 
 from .config import NeatConfig
 from .evaluation import EpisodeSeeds, TopologyCache, evaluate_population
@@ -210,7 +210,11 @@ class NeatEvolver(ncframe.TopologyEvolver):
             "final_details": [final.row(i) for i in range(len(final.fitness))],
         }
         if score is not None:
-            extra["champion_complexity"] = score.of_network(network)
+            try:
+                extra["champion_complexity"] = score.of_network(network)
+            except ComplexityError:  # float64 cannot resolve the champion's C_N at this weight
+                extra["champion_complexity"] = None
+            extra["complexity_unresolved"] = score.unresolved
         return ncframe.TrainingResult(
             network=network,
             history=history,

@@ -210,9 +210,10 @@ def mutate(
     """
     new_node = rng.random(rows.size) < config.add_node
     new_connection = rng.random(rows.size) < config.add_connection
-    weighted = rng.random(rows.size) < config.weight_mutation
+    weight_draw = rng.random(rows.size) < config.weight_mutation
+    weighted = weight_draw
     if config.structural_excludes_weights:
-        weighted &= ~(new_node | new_connection)
+        weighted = weight_draw & ~(new_node | new_connection)
     mutate_weight_rows(genomes, rows[weighted], config, tracker, rng)
     if config.evolve_bias:
         biased = rows[rng.random(rows.size) < config.bias_mutation]
@@ -225,16 +226,24 @@ def mutate(
             attempts=config.add_connection_attempts, weight_range=config.new_connection_range,
         )
         return
+    undone = []  # offspring whose every structural mutation was undone for not raising C_N
     for k in np.flatnonzero(new_node | new_connection):
         i = int(rows[k])
+        rejected, kept = stats.structural_rejections, False
         if new_node[k] and _structural(
             genomes, i, lambda: add_node(genomes, i, tracker, rng, split_bias=config.add_node_splits_bias,
                                          older_below=config.add_node_older_below),
             config, stats, score,
         ):
             stats.added_nodes += 1
+            kept = True
         if new_connection[k]:
-            _add_connection(genomes, i, config, tracker, rng, stats, score)
+            kept |= _add_connection(genomes, i, config, tracker, rng, stats, score)
+        if not kept and stats.structural_rejections > rejected and weight_draw[k] and not weighted[k]:
+            undone.append(i)
+    # docs/neat.md: when no structural mutation raises C_N the offspring keeps its structure and weight
+    # mutation still applies (structural_excludes_weights had skipped it when the mutation was drawn)
+    mutate_weight_rows(genomes, np.asarray(undone, dtype=np.int64), config, tracker, rng)
 
 
 def mutate_weight_rows(
@@ -307,7 +316,7 @@ def _mutate_biases(genomes: Genomes, rows: np.ndarray, config: NeatConfig, track
 
 
 def _add_connection(genomes: Genomes, i: int, config: NeatConfig, tracker: InnovationTracker,
-                    rng: np.random.Generator, stats: ReproductionStats, score: StructuralScore | None) -> None:
+                    rng: np.random.Generator, stats: ReproductionStats, score: StructuralScore | None) -> bool:
     """One add-connection mutation of genome ``i`` (kept only if it raises the score, when guided), counted."""
     if _structural(
         genomes, i,
@@ -316,6 +325,8 @@ def _add_connection(genomes: Genomes, i: int, config: NeatConfig, tracker: Innov
         config, stats, score,
     ):
         stats.added_connections += 1
+        return True
+    return False
 
 
 def _structural(
