@@ -263,8 +263,9 @@ def _make_register(kind: str, bases: tuple[type, ...], human: str, source: _Sour
         if existing is not None or (kind, name) in reg.clashes:
             # which one would run would depend on install order: none does; the name is refused when asked for
             claims = reg.clashes.setdefault(
-                (kind, name), [f"{existing.plugin} ({existing.distribution} {existing.version})"] if existing else [])
-            claims.append(f"{source.plugin} ({source.distribution} {source.version})")
+                (kind, name), [_claim(existing.plugin, existing.distribution, existing.version, existing.cls)]
+                if existing else [])
+            claims.append(_claim(source.plugin, source.distribution, source.version, cls))
             report = BrokenPlugin(source.plugin, source.distribution, source.version, reg.clash_message(kind, name))
             reg.broken.append(report)
             register.clash_reports.append(report)
@@ -277,6 +278,14 @@ def _make_register(kind: str, bases: tuple[type, ...], human: str, source: _Sour
 
     register.clash_reports = []  # what a hook that then fails must take back
     return register
+
+
+def _claim(plugin: str, distribution: str, version: str, cls: type) -> str:
+    """One side of a name clash, with its class: a subclass that forgot its own ``name`` inherits its base's."""
+    inherited = "name" not in vars(cls)
+    owner = next((b for b in cls.__mro__[1:] if "name" in vars(b)), None) if inherited else None
+    why = f", its 'name' inherited from {owner.__module__}.{owner.__qualname__}" if owner is not None else ""
+    return f"{plugin} ({distribution} {version}: class {cls.__module__}.{cls.__qualname__}{why})"
 
 
 def _positive_int(value: Any) -> bool:

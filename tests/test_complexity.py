@@ -310,7 +310,8 @@ def test_a_large_network_shows_progress_on_stderr_only(tmp_path):
     path = layered_network(5, [30, 30], 2).save(tmp_path / "big.json")  # 67 neurons: sampled
     result = CliRunner().invoke(main, ["complexity", str(path), "--json", "--samples", "4"])
     assert result.exit_code == 0, result.output
-    assert json.loads(result.stdout)["n"] == 67 and "C_N, subset sizes" in result.stderr
+    assert json.loads(result.stdout)["n"] == 67 and "C_N of 67 neurons, subset sizes: " in result.stderr
+    assert " eta " in result.stderr  # a line every ~10 % outside a terminal (a bar on one)
     seen = []
     cov = covariance_from_connections(layered_network(5, [30, 30], 2).adjacency(), 1.0)
     neural_complexity(cov, "sampled", samples=4, progress=lambda done, total: seen.append((done, total)))
@@ -355,6 +356,18 @@ def test_a_c_n_that_float64_cannot_resolve_is_refused_not_returned():
     assert math.isfinite(cx.network_complexity(chain, weight=2.5))
     with pytest.raises(cx.ComplexityError, match="at weight 7 this network's covariance is too ill-conditioned"):
         cx.network_complexity(chain, weight=7.0)
+
+
+def test_a_network_too_large_for_memory_is_a_clean_error(tmp_path, monkeypatch):
+    path = tmp_path / "big.json"
+    layered_network(5, [40, 30], 2).save(path)
+
+    def too_big(self):
+        raise MemoryError
+
+    monkeypatch.setattr(Network, "adjacency", too_big)
+    out = CliRunner().invoke(main, ["complexity", str(path)])
+    assert out.exit_code == 1 and "77 neurons: the 77 x 77 covariance" in out.output and "Traceback" not in out.output
 
 
 def test_a_sampled_c_n_that_sampled_nothing_says_it_is_exact(tmp_path):

@@ -646,6 +646,29 @@ def test_ncframe_run_default_budget_is_the_benchmarks_hundred_generations(tmp_pa
     assert (summary["generations"], summary["evaluations"], summary["solved"]) == (100, 100 * 150 + 1, False)
 
 
+def test_ncframe_run_takes_neat_settings_as_strategy_settings(tmp_path):
+    """--strategy-setting KEY=VALUE reaches the strategy (the same run as NeatEvolver with those settings), is
+    recorded in the summary, and a misspelt key is refused naming it, before anything is written."""
+    from click.testing import CliRunner
+
+    from ncframe.cli import main
+
+    args = ["run", "--task", "xor", "--strategy", "neat", "--seed", "3", "--json", "--quiet"]
+    result = CliRunner().invoke(main, [*args, "--strategy-setting", "complexity_guided=true",
+                                       "--strategy-setting", "population=60", "--out", str(tmp_path / "a")])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert summary["strategy_settings"]["complexity_guided"] is True and summary["strategy_settings"]["population"] == 60
+    same = NeatEvolver(complexity_guided=True, population=60).evolve(XorSimulator(), seed=3, max_evaluations=15001)
+    assert summary["evaluations"] == same.evaluations and summary["final_fitness"] == same.final_fitness
+    bad = CliRunner().invoke(main, [*args, "--strategy-setting", "complexty_guided=true", "--out", str(tmp_path / "b")])
+    assert bad.exit_code == 1 and "unknown NEAT setting(s) 'complexty_guided'" in bad.output
+    assert not (tmp_path / "b").exists()
+    lone = CliRunner().invoke(main, ["run", "--task", "xor", "--strategy-setting", "population=6", "--out",
+                                     str(tmp_path / "c")])
+    assert lone.exit_code == 1 and "--strategy-setting needs --strategy NAME" in lone.output
+
+
 @pytest.mark.parametrize("settings,seed,expected", [
     ({"reference_disabling": True}, 1, (35, 5250, 4, 13, 14.528835789)),
     ({"evolve_bias": True, "weight_mutation_scheme": "reference"}, 2, (37, 5550, 1, 7, 14.855370569)),

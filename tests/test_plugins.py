@@ -72,6 +72,17 @@ def test_a_name_two_plugins_claim_is_refused_when_asked_for_and_the_rest_works()
     assert any(b.plugin == "copycat" and "2 plugins register the simulator 'xor'" in b.error for b in reg.broken)
     assert plugins.get_simulator("racecar").name == "racecar"  # everything else keeps working
     assert "xor" not in reg.entries["simulator"]
+    # each side names its class; a subclass that forgot its own name is told where it inherited it from
+    assert "class ncframe.xor.XorSimulator" in reg.clash_message("simulator", "xor")
+
+    class Forgot(XorSimulator):  # meant to be a simulator of its own
+        pass
+
+    module = plugin_module("forgetful", register_simulators=lambda register: register(Forgot))
+    reg = plugins.reset(extra_plugins=((module, "forgetful"),))
+    message = reg.clash_message("simulator", "xor")
+    assert f"class {__name__}.{Forgot.__qualname__}, its 'name' inherited from ncframe.xor.XorSimulator" in message
+    plugins.reset()
 
 
 def test_wrong_type_marks_the_plugin_broken_and_keeps_the_rest():

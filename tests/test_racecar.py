@@ -298,7 +298,7 @@ def test_swapped_input_or_output_labels_are_refused(sim, tmp_path):
     with pytest.raises(SimulationError, match="input 4 .* labelled 'front', .* to a value it gives no label"):
         FewLabels().check_network(layered_network(5, [], 2, input_labels=["x", "y", "z", "w", "front"]))
     out = CliRunner().invoke(main, ["simulate", str(path)])
-    assert out.exit_code != 0 and "wired by position" in out.output, out.output
+    assert out.exit_code != 0 and "wired by position" in out.output and "drives the racecar only" in out.output, out.output
 
 
 # ------------------------------------------------------------------------- recording + CLI

@@ -453,6 +453,19 @@ def test_overwrite_stopped_while_setting_the_earlier_outputs_aside_loses_none_of
     assert run(*args, "--seed", "5", "--overwrite")[0] == 0  # and the folder is not left stuck
 
 
+def test_strategy_settings_of_a_lineage_are_part_of_its_plan(tmp_path: Path) -> None:
+    """--strategy-setting reaches a growth strategy, is recorded in plan.json, and --resume with another value is
+    refused as another plan."""
+    out = tmp_path / "o"
+    args = ["--task", "steer", "--strategy", "random", "--steps", "1", "--generations", "1", "--population", "2",
+            "--out", str(out), "--quiet"]
+    assert run(*args, "--strategy-setting", "record_complexity=false")[0] == 0
+    plan = json.loads((out / "plan.json").read_text())
+    assert plan["strategy_settings"]["record_complexity"] is False
+    code, output = run(*args, "--strategy-setting", "record_complexity=true", "--resume")
+    assert code != 0 and "strategy_settings.record_complexity" in output, output
+
+
 class _Raises(Steer):
     name: ClassVar[str] = "raises-on-construction"
 

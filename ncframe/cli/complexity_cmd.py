@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
-from contextlib import nullcontext
 
 import click
 
@@ -18,9 +16,10 @@ from ..complexity import (
 )
 from ..errors import ComplexityError
 from ..network import Network
+from .progress import Progress
 
 
-#: Networks from this size on get a progress bar (on stderr): smaller ones finish in a few seconds.
+#: Networks from this size on show their progress (on stderr): smaller ones finish in a few seconds.
 PROGRESS_FROM_N = 60
 
 
@@ -52,21 +51,25 @@ PROGRESS_FROM_N = 60
 def command(network_file: str, weight: float, method: str, samples: int, seed: int, as_json: bool) -> None:
     """Print the number of neurons n, the integration I(X) and the neural complexity C_N, in nats."""
     network = Network.load(network_file)
+    n = len(network.neurons)
     try:
         cov = trusted_covariance(network.adjacency(), weight)
+        i_x = integration(cov)
+        shown = n >= PROGRESS_FROM_N and method != "exact"  # on stderr: stdout keeps only the result (--json)
+        # A subset of k neurons costs about k^3 (its Cholesky factor): the progress counts that, so its ETA holds;
+        # outside a terminal (a log) it is a line every ~10 %.
+        with Progress(sum(k**3 for k in range(2, n)), f"C_N of {n} neurons, subset sizes", quiet=not shown) as bar:
+            c_n = neural_complexity(cov, method, samples=samples, seed=seed,  # type: ignore[arg-type]
+                                    progress=lambda done, total: bar.advance((done + 1) ** 3, f"size {done + 1}"))
     except ComplexityError as exc:  # e.g. a recurrent network at too large a weight: say which file
         raise ComplexityError(f"{network_file}: {exc}") from None
-    i_x = integration(cov)
-    n = int(cov.shape[0])
-    shown = n >= PROGRESS_FROM_N and method != "exact"  # stdout keeps only the result, so --json stays parseable
-    # A subset of k neurons costs about k^3 (its Cholesky factor): the bar counts that, so its ETA holds.
-    with (click.progressbar(length=sum(k**3 for k in range(2, n)), label="C_N, subset sizes", file=sys.stderr)
-          if shown else nullcontext()) as bar:
-        c_n = neural_complexity(cov, method, samples=samples, seed=seed,  # type: ignore[arg-type]
-                                progress=(lambda done, total: bar.update((done + 1) ** 3)) if shown else None)
+    except MemoryError:
+        raise ComplexityError(f"{network_file}: {n} neurons: the {n} x {n} covariance and its factors need about "
+                              f"{4 * 8 * n * n / 2**30:.1f} GiB, more than this machine could allocate; C_N of a "
+                              "network this size is out of reach here") from None
     doc = {
         "file": network_file,
-        "n": int(cov.shape[0]),
+        "n": n,
         "connections": len(network.enabled_connections),
         "weight": weight,
         "integration": i_x,

@@ -8,10 +8,8 @@ Every output file is written atomically; a lineage writes each stage as soon as 
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
-import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -41,6 +39,7 @@ from . import out_folder, terminate_unwinds
 from ..lineage import Stage, run_lineage
 from ..atomic import atomic_write_text, check_writable_folder, remove_temporaries
 from ..folderlock import LOCK, folder_lock
+from .progress import Progress
 from ..network import Network
 from ..pipeline.dataset import MANIFEST, RUN_SUMMARY
 from ..plugins import get_growth_strategy, get_simulator, get_trainer
@@ -55,49 +54,6 @@ OVERWRITTEN = ".overwritten"  # OUT/.overwritten/: an earlier run's outputs whil
 
 
 # ------------------------------------------------------------------ progress
-class Progress:
-    """A progress bar with ETA on a terminal; a plain line every ~10 % otherwise (logs, CI)."""
-
-    def __init__(self, total: int, label: str, *, quiet: bool = False):
-        self.total = max(int(total), 1)
-        self.label = label
-        self.quiet = quiet
-        self.tty = not quiet and sys.stderr.isatty()
-        self.done = 0
-        self.next_mark = 0
-        self.start = time.monotonic()
-        self._bar: Any = None
-
-    def __enter__(self) -> Progress:
-        if self.tty:
-            self._bar = click.progressbar(
-                length=self.total, label=self.label, show_eta=True, show_pos=True,
-                item_show_func=lambda text: text, file=sys.stderr,
-            )
-            self._bar.__enter__()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._bar is not None:
-            self._bar.__exit__(*exc)
-
-    def advance(self, n: int, text: str) -> None:
-        n = max(0, min(n, self.total - self.done))
-        self.done += n
-        if self.quiet:
-            return
-        if self._bar is not None:
-            self._bar.update(n, text)
-            return
-        if self.done >= self.next_mark or self.done == self.total:
-            elapsed = time.monotonic() - self.start
-            eta = elapsed / self.done * (self.total - self.done) if self.done else math.nan
-            click.echo(
-                f"{self.label}: {self.done}/{self.total} {text} elapsed {elapsed:.0f}s eta {eta:.0f}s", err=True
-            )
-            self.next_mark = self.done + max(1, self.total // 10)
-
-
 # ------------------------------------------------------------------ the plan
 @dataclass
 class Plan:
@@ -168,6 +124,7 @@ def make_plan(
     warm_start: bool = False,
     trainer_settings: dict[str, Any] | None = None,
     simulator_settings: dict[str, Any] | None = None,
+    strategy_settings: dict[str, Any] | None = None,
 ) -> Plan:
     """Resolve names, build every object and check the output folder; raise before any work."""
     simulator = _construct(get_simulator(task), simulator_settings or {}, f"simulator {task!r}")
@@ -178,7 +135,10 @@ def make_plan(
                           f"got {seed}")
     strategy_obj: GrowthStrategy | TopologyEvolver | None = None
     if strategy is not None:
-        strategy_obj = _construct(get_growth_strategy(strategy), {}, f"growth strategy {strategy!r}")
+        strategy_obj = _construct(get_growth_strategy(strategy), strategy_settings or {}, f"growth strategy {strategy!r}")
+        check_settings_reported(strategy_obj, strategy_settings or {}, f"growth strategy {strategy!r}")
+    elif strategy_settings:
+        raise ConfigError("--strategy-setting needs --strategy NAME (the growth strategy or topology evolver it sets)")
     if isinstance(strategy_obj, TopologyEvolver):
         given = [flag for flag, value in (("--topology", topology), ("--generations", generations),
                                           ("--population", population), ("--steps", steps),
@@ -188,7 +148,7 @@ def make_plan(
             raise ConfigError(
                 f"strategy {strategy!r} is a topology evolver (it builds its own networks); "
                 f"{', '.join(given)} {'does' if len(given) == 1 else 'do'} not apply to it: give --evaluations "
-                "instead (its own settings go in a pipeline file's strategy_settings)"
+                "instead, and its own settings as --strategy-setting KEY=VALUE (e.g. population=150)"
             )
         evaluations = DEFAULT_EVALUATIONS if evaluations is None else evaluations
         if evaluations < 1:
@@ -665,6 +625,9 @@ def _print_human(summary: dict[str, Any]) -> None:
               help="A trainer setting (value read as JSON, else as text), e.g. sigma=0.3; repeatable.")
 @click.option("--sim-setting", "sim_setting", multiple=True, metavar="KEY=VALUE",
               help="A simulator setting, e.g. noise=0; repeatable.")
+@click.option("--strategy-setting", "strategy_setting", multiple=True, metavar="KEY=VALUE",
+              help="A setting of the --strategy (a growth strategy or topology evolver), e.g. complexity_guided=true "
+                   "for neat; repeatable.")
 @click.option("--overwrite", is_flag=True, help="Replace the outputs of an earlier run in --out.")
 @click.option("--resume", is_flag=True,
               help="Go on with the growth lineage in --out after its last finished stage (the same options as the "
@@ -685,6 +648,7 @@ def command(
     warm_start: bool,
     trainer_setting: tuple[str, ...],
     sim_setting: tuple[str, ...],
+    strategy_setting: tuple[str, ...],
     overwrite: bool,
     resume: bool,
     as_json: bool,
@@ -696,7 +660,8 @@ def command(
                          population=population, seed=seed, out=out, strategy=strategy, steps=steps,
                          evaluations=evaluations, overwrite=overwrite, warm_start=warm_start,
                          trainer_settings=parse_settings(trainer_setting, "--trainer-setting"),
-                         simulator_settings=parse_settings(sim_setting, "--sim-setting"))
+                         simulator_settings=parse_settings(sim_setting, "--sim-setting"),
+                         strategy_settings=parse_settings(strategy_setting, "--strategy-setting"))
         check_out(plan.out)
         if resume and overwrite:
             raise ConfigError("--resume goes on with the lineage in --out and --overwrite replaces it: give one")

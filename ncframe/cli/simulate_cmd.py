@@ -43,7 +43,8 @@ def command(network: str | None, reference: bool, seed: int, noise: float | None
             sim.check_network(net)
             policy = CompiledNetwork(net).bind(net.parameters())
         except NcframeError as exc:
-            raise ConfigError(f"{network}: {exc}") from None
+            raise ConfigError(f"{network}: {exc} (`ncframe simulate` drives the racecar only: a network of another "
+                              "task is evaluated by `ncframe run --task NAME` when it trains)") from None
         controller = network
     evaluation = sim.evaluate(policy, seeds=[np.random.SeedSequence(seed)], record=record_path is not None)
     row = {"controller": controller, "seed": seed, "noise": sim.settings()["noise"], **evaluation.row(0)}
