@@ -114,6 +114,38 @@ def _disturb_global_rngs(k: int) -> None:
     random.seed(1000 + k)
 
 
+def probe_reproducible(simulator: Simulator, *, where: str) -> None:
+    """Evaluate three random networks twice on the same seeds, the global RNGs reseeded in between (and put back
+    after): a simulator that draws from numpy's or Python's global random state gives other results the second
+    time, which would make a run irreproducible without a word. Called before a run starts (``ncframe pipeline``,
+    ``ncframe run``); cheap, and only a probe: :func:`check_simulator` checks more."""
+    n_in, n_out = int(simulator.n_inputs), int(simulator.n_outputs)
+    compiled = CompiledNetwork(layered_network(n_in, [2], n_out))
+    params = np.random.default_rng(7).normal(0.0, 1.0, size=(3, compiled.n_params))
+    seeds = [np.random.SeedSequence(99, spawn_key=(i,)) for i in range(3)]
+    saved = np.random.get_state(), random.getstate()  # noqa: NPY002 - restored below
+    try:
+        runs = []
+        for k in range(2):
+            _disturb_global_rngs(k)
+            evaluation = simulator.evaluate(compiled.bind(params), seeds=seeds)
+            runs.append((check_fitness(simulator, evaluation, 3),
+                         {key: np.asarray(v) for key, v in evaluation.details.items()}))
+    finally:
+        np.random.set_state(saved[0])  # noqa: NPY002
+        random.setstate(saved[1])
+    (f0, d0), (f1, d1) = runs
+    same = np.array_equal(f0, f1) and d0.keys() == d1.keys() and all(
+        d0[k].shape == d1[k].shape and (np.array_equal(d0[k], d1[k], equal_nan=True) if d0[k].dtype.kind in "fc"
+                                        else np.array_equal(d0[k], d1[k])) for k in d0)
+    if not same:
+        raise SimulationError(
+            f"{where}: simulator {simulator.name!r} gave other results for the same seeds when numpy's and Python's "
+            f"global random states differed (fitness {f0.tolist()} then {f1.tolist()}): its episodes must draw "
+            "only from the seeds evaluate is given (np.random.default_rng(seed)), never np.random.* or random.*, "
+            "or the run could not be reproduced; ncframe.testing.check_simulator checks this and more")
+
+
 # -------------------------------------------------------------- growth strategies
 def sample_networks() -> list[Network]:
     """The networks growth strategies are checked on: the paper's 5x2 start, a layered net, a trained-looking one."""

@@ -27,7 +27,7 @@ from ncframe.api import (
     TrainingResult,
 )
 from ncframe.cli import main
-from ncframe.errors import NcframeError
+from ncframe.errors import NcframeError, SimulationError
 from ncframe.ga import GATrainer
 from ncframe.lineage import run_lineage, stage_seeds
 from ncframe.compiled import CompiledNetwork
@@ -464,6 +464,40 @@ def test_strategy_settings_of_a_lineage_are_part_of_its_plan(tmp_path: Path) -> 
     assert plan["strategy_settings"]["record_complexity"] is False
     code, output = run(*args, "--strategy-setting", "record_complexity=true", "--resume")
     assert code != 0 and "strategy_settings.record_complexity" in output, output
+
+
+class _GlobalNoise(Steer):
+    name: ClassVar[str] = "global-noise"
+
+    def evaluate(self, policy, *, seeds, record=False):
+        evaluation = super().evaluate(policy, seeds=seeds, record=record)
+        return Evaluation(fitness=evaluation.fitness + np.random.normal(0.0, 0.01, len(seeds)),  # the mistake
+                          details=evaluation.details)
+
+
+def test_a_simulator_drawing_from_the_global_random_state_is_refused_before_a_run(tmp_path: Path) -> None:
+    """Its runs could not be reproduced; found by a probe before anything is written (ncframe run and pipeline)."""
+    from ncframe.pipeline import load_pipeline, run_pipeline
+    from ncframe.executors import LocalExecutor
+
+    class More:
+        @hookimpl
+        def register_simulators(self, register):
+            register(_GlobalNoise)
+
+    plugins.reset(extra_plugins=((_TestPlugins(), "run-cmd-test-plugins"), (More(), "global-noise-plugin")))
+    state = np.random.get_state()[1].copy()
+    out = tmp_path / "o"
+    code, output = run("--task", "global-noise", "--generations", "1", "--population", "2", "--out", str(out))
+    assert code == 1 and "simulator 'global-noise' gave other results for the same seeds" in output, output
+    assert "never np.random.* or random.*" in output and not out.exists()
+    assert np.array_equal(np.random.get_state()[1], state)  # the probe puts the global state back
+    layered_network(5, [], 2).save(tmp_path / "net.json")
+    (tmp_path / "p.toml").write_text('[pipeline]\ntask = "global-noise"\nrepeats = 1\nseed = 1\n[trainer]\npopulation = 2\n'
+                                     'generations = 1\n[[arms]]\nname = "a"\ntopology = "net.json"\n')
+    with pytest.raises(SimulationError, match="pipeline 'p': simulator 'global-noise' gave other results"):
+        run_pipeline(load_pipeline(str(tmp_path / "p.toml")), tmp_path / "run", LocalExecutor(workers=1))
+    assert not (tmp_path / "run").exists()
 
 
 class _Raises(Steer):

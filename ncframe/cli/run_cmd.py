@@ -43,6 +43,7 @@ from .progress import Progress
 from ..network import Network
 from ..pipeline.dataset import MANIFEST, RUN_SUMMARY
 from ..plugins import get_growth_strategy, get_simulator, get_trainer
+from ..testing import probe_reproducible
 from ..storage import detail_means, evaluation_rows, history_rows, json_text, write_rows
 from ..topologies import load_topology
 
@@ -130,6 +131,7 @@ def make_plan(
     simulator = _construct(get_simulator(task), simulator_settings or {}, f"simulator {task!r}")
     check_settings_reported(simulator, simulator_settings or {}, f"simulator {task!r}")
     simulator.check_counts()
+    probe_reproducible(simulator, where=f"--task {task}")  # a simulator drawing from the global random state
     if not 0 <= seed <= MAX_SEED:
         raise ConfigError(f"--seed must be an integer from 0 to {MAX_SEED} (it is stored as a 64-bit integer), "
                           f"got {seed}")

@@ -20,6 +20,8 @@ from typing import Any, TextIO
 
 from ..api import Executor, result_settings
 from ..errors import ExecutorError, NcframeError
+from ..plugins import get_simulator
+from ..testing import probe_reproducible
 from .config import PipelineConfig
 from .dataset import MAIN_DEPENDENCIES, RunFolder, describe_code, now, part_name, session_entry
 from .stage import StageOutput, StageTask, run_stage
@@ -112,6 +114,8 @@ def run_pipeline(
             and len(folder.finished()) == total:
         err.write(f"{out}: every stage of this run is finished; nothing to run\n")
         return RunSummary(Path(out), True, total, total, 0, 0.0)
+    # a simulator drawing from the global random state would make every stage irreproducible without a word
+    probe_reproducible(get_simulator(config.task)(**config.simulator_settings), where=f"pipeline {config.name!r}")
     try:
         executor.start()  # an executor that cannot start (a cluster out of reach) fails here, before any change
     except NcframeError:
