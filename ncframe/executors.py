@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import threading
 import time
 from collections import deque
@@ -48,7 +49,7 @@ class LocalExecutor(Executor):
             return
         pool = self._start_pool()
         pending = self._running  # one set, updated in place: close() sees every future the moment it exists
-        pending.update(pool.submit(fn, item) for item in items)
+        pending.update(_submit(pool, fn, item) for item in items)
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             pending -= done
@@ -69,7 +70,7 @@ class LocalExecutor(Executor):
                 ready.extendleft(reversed(list(follow(result))))
             return
         pool = self._start_pool()
-        yield from _chained(lambda item: pool.submit(fn, item),
+        yield from _chained(lambda item: _submit(pool, fn, item),
                             lambda running: wait(running, return_when=FIRST_COMPLETED)[0],
                             lambda: self.workers, ready, follow,
                             self._running,  # one set, updated in place (see run)
@@ -120,6 +121,21 @@ def _pool(workers: int) -> ProcessPoolExecutor:
     # spawn: MuJoCo and BLAS thread pools do not survive fork reliably.
     return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                initializer=_exit_with_parent, initargs=(os.getpid(),))
+
+
+def _submit(pool: ProcessPoolExecutor, fn: Callable[[Any], Any], item: Any) -> Any:
+    """``pool.submit(fn, item)`` with SIGINT blocked in this thread meanwhile: a submit may start a worker, and a
+    worker inherits the blocked signal, so it never sees Ctrl-C, which a terminal sends to the whole process
+    group; the pipeline sees it and stops its workers (:meth:`LocalExecutor.close`). A worker interrupted itself
+    printed a traceback, and one interrupted while idle could die holding the pool's queue lock, so that the
+    shutdown hung. A Ctrl-C pressed during the submit is delivered once it returns, not lost."""
+    if not hasattr(signal, "pthread_sigmask"):  # not on Windows
+        return pool.submit(fn, item)
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        return pool.submit(fn, item)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
 
 
 def _exit_with_parent(parent: int) -> None:

@@ -18,8 +18,8 @@ from typing import Any
 import pluggy
 
 from . import hookspecs
-from .api import Executor, GrowthStrategy, Simulator, TopologyEvolver, Trainer
-from .errors import DuplicatePluginError, UnknownPluginError
+from .api import Executor, GrowthStrategy, Simulator, TopologyEvolver, Trainer, check_settings_reported
+from .errors import ConfigError, DuplicatePluginError, NcframeError, PluginError, UnknownPluginError, failure_text
 from .fingerprint import package_digest
 
 ENTRY_POINT_GROUP = "ncframe"
@@ -349,3 +349,26 @@ def plugin_versions() -> dict[str, str]:
     """Distribution -> version for every distribution that provided a plugin (for manifests)."""
     reg = registry()
     return {e.distribution: e.version for e in reg.all_entries()}
+
+
+def construct(cls: type, settings: dict[str, Any], who: str) -> Any:
+    """``cls(**settings)`` for a plugin's component, named ``who`` (e.g. "simulator 'racecar'") in errors: settings
+    its constructor cannot take are a ConfigError; ncframe's own errors pass as they are; any other exception
+    from inside it (a missing data file, a bug) is a PluginError with its type, message and last frames. The
+    component must report every given setting in ``settings()`` (:func:`ncframe.api.check_settings_reported`)."""
+    import inspect
+
+    try:  # a TypeError from the call itself could come from inside the constructor: check the arguments first
+        inspect.signature(cls).bind(**settings)
+    except TypeError as exc:
+        raise ConfigError(f"{who}: bad settings {sorted(settings)}: {exc}") from None
+    except ValueError:  # no signature to check
+        pass
+    try:
+        component = cls(**settings)
+    except NcframeError:
+        raise
+    except Exception as exc:
+        raise PluginError(f"{who} could not be constructed with settings {settings!r}:\n{failure_text(exc)}") from None
+    check_settings_reported(component, settings, who)
+    return component

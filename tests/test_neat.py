@@ -327,6 +327,28 @@ def test_an_offspring_whose_structural_mutations_were_all_undone_still_gets_its_
     assert (genomes.weight[:, :n] != before.weight).any(axis=1).all()  # every one of them weight-mutated
 
 
+def test_refocused_offspring_whose_new_link_was_undone_are_not_exact_copies_of_the_champion():
+    """The same rule in the "super champions" refocus: there a bred offspring gets a new link instead of a weight
+    mutation; when the link is undone for not raising C_N, its weights are mutated (one copy is the elite)."""
+    from ncframe_growth_neat.reproduction import ReproductionStats, _super_champions, mutate
+
+    tracker = InnovationTracker(3, 1)
+    genomes = Genomes.initial(20, tracker, np.random.default_rng(0), 1.0)
+    grow = NeatConfig.from_mapping({"add_node": 1.0, "add_connection": 0.0, "add_node_older_below": 0})
+    mutate(genomes, np.arange(20), grow, tracker, np.random.default_rng(3), ReproductionStats(), score=None)
+    config = NeatConfig.from_mapping({"add_connection": 1.0, "add_node": 0.0})
+    species = Species(id=0, rep_present=genomes.present[0].copy(), rep_weight=genomes.weight[0].copy(), created=0,
+                      members=np.arange(20))
+    stats = ReproductionStats()
+    children, _, stats = _super_champions(genomes, np.arange(20.0), [species], np.array([0]), config, tracker,
+                                          np.random.default_rng(5), stats, score=lambda g, i: 0.0)
+    n, champion = genomes.present.shape[1], 19
+    copies = [bool((children.present[i, :n] == genomes.present[champion]).all()
+                   and (children.weight[i, :n] == genomes.weight[champion]).all() and not children.present[i, n:].any())
+              for i in range(20)]
+    assert stats.structural_rejections > 0 and sum(copies) == 1
+
+
 def test_a_c_n_float64_cannot_resolve_does_not_end_a_guided_run():
     """At a large constant weight some genomes' C_N is refused as untrustworthy (docs/complexity.md): such a
     mutation counts as not raising C_N, and the run goes on to its budget."""

@@ -883,7 +883,7 @@ def test_a_plugin_whose_constructor_raises_is_named_when_the_pipeline_loads(tmp_
     try:
         path = write_pipeline(tmp_path, text=PIPELINE.format(repeats=1, generations=1).replace(
             'task = "xor"', 'task = "needs-data"'))
-        with pytest.raises(ConfigError, match=r"(?s)xortest.toml: .*constructing 'needs-data' with \{\} failed:.*"
+        with pytest.raises(ConfigError, match=r"(?s)xortest.toml: .*'needs-data' could not be constructed with settings \{\}:.*"
                                               r"FileNotFoundError.*table.csv"):
             load_pipeline(str(path))
     finally:
@@ -940,9 +940,9 @@ def test_workers_do_not_outlive_a_killed_pipeline(tmp_path, sig, group):
     while len(workers) < 3 and time.monotonic() < deadline:  # two workers plus the resource tracker
         workers = children()
         time.sleep(0.05)
-    # the workers are busy with their first stages now (on a loaded machine a spawned worker can take over a
-    # second to import ncframe, and Ctrl-C in an import prints that worker's traceback; tests a later moment)
-    time.sleep(3.0)
+    # the workers are busy with their first stages now, or on a loaded machine still importing ncframe: either
+    # way they never see the Ctrl-C (SIGINT is blocked in them, executors._submit), the pipeline stops them
+    time.sleep(1.0)
     if group:
         os.killpg(proc.pid, sig)
     else:

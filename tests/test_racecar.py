@@ -481,3 +481,26 @@ def test_batch_threads_change_no_result_so_they_are_a_speed_setting():
         np.testing.assert_array_equal(runs[0].details[key], runs[1].details[key])
     for one, two in zip(runs[0].trajectories, runs[1].trajectories):
         assert one.keys() == two.keys() and all(np.array_equal(one[k], two[k], equal_nan=True) for k in one)
+
+
+def test_recorded_inputs_and_outputs_are_each_cars_own_and_recording_changes_nothing(sim):
+    """Cars that stop at different steps (the running ones are then a subset, in ids order): each car's
+    recorded outputs are its own network's answer to its recorded inputs, and record=True changes no result."""
+    from ncframe.compiled import CompiledNetwork
+
+    net = layered_network(5, [3], 2)
+    rng = np.random.default_rng(0)
+    params = rng.normal(0.0, 1.5, (6, net.parameters().size))
+    compiled = CompiledNetwork(net)
+    seeds = lambda: [np.random.SeedSequence(i) for i in range(6)]  # noqa: E731
+    rec = sim.evaluate(compiled.bind(params), seeds=seeds(), record=True)
+    plain = sim.evaluate(compiled.bind(params), seeds=seeds(), record=False)
+    np.testing.assert_array_equal(rec.fitness, plain.fitness)
+    for key in plain.details:
+        np.testing.assert_array_equal(rec.details[key], plain.details[key])
+    assert len({len(t["time"]) for t in rec.trajectories}) > 1  # they stopped at different steps
+    for i, t in enumerate(rec.trajectories):
+        asked = np.isfinite(t["inputs"]).all(axis=1)
+        assert asked[:-1].all()
+        own = compiled.bind(params[i : i + 1]).act(t["inputs"][asked], np.zeros(int(asked.sum()), dtype=np.intp))
+        np.testing.assert_array_equal(own, t["outputs"][asked])

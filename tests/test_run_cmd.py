@@ -417,6 +417,12 @@ def test_a_pipeline_folder_is_never_written_into_overwrite_or_not(tmp_path: Path
     code, output = run("--task", "steer", "--generations", "1", "--population", "2", "--out", str(out / "stages"))
     assert code != 0 and f"is inside {out}, an `ncframe pipeline` run" in output, output
     assert sorted(p.name for p in (out / "stages").iterdir()) == ["start-r000-s0.parquet"]
+    # `..` is resolved: a folder beside the run is not inside it
+    beside = tmp_path / "beside"
+    code, output = run("--task", "steer", "--generations", "1", "--population", "2", "--quiet",
+                       "--out", str(out / "stages" / ".." / ".." / "beside"))
+    assert code == 0, output
+    assert (beside / "network.json").is_file() and not (out / "beside").exists()
     assert (out / "stages" / "start-r000-s0.parquet").read_bytes() == b"a finished stage"
 
 
@@ -522,6 +528,29 @@ def test_a_plugin_whose_constructor_raises_gets_a_clean_error_naming_it(tmp_path
     assert code == 1 and "simulator 'raises-on-construction' could not be constructed" in output, output
     assert "FileNotFoundError" in output and "track-data.csv" in output and "test_run_cmd.py" in output
     assert output.startswith("Error: ") and "click" not in output and not out.exists()  # the plugin's frames only
+
+
+class _TypeErrorInside(Steer):
+    name: ClassVar[str] = "type-error-inside"
+
+    def __init__(self, **settings):
+        len(None)  # a bug in the plugin, not a setting it cannot take
+
+
+def test_a_type_error_inside_a_constructor_is_the_plugins_bug_not_bad_settings(tmp_path: Path) -> None:
+    class More:
+        @hookimpl
+        def register_simulators(self, register):
+            register(_TypeErrorInside)
+
+    plugins.reset(extra_plugins=((_TestPlugins(), "run-cmd-test-plugins"), (More(), "type-error-plugin")))
+    code, output = run("--task", "type-error-inside", "--generations", "1", "--population", "2",
+                       "--out", str(tmp_path / "o"))
+    assert code == 1 and "could not be constructed" in output and "bad settings" not in output, output
+    assert "TypeError" in output and "len(None)" in output  # the plugin's own frame
+    code, output = run("--task", "steer", "--sim-setting", "noise=1", "--generations", "1", "--population", "2",
+                       "--out", str(tmp_path / "o"))
+    assert code == 1 and "simulator 'steer': bad settings ['noise']" in output, output
 
 
 def test_a_boolean_mask_is_refused_as_rows():

@@ -29,7 +29,6 @@ from ..api import (
     TopologyEvolver,
     Trainer,
     TrainingResult,
-    check_settings_reported,
     check_training_result,
     json_compatible,
     result_settings,
@@ -42,7 +41,7 @@ from ..folderlock import LOCK, folder_lock
 from .progress import Progress
 from ..network import Network
 from ..pipeline.dataset import MANIFEST, RUN_SUMMARY
-from ..plugins import get_growth_strategy, get_simulator, get_trainer
+from ..plugins import construct, get_growth_strategy, get_simulator, get_trainer
 from ..testing import probe_reproducible
 from ..storage import detail_means, evaluation_rows, history_rows, json_text, write_rows
 from ..topologies import load_topology
@@ -96,19 +95,6 @@ class Plan:
         return ", ".join(parts)
 
 
-def _construct(cls: type, settings: dict[str, Any], who: str) -> Any:
-    """``cls(**settings)``; a plugin's own exception (not ncframe's) becomes a PluginError naming the plugin,
-    with the exception's type, message and last frames, instead of a raw traceback."""
-    try:
-        return cls(**settings)
-    except NcframeError:
-        raise
-    except TypeError as exc:
-        raise ConfigError(f"{who}: bad settings {sorted(settings)}: {exc}") from None
-    except Exception as exc:
-        raise PluginError(f"{who} could not be constructed with settings {settings!r}:\n{failure_text(exc)}") from None
-
-
 def make_plan(
     *,
     task: str,
@@ -128,8 +114,7 @@ def make_plan(
     strategy_settings: dict[str, Any] | None = None,
 ) -> Plan:
     """Resolve names, build every object and check the output folder; raise before any work."""
-    simulator = _construct(get_simulator(task), simulator_settings or {}, f"simulator {task!r}")
-    check_settings_reported(simulator, simulator_settings or {}, f"simulator {task!r}")
+    simulator = construct(get_simulator(task), simulator_settings or {}, f"simulator {task!r}")
     simulator.check_counts()
     probe_reproducible(simulator, where=f"--task {task}")  # a simulator drawing from the global random state
     if not 0 <= seed <= MAX_SEED:
@@ -137,8 +122,7 @@ def make_plan(
                           f"got {seed}")
     strategy_obj: GrowthStrategy | TopologyEvolver | None = None
     if strategy is not None:
-        strategy_obj = _construct(get_growth_strategy(strategy), strategy_settings or {}, f"growth strategy {strategy!r}")
-        check_settings_reported(strategy_obj, strategy_settings or {}, f"growth strategy {strategy!r}")
+        strategy_obj = construct(get_growth_strategy(strategy), strategy_settings or {}, f"growth strategy {strategy!r}")
     elif strategy_settings:
         raise ConfigError("--strategy-setting needs --strategy NAME (the growth strategy or topology evolver it sets)")
     if isinstance(strategy_obj, TopologyEvolver):
@@ -184,8 +168,7 @@ def make_plan(
             raise ConfigError(f"{twice[0]} is given twice, as --{twice[0]} and as --trainer-setting {twice[0]}=...; "
                               "give it once")
         settings.update(flags)
-        trainer = _construct(get_trainer(trainer_name), settings, f"trainer {trainer_name!r}")
-        check_settings_reported(trainer, settings, f"trainer {trainer_name!r}")
+        trainer = construct(get_trainer(trainer_name), settings, f"trainer {trainer_name!r}")
         label = Path(topology).stem if topology.endswith(".json") else topology
         if strategy_obj is None:
             out = out or Path("runs") / f"{task}-{label}-seed{seed}"
@@ -209,9 +192,10 @@ def check_out(out: Path) -> None:
     """Refuse an --out that is a file or holds an ``ncframe pipeline`` run (before anything is created)."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} exists and is not a folder; choose another --out")
-    for folder in (out, *out.absolute().parents):  # a pipeline run's folder, or one inside it (DIR/stages...)
+    real = out.resolve()  # `..` and symbolic links resolved: the folder that would really be written
+    for folder in (real, *real.parents):  # a pipeline run's folder, or one inside it (DIR/stages...)
         if (folder / MANIFEST).exists():
-            where = "holds an" if folder == out else f"is inside {folder}, an"
+            where = "holds an" if folder == real else f"is inside {folder}, an"
             raise ConfigError(f"--out {out} {where} `ncframe pipeline` run ({MANIFEST}); `ncframe run` never writes "
                               "into one, --overwrite or not: choose another --out")
 

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..api import GrowthStrategy, TopologyEvolver, check_settings_reported, result_settings
-from ..errors import ConfigError, NcframeError, NetworkFormatError, failure_text
+from ..api import GrowthStrategy, TopologyEvolver, result_settings
+from ..errors import ConfigError, NcframeError, NetworkFormatError
 from ..network import Network
-from ..plugins import get_growth_strategy, get_simulator, get_trainer
+from ..plugins import construct, get_growth_strategy, get_simulator, get_trainer
 from ..shipped import shipped_path
 
 PIPELINE_DIR = shipped_path("pipelines")  # the checkout's pipelines/, or the copy a wheel carries
@@ -559,16 +559,9 @@ def _lookup(get: Any, where: str, key: str) -> Any:
 def _construct(get: Any, settings: dict[str, Any], where: str, key: str) -> Any:
     cls = _lookup(get, where, key)
     try:
-        component = cls(**settings)
-        check_settings_reported(component, settings, repr(cls.name))
-        return component
+        return construct(cls, settings, repr(cls.name))
     except NcframeError as exc:
         raise ConfigError(f"{where}: {key}: {exc}") from None
-    except TypeError as exc:
-        raise ConfigError(f"{where}: {key}: bad settings for {cls.name!r}: {exc}") from None
-    except Exception as exc:  # a plugin's own error (a missing data file, a ValueError for a bad value)
-        raise ConfigError(f"{where}: {key}: constructing {cls.name!r} with {settings!r} failed:\n"
-                          f"{failure_text(exc)}") from None
 
 
 def _check_table(value: Any, where: str, key: str) -> None:

@@ -1,5 +1,6 @@
-"""Rerun recordings under DIR/routes/: each arm's best and worst final controller driving, and
-every arm's learning curve as scalar series in one recording.
+"""Rerun recordings under DIR/routes/: each arm's best and worst final controller driving, Fig. 8's good
+and Fig. 9's poor controller driving together (``fig8-fig9.rrd``), and every arm's learning curve as scalar
+series in one recording.
 
 The route recordings are written by :func:`ncframe.racecar.recording.write_route_recording`
 with its default blueprint, :func:`ncframe.racecar.recording.route_blueprint` (the racecar package
@@ -64,6 +65,7 @@ def curves_blueprint(arms: list[str]) -> rrb.Blueprint:
 
 FIGURE_OF_ROLE = {"good": "Fig. 8", "poor": "Fig. 9"}
 PAIR_FILE = "fig8-fig9.rrd"
+SUPERSEDED = ("fig8-good.rrd", "fig9-poor.rrd")  # one-car Fig. 8/9 recordings of reports before the pair file
 
 
 def _redrive_options(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
@@ -114,6 +116,8 @@ def make_routes(run: RunData, drives: dict[str, Any]) -> dict[str, Any]:
         from ..racecar.recording import write_pair_recording, write_route_recording
 
         redrive = _redrive_options(run, drives)
+        for name in SUPERSEDED:  # a report rewritten in a folder of an older one: the pair file replaces them
+            (folder / name).unlink(missing_ok=True)
         summaries: dict[tuple[str, int, int], dict[str, str]] = {}
         files: list[Path] = []  # the route recordings written
         figure_of = {(c.arm, c.repeat, c.step): FIGURE_OF_ROLE[c.role] for c in drives["choices"]

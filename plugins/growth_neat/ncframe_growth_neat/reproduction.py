@@ -299,8 +299,12 @@ def _super_champions(
     if config.evolve_bias:
         biased = bred[~link][rng.random(int((~link).sum())) < config.bias_mutation]
         _mutate_biases(children, biased, config, tracker, rng)
+    undone = []  # as in mutate: a link undone for not raising C_N leaves an exact copy otherwise
     for i in bred[link].tolist():
-        _add_connection(children, i, config, tracker, rng, stats, score)
+        rejected = stats.structural_rejections
+        if not _add_connection(children, i, config, tracker, rng, stats, score) and stats.structural_rejections > rejected:
+            undone.append(i)
+    mutate_weight_rows(children, np.asarray(undone, dtype=np.int64), config, tracker, rng)
     stats.offspring = {species[k].id: c for k, c in zip(top.tolist(), counts)}
     stats.elites = len(copies)
     return children, list(species), stats
