@@ -653,6 +653,8 @@ def test_racecar_routes_are_recorded_and_read_back(tmp_path, monkeypatch):
         pytest.fail(f"racecar simulator missing: {exc}")
     arms = [ARMS[1], dict(ARMS[3], steps=1)]
     fake_run(tmp_path, repeats=2, arms=arms, task="racecar")
+    (tmp_path / "routes").mkdir()
+    (tmp_path / "routes" / "fig8-good.rrd").write_bytes(b"an older report's one-car Fig. 8 recording")
     write_report(tmp_path)
     routes = tmp_path / "routes"
     assert {p.name for p in routes.glob("*.rrd")} == {"learning_curves.rrd", "benchmark1-best.rrd",
