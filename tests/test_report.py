@@ -41,7 +41,7 @@ MEANS = {("start", 0): 0.1, ("benchmark1", 0): 10.0, ("random", 0): 0.1, ("rando
 
 
 def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=(), task: str = "racecar",
-             means=MEANS, attempts: int = 2, cn_growth: float = 0.2) -> Path:
+             means=MEANS, attempts: int = 2, cn_growth: float = 0.2, extra=None) -> Path:
     """A run folder in the pipeline's exact schema with known fitness values (no simulator needed)."""
     rng = np.random.default_rng(seed)
     base = layered_network(5, [2], 2)
@@ -58,7 +58,7 @@ def fake_run(root: Path, *, repeats: int = 6, seed: int = 0, arms=ARMS, skip=(),
                        "sections": 10.0, "laps": 0.0, "time": 120.0, "reason": "timeout", "neurons": 7 + step,
                        "hidden": step, "connections": 10 + 2 * step, "complexity": 2.0 * (1 + cn_growth * step),
                        "evaluations": 100, "generations": 4, "wall_seconds": 0.1, "network_json": net,
-                       "extra_json": "{}", "config_hash": "x"}
+                       "extra_json": json.dumps((extra or {}).get((arm["name"], repeat), {})), "config_hash": "x"}
                 gens = [{**key, "generation": g, "lineage_generation": step * 4 + g, "best": fit * (g + 1) / 4,
                          "mean": fit * g / 8, "sd": 0.1, "evaluations": 25 * (g + 1)} for g in range(4)]
                 name = part_name(arm["name"], repeat, step)
@@ -272,6 +272,18 @@ def test_partial_run_reports_what_is_there_and_what_is_missing(tmp_path):
     assert "arm `complexity`: 2 stage(s) not finished (r1s3, r2s3)" in text
     assert "has not finished" in text and "partial dataset" in text
     assert "Complexification step 3 has 1 repeat" in text  # one lineage reached step 3: no test, said in words
+
+
+def test_an_evolvers_budget_what_it_spent_and_why_it_stopped_are_stated(tmp_path):
+    """An evolver that stops when solved (NEAT on a task with a `solved` detail) may spend a fraction of an
+    "equal" budget: the protocol says how much, and why each repeat stopped."""
+    neat = {"name": "neat", "label": "NEAT", "kind": "evolver", "steps": 0, "strategy": "neat", "evaluations": 120}
+    stops = {("neat", 0): {"stop_reason": "solved"}, ("neat", 1): {"stop_reason": "max_evaluations"},
+             ("neat", 2): {"stop_reason": "max_evaluations"}}
+    fake_run(tmp_path, repeats=3, arms=ARMS + [neat], means={**MEANS, ("neat", 0): 5.0}, extra=stops)
+    text = write_report(tmp_path, figures=False, routes=False).read_text()
+    assert ("arm `neat` (NEAT): a budget of 120 episodes per repeat; spent 100 on average (100-100, final episodes "
+            "included); stopped: 2 of 3 repeats by max evaluations, 1 of 3 repeats by solved") in text
 
 
 def test_empty_folder_is_a_clear_error(tmp_path):

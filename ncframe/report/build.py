@@ -6,6 +6,7 @@ Everything the report says is computed here from the dataset; the paper's number
 
 from __future__ import annotations
 
+import json
 import math
 import shlex
 from dataclasses import dataclass, field
@@ -531,6 +532,36 @@ def _problems(run: RunData) -> list[str]:
     return out
 
 
+def _evolver_budgets(run: RunData, config: dict[str, Any]) -> list[str]:
+    """Each topology evolver's budget beside what its repeats spent, and why they stopped: an evolver that stops
+    when a task's `solved` detail says so (NEAT) may spend a fraction of an "equal" budget."""
+    budgets = {a.get("name"): a.get("evaluations") for a in config.get("arms") or [] if isinstance(a, dict)}
+    out = []
+    for arm in run.arms:
+        rows = run.stages[run.stages["arm"] == arm.name]
+        if arm.kind != "evolver" or rows.empty:
+            continue
+        spent = rows["evaluations"].astype(float)
+        reasons: dict[str, int] = {}
+        for text in rows["extra_json"]:
+            try:
+                reason = json.loads(text).get("stop_reason") if isinstance(text, str) else None
+            except (ValueError, AttributeError):
+                reason = None
+            if isinstance(reason, str):
+                reasons[reason] = reasons.get(reason, 0) + 1
+        budget = budgets.get(arm.name)
+        said = f"arm `{arm.name}` ({arm.label}): " + (f"a budget of {budget:,} episodes per repeat; "
+                                                       if isinstance(budget, int) else "")
+        said += (f"spent {spent.mean():,.0f} on average ({spent.min():,.0f}-{spent.max():,.0f}, final episodes "
+                 "included)")
+        if reasons:
+            said += "; stopped: " + ", ".join(f"{n} of {len(rows)} repeats by {r.replace('_', ' ')}"
+                                              for r, n in sorted(reasons.items()))
+        out.append(said)
+    return out
+
+
 def _protocol(doc: Document, run: RunData) -> None:
     """What a reader citing the run needs and would otherwise dig out of manifest.json."""
     m = run.manifest or {}
@@ -560,6 +591,7 @@ def _protocol(doc: Document, run: RunData) -> None:
     for arm in run.arms:
         if arm.name in strategies:
             items.append(f"arm `{arm.name}` ({arm.label}), strategy `{arm.strategy}`: {settings(strategies[arm.name])}")
+    items += _evolver_budgets(run, config)
     versions = m.get("versions") if isinstance(m.get("versions"), dict) else {}
     platform = m.get("platform") if isinstance(m.get("platform"), dict) else {}
     if versions:
