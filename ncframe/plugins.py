@@ -127,6 +127,7 @@ def load_plugins(
         try:
             module = importlib.import_module(module_name)
         except Exception as exc:  # a built-in that cannot import (missing dependency)
+            _reraise_interrupt(exc)
             reg.broken.append(BrokenPlugin(module_name, "ncframe", __version__, _describe(exc)))
             continue
         _register(pm, module, module_name, source, sources, reg)
@@ -139,6 +140,7 @@ def load_plugins(
             try:
                 obj = ep.load()
             except (Exception, SystemExit) as exc:  # SystemExit: a module that runs argparse on import
+                _reraise_interrupt(exc)
                 reg.broken.append(
                     BrokenPlugin(
                         source.plugin,
@@ -349,6 +351,17 @@ def plugin_versions() -> dict[str, str]:
     """Distribution -> version for every distribution that provided a plugin (for manifests)."""
     reg = registry()
     return {e.distribution: e.version for e in reg.all_entries()}
+
+
+def _reraise_interrupt(exc: BaseException) -> None:
+    """Ctrl-C while an extension module initialises comes back as an ImportError ("initialization failed") with
+    the KeyboardInterrupt as its context: the user stopped the command, the plugin is not broken."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            raise KeyboardInterrupt from None
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
 
 
 def construct(cls: type, settings: dict[str, Any], who: str) -> Any:

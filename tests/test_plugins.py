@@ -85,6 +85,28 @@ def test_a_name_two_plugins_claim_is_refused_when_asked_for_and_the_rest_works()
     plugins.reset()
 
 
+def test_ctrl_c_while_a_plugin_imports_stops_the_command_instead_of_marking_the_plugin_broken(monkeypatch):
+    """An extension module interrupted while it initialises raises ImportError with the KeyboardInterrupt as its
+    context: that is the user stopping the command (before: "unknown simulator 'racecar' ... broken plugins")."""
+    import importlib
+
+    real = importlib.import_module
+
+    def interrupted(name, *args, **kwargs):
+        if name == "ncframe.default_simulators":
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt:
+                raise ImportError("initialization failed")  # as an extension's init reports it
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(importlib, "import_module", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        plugins.reset()
+    monkeypatch.setattr(importlib, "import_module", real)
+    plugins.reset()
+
+
 def test_wrong_type_marks_the_plugin_broken_and_keeps_the_rest():
     module = plugin_module("wrongtype", register_simulators=lambda register: register(Grow))
     reg = plugins.reset(extra_plugins=((module, "wrongtype"),))
