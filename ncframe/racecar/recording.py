@@ -18,7 +18,8 @@ grows the route with the car.
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -140,6 +141,24 @@ def named_stream(application_id: str, name: str) -> rr.RecordingStream:
     return rec
 
 
+@contextmanager
+def saved_recording(path: Path, application_id: str, name: str, blueprint: Any) -> Iterator[rr.RecordingStream]:
+    """A named stream (:func:`named_stream`) saved to a temporary file beside ``path``, opening on ``blueprint``,
+    and moved into place when the block ends without an error, so a reader never sees half a recording."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    rec = named_stream(application_id, name)
+    try:
+        rec.save(str(tmp), default_blueprint=blueprint)
+        yield rec
+        rec.flush()
+        rec.disconnect()
+        del rec
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
 def _nanoseconds(seconds) -> np.ndarray:
     """Simulated seconds as whole nanoseconds, so 0.04 s is 40,000,000 ns exactly (a float time column is
     converted with rounding errors of 1 ns)."""
@@ -236,22 +255,13 @@ def write_cars_recording(
     together apart.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    rec = named_stream(APPLICATION_ID, name or path.stem)
-    try:
-        rec.save(str(tmp), default_blueprint=route_blueprint(track, cars) if blueprint is None else blueprint)
+    layout = route_blueprint(track, cars) if blueprint is None else blueprint
+    with saved_recording(path, APPLICATION_ID, name or path.stem, layout) as rec:
         _log_track(rec, track)
         if text:
             rec.log("episode", rr.TextDocument(text), static=True)
         for car in cars:
             _log_car(rec, car)
-        rec.flush()
-        rec.disconnect()
-        del rec
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
     return path
 
 

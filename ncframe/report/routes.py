@@ -11,7 +11,6 @@ what the episode summary says and the learning curves' layout. Both were checked
 
 from __future__ import annotations
 
-import os
 import shlex
 from pathlib import Path
 from typing import Any
@@ -183,20 +182,15 @@ def learning_curve_recording(run: RunData, path: Path) -> Path | None:
     if run.generations.empty:
         return None
     gens = with_episodes(run, run.generations)  # episodes spent, every arm at once
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    from ..racecar.recording import named_stream
+    from ..racecar.recording import saved_recording
 
-    rec = named_stream(CURVES_APP, f"learning curves ({path.parent.parent.name})")
-    names = []
-    try:
-        rec.save(str(tmp), default_blueprint=curves_blueprint([a.name for a in run.arms]))
+    with saved_recording(path, CURVES_APP, f"learning curves ({path.parent.parent.name})",
+                         curves_blueprint([a.name for a in run.arms])) as rec:
         for i, arm in enumerate(run.arms):
             colour = arm_colour(i)
             g = curve_rows(run, arm, gens[gens["arm"] == arm.name])
             if g.empty:
                 continue
-            names.append(arm.name)
             curve = g.groupby("lineage_generation").agg(
                 best=("best", "mean"), sd=("best", "std"), lo=("best", "min"), hi=("best", "max"),
                 mean=("mean", "mean"), step=("step", "max"), episodes=("episodes", "mean")).reset_index()
@@ -219,10 +213,4 @@ def learning_curve_recording(run: RunData, path: Path) -> Path | None:
             rec.log(f"population/{arm.name}", rr.SeriesLines(names=arm.label, colors=[colour]), static=True)
             rec.send_columns(f"population/{arm.name}", indexes=times,
                              columns=rr.Scalars.columns(scalars=curve["mean"].to_numpy(float)))
-        rec.flush()
-        rec.disconnect()
-        del rec
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
     return path
