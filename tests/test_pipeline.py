@@ -539,6 +539,38 @@ def test_a_damaged_page_behind_an_intact_footer_is_found(tmp_path):
     pd.testing.assert_frame_equal(read(reference, "generations"), read(out, "generations"))
 
 
+def test_a_damaged_column_name_in_a_footer_is_an_unreadable_part_not_a_traceback(tmp_path):
+    """One flipped bit in a column name makes it no longer UTF-8: pyarrow reads the file, then fails to decode
+    the name (found by flipping single bits at random)."""
+    config = load_pipeline(str(write_pipeline(tmp_path)))
+    reference, out = tmp_path / "reference", tmp_path / "out"
+    run_pipeline(config, reference, LocalExecutor(workers=1))
+    run_pipeline(config, out, LocalExecutor(workers=1))
+    part = out / "generations" / "wide-r001-s0.parquet"
+    data = bytearray(part.read_bytes())
+    data[data.find(b"lineage_generation")] ^= 0x80  # its first occurrence, in the footer's schema
+    part.write_bytes(bytes(data))
+    loud = io.StringIO()
+    assert run_pipeline(config, out, LocalExecutor(workers=1), stream=loud).ran == 1
+    assert "generations/wide-r001-s0.parquet (unreadable (a column name in its footer is damaged))" in loud.getvalue()
+    pd.testing.assert_frame_equal(read(reference, "generations"), read(out, "generations"))
+
+
+def test_the_report_is_written_while_the_run_still_holds_its_folder(tmp_path):
+    """Between the last stage and the end of the report no other run may start on the folder (a --fresh one
+    deleted the files the report was reading)."""
+    from ncframe.folderlock import lock_holder
+
+    config = load_pipeline(str(write_pipeline(tmp_path, repeats=1, generations=1)))
+    out = tmp_path / "out"
+    held = []
+    run_pipeline(config, out, LocalExecutor(workers=1), then=lambda summary: held.append(lock_holder(out)))
+    run_pipeline(config, out, LocalExecutor(workers=1), stream=io.StringIO(),  # finished: nothing to run
+                 then=lambda summary: held.append(lock_holder(out)))
+    assert len(held) == 2 and all(h is not None and str(os.getpid()) in h for h in held), held
+    assert lock_holder(out) is None
+
+
 @pytest.mark.parametrize("table", ["stages", "generations"])
 def test_an_unreadable_part_is_moved_aside_and_its_stage_runs_again(tmp_path, table):
     config = load_pipeline(str(write_pipeline(tmp_path)))

@@ -730,6 +730,46 @@ def test_racecar_routes_are_recorded_and_read_back(tmp_path, monkeypatch):
     assert f"{json.loads(again.output)['fitness']:.4g}" == summary["fitness (this drive)"]
 
 
+def test_a_recording_or_figure_that_fails_to_write_leaves_the_earlier_file(tmp_path, monkeypatch):
+    """Rerun's file sink reports a failed write (a full disk) only in its log, and a PNG written in place is half a
+    picture when the write stops: each is written beside its file, checked, then moved over it."""
+    import matplotlib.figure
+    import rerun.chunk
+
+    from ncframe.errors import NcframeError
+    from ncframe.racecar.recording import write_route_recording
+
+    trajectory = {"time": np.arange(5) * 0.04, "x": np.arange(5.0), "y": np.zeros(5), "heading": np.zeros(5),
+                  "speed": np.ones(5), "steering": np.zeros(5)}
+    path = write_route_recording(tmp_path / "r.rrd", trajectory)
+    good = path.read_bytes()
+
+    class CutShort:
+        def __init__(self, *args, **kwargs):
+            raise ValueError("Failed to decode frame: Message payload exceeds file size")
+
+    monkeypatch.setattr(rerun.chunk, "RrdReader", CutShort)
+    with pytest.raises(NcframeError, match=r"could not write the recording .*r.rrd: it came out damaged .*disk full"):
+        write_route_recording(path, {**trajectory, "x": trajectory["x"] + 1})
+    monkeypatch.undo()
+    assert path.read_bytes() == good and [p.name for p in tmp_path.iterdir()] == ["r.rrd"]
+
+    fake_run(tmp_path / "run", repeats=3)
+    write_report(tmp_path / "run", routes=False)
+    figure = tmp_path / "run" / "figures" / "fig7_learning_curves.png"
+    before = figure.read_bytes()
+
+    def disk_full(self, fname, *args, **kwargs):
+        Path(fname).write_bytes(b"\x89PNG half")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", disk_full)
+    result = CliRunner().invoke(main, ["report", str(tmp_path / "run"), "--no-routes"])
+    assert result.exit_code == 1 and "No space left on device" in result.output, result.output
+    assert "Traceback" not in result.output and figure.read_bytes() == before
+    assert not list((tmp_path / "run" / "figures").glob(".*.tmp"))
+
+
 def test_view_without_a_display_says_how_to_open_elsewhere(tmp_path, monkeypatch):
     path = tmp_path / "x.rrd"
     import rerun as rr

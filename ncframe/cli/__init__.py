@@ -64,6 +64,12 @@ class NcframeGroup(click.Group):
             return super().invoke(ctx)
         except NcframeError as exc:
             raise click.ClickException(str(exc)) from exc
+        except OSError as exc:  # a full disk, a read-only or immutable folder: what to fix, not a traceback
+            where = f" {exc.filename}" if exc.filename else ""
+            raise click.ClickException(
+                f"could not read or write{where}: {exc.strerror or exc}. Whatever was finished before is kept: free "
+                "space, make the folder writable or fix the path, then run the same command again (a pipeline or a "
+                "lineage resumes)") from exc
         except Terminated as exc:
             click.echo(f"ncframe: {exc}", err=True)
             ctx.exit(exc.exit_code)

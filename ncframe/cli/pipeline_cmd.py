@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from ..errors import ConfigError, NcframeError
+from ..errors import ConfigError, NcframeError, ReportError
 from . import Terminated, out_folder, terminate_unwinds
 from ..pipeline import list_pipelines, load_pipeline, run_pipeline
 from ..plugins import get_executor
@@ -82,9 +82,25 @@ def command(name, list_only, preset, repeats, generations, seed, arm_names, out,
         given = ", ".join(f"{k}={v!r}" for k, v in settings.items()) or "no settings"
         raise ConfigError(f"executor {executor_name!r} could not be made with {given}: {type(exc).__name__}: {exc}"
                           + ("; leave out --workers if it chooses its own" if "workers" in settings else "")) from exc
+    written: dict[str, str | None] = {}
+
+    def write_it(summary) -> None:  # the report, while the run still holds the folder's lock
+        try:
+            from ..report import write_report
+        except ImportError:
+            written["report"] = None
+        else:
+            executor.close()  # the workers are not needed for the report
+            try:
+                written["report"] = str(write_report(summary.out))
+            except (NcframeError, OSError) as exc:
+                raise ReportError(f"the stages are finished and kept in {summary.out}, but its report failed: {exc}; "
+                                  f"`ncframe report {summary.out}` writes it again") from None
+
     try:
         with terminate_unwinds():
-            summary = run_pipeline(config, out, executor, fresh=fresh, resume=resume, stream=sys.stderr)
+            summary = run_pipeline(config, out, executor, fresh=fresh, resume=resume, stream=sys.stderr,
+                                   then=write_it if report else None)
     except (KeyboardInterrupt, Terminated) as exc:
         # Stopped by the user. Workers may be mid-stage: their results are not needed, so close() stops them
         # rather than waiting, and nothing waits for other executors' threads at interpreter exit either.
@@ -105,12 +121,7 @@ def command(name, list_only, preset, repeats, generations, seed, arm_names, out,
         "wall_seconds": round(summary.wall_seconds, 3),
     }
     if report:
-        try:
-            from ..report import write_report
-        except ImportError:
-            result["report"] = None
-        else:
-            result["report"] = str(write_report(summary.out))
+        result["report"] = written.get("report")
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:

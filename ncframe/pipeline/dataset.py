@@ -284,7 +284,8 @@ class RunFolder:
         return done
 
     def _remove_temporaries(self) -> None:
-        remove_temporaries(*(self.table_dir(table) for table in TABLES))
+        remove_temporaries(self.root, *(self.table_dir(table) for table in TABLES),
+                           *(self.root / name for name in REPORT_FOLDERS))
 
     def _remove_results(self) -> None:
         """The manifest first (parts without one are never taken for this run), then the parts, then the
@@ -493,7 +494,11 @@ def checked_part(table: str, data: pa.Table) -> tuple[pa.Table, str | None]:
     type (older parts may hold other integer widths), a ``stages`` or ``growth`` part not of one row, a
     ``generations`` part that records a generation twice."""
     schema = TABLES[table]
-    missing = [name for name in schema.names if name not in data.column_names]
+    try:
+        names = data.column_names
+    except UnicodeDecodeError:  # a damaged footer: its column names are no longer text
+        return data, "unreadable (a column name in its footer is damaged)"
+    missing = [name for name in schema.names if name not in names]
     if missing:
         return data, f"not a {table} part (no column {missing[0]!r})"
     try:

@@ -103,8 +103,10 @@ def run_pipeline(
     resume: bool | None = None,
     stream: TextIO | None = None,
     on_stage: Callable[[StageOutput], None] | None = None,
+    then: Callable[[RunSummary], None] | None = None,
 ) -> RunSummary:
-    """Run (or resume) ``config`` into ``out``; returns what was run and what was skipped."""
+    """Run (or resume) ``config`` into ``out``; returns what was run and what was skipped. ``then`` (the report)
+    runs with the folder still locked, so that no other run changes the folder while it is read."""
     folder = RunFolder(Path(out))
     err = stream or sys.stderr
     resumed = folder.check(config, fresh=fresh, resume=resume)  # nothing on disk changes before this passes
@@ -113,7 +115,11 @@ def run_pipeline(
     if resumed and previous.get("finished") and not folder.unusable_parts(config.config_hash) \
             and len(folder.finished()) == total:
         err.write(f"{out}: every stage of this run is finished; nothing to run\n")
-        return RunSummary(Path(out), True, total, total, 0, 0.0)
+        summary = RunSummary(Path(out), True, total, total, 0, 0.0)
+        if then is not None:
+            with folder.lock():
+                then(summary)
+        return summary
     # a simulator drawing from the global random state would make every stage irreproducible without a word
     probe_reproducible(get_simulator(config.task)(**config.simulator_settings), where=f"pipeline {config.name!r}")
     try:
@@ -127,7 +133,10 @@ def run_pipeline(
     with folder.lock():  # one run per folder; checked again now that no other run can change it
         resumed = folder.check(config, fresh=fresh, resume=resume)
         previous = (folder.read_manifest() or {}) if resumed else {}
-        return _run_locked(config, folder, executor, resumed, previous, fresh, stream, on_stage)
+        summary = _run_locked(config, folder, executor, resumed, previous, fresh, stream, on_stage)
+        if then is not None:
+            then(summary)
+        return summary
 
 
 def _run_locked(config: PipelineConfig, folder: RunFolder, executor: Executor, resumed: bool, previous: dict,

@@ -154,9 +154,29 @@ def saved_recording(path: Path, application_id: str, name: str, blueprint: Any) 
         rec.flush()
         rec.disconnect()
         del rec
+        _check_written(tmp, path)
         os.replace(tmp, path)
     finally:
         Path(tmp).unlink(missing_ok=True)
+
+
+def _check_written(tmp: Path, path: Path) -> None:
+    """Read a just-written recording back in full: Rerun's file sink reports a failed write (a full disk) only
+    in its log, and a file cut short must not replace ``path``."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    from ..errors import NcframeError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for _ in RrdReader(str(tmp)).stream().to_chunks():
+                pass
+    except Exception as exc:
+        raise NcframeError(f"could not write the recording {path}: it came out damaged ({exc}); is the disk full? "
+                           f"{path} was left as it was") from None
 
 
 def _nanoseconds(seconds) -> np.ndarray:

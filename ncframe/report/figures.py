@@ -28,6 +28,15 @@ from .render import Image, Para, Table  # noqa: E402
 DPI = 110
 
 
+def _save(fig: Any, path: Path) -> None:
+    """savefig into a temporary file beside ``path``, then rename: an interrupted or failed write (a full disk)
+    leaves the earlier figure, never half a PNG."""
+    from ..atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+
+
 def arm_colours(run: RunData) -> dict[str, Any]:
     cmap = plt.get_cmap("tab10")
     return {a.name: cmap(i % 10) for i, a in enumerate(run.arms)}
@@ -249,7 +258,7 @@ def learning_curves(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any]
     axes[0].legend(loc="upper left", fontsize=8)
     fig.suptitle("Fig. 7: learning speed of the different networks")
     fig.tight_layout()
-    fig.savefig(path)
+    _save(fig, path)
     plt.close(fig)
     return path, drops
 
@@ -324,7 +333,7 @@ def network_drawings(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any
                  if [a.strategy for a in growth_arms] == ["random", "complexity"]
                  else f"Fig. 6: grown networks, {_steps_text(run)}")
     fig.tight_layout()
-    fig.savefig(path)
+    _save(fig, path)
     plt.close(fig)
     return path, chosen
 
@@ -443,7 +452,7 @@ def route_figure(path: Path, track, drive: dict[str, Any], title: str) -> Path:
     ax.set_ylabel("y (paper units)")
     ax.legend(loc="center", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
+    _save(fig, path)
     plt.close(fig)
     return path
 
