@@ -556,6 +556,19 @@ def test_a_damaged_column_name_in_a_footer_is_an_unreadable_part_not_a_traceback
     pd.testing.assert_frame_equal(read(reference, "generations"), read(out, "generations"))
 
 
+def test_a_manifest_whose_hash_was_edited_is_named_as_such_not_as_another_config(tmp_path):
+    config = load_pipeline(str(write_pipeline(tmp_path, repeats=1, generations=1)))
+    out = tmp_path / "out"
+    run_pipeline(config, out, LocalExecutor(workers=1))
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["config_hash"] = "X" + manifest["config_hash"][1:]
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ConfigError, match="holds this very config .*the manifest looks edited.*move it away"):
+        run_pipeline(config, out, LocalExecutor(workers=1))
+    (out / "manifest.json").rename(tmp_path / "edited.json")  # as the message says: the stages resume
+    assert run_pipeline(config, out, LocalExecutor(workers=1), stream=io.StringIO()).ran == 0
+
+
 def test_the_report_is_written_while_the_run_still_holds_its_folder(tmp_path):
     """Between the last stage and the end of the report no other run may start on the folder (a --fresh one
     deleted the files the report was reading)."""

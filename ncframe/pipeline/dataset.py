@@ -195,6 +195,11 @@ class RunFolder:
                         f"this one {config.config_hash[:12]}; {differs}): they change no result but are part of the "
                         "config's hash, so undo that edit to resume the run (or choose another --out DIR)"
                     )
+                if manifest.get("config") == config.to_dict():
+                    raise ConfigError(
+                        f"{self.manifest_path} records the config_hash {str(old_hash)[:12]} but holds this very config "
+                        f"(hash {config.config_hash[:12]}): the manifest looks edited. Restore it, or move it away: the "
+                        "run then resumes from its stages, which carry their own hash (--fresh would discard them)")
                 raise ConfigError(
                     f"{self.root} holds a run of a different config (hash {str(old_hash)[:12]}, this one "
                     f"{config.config_hash[:12]}{'; ' + differs if differs else ''}); choose another --out DIR, "
