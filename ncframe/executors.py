@@ -14,6 +14,7 @@ from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from typing import Any, ClassVar
 
 from .api import Executor
@@ -109,7 +110,8 @@ class LocalExecutor(Executor):
                 workers = getattr(self._pool, "_processes", None) or {}  # the pool has no public list
                 for process in list(workers.values()):
                     process.terminate()
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            with _sigint_blocked():  # a Ctrl-C now would leave the pool half shut down (its semaphores leaked)
+                self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
             self._running = set()
 
@@ -129,11 +131,19 @@ def _submit(pool: ProcessPoolExecutor, fn: Callable[[Any], Any], item: Any) -> A
     group; the pipeline sees it and stops its workers (:meth:`LocalExecutor.close`). A worker interrupted itself
     printed a traceback, and one interrupted while idle could die holding the pool's queue lock, so that the
     shutdown hung. A Ctrl-C pressed during the submit is delivered once it returns, not lost."""
-    if not hasattr(signal, "pthread_sigmask"):  # not on Windows
+    with _sigint_blocked():
         return pool.submit(fn, item)
+
+
+@contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """SIGINT held back in this thread while inside (and in the processes it starts); delivered on leaving."""
+    if not hasattr(signal, "pthread_sigmask"):  # not on Windows
+        yield
+        return
     before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
-        return pool.submit(fn, item)
+        yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, before)
 

@@ -371,17 +371,18 @@ def construct(cls: type, settings: dict[str, Any], who: str) -> Any:
     component must report every given setting in ``settings()`` (:func:`ncframe.api.check_settings_reported`)."""
     import inspect
 
-    try:  # a TypeError from the call itself could come from inside the constructor: check the arguments first
-        inspect.signature(cls).bind(**settings)
-    except TypeError as exc:
-        raise ConfigError(f"{who}: bad settings {sorted(settings)}: {exc}") from None
-    except ValueError:  # no signature to check
-        pass
     try:
         component = cls(**settings)
     except NcframeError:
         raise
     except Exception as exc:
+        if isinstance(exc, TypeError):  # settings it cannot take, or a TypeError from inside it: the signature says
+            try:
+                inspect.signature(cls).bind(**settings)
+            except TypeError:
+                raise ConfigError(f"{who}: bad settings {sorted(settings)}: {exc}") from None
+            except ValueError:  # no signature to read
+                pass
         raise PluginError(f"{who} could not be constructed with settings {settings!r}:\n{failure_text(exc)}") from None
     check_settings_reported(component, settings, who)
     return component

@@ -38,7 +38,7 @@ from .api import (
     json_compatible,
 )
 from .compiled import CompiledNetwork
-from .errors import ConfigError, NcframeError, PluginResultError, SimulationError
+from .errors import ConfigError, NcframeError, PluginError, PluginResultError, SimulationError, failure_text
 from .network import Connection, Network, Neuron, layered_network
 
 BOGUS_KEY = "ncframe_conformance_bogus_setting"
@@ -128,7 +128,14 @@ def probe_reproducible(simulator: Simulator, *, where: str) -> None:
         runs = []
         for k in range(2):
             _disturb_global_rngs(k)
-            evaluation = simulator.evaluate(compiled.bind(params), seeds=seeds)
+            try:
+                evaluation = simulator.evaluate(compiled.bind(params), seeds=seeds)
+            except NcframeError:
+                raise
+            except Exception as exc:
+                raise PluginError(
+                    f"{where}: simulator {simulator.name!r} failed in ncframe's reproducibility probe (before the run, "
+                    f"3 random {n_in}-2-{n_out} networks on 3 seeds, twice):\n{failure_text(exc)}") from None
             runs.append((check_fitness(simulator, evaluation, 3),
                          {key: np.asarray(v) for key, v in evaluation.details.items()}))
     finally:

@@ -107,6 +107,38 @@ def test_ctrl_c_while_a_plugin_imports_stops_the_command_instead_of_marking_the_
     plugins.reset()
 
 
+def test_construct_tells_bad_settings_from_a_bug_and_follows_what_really_runs():
+    import functools
+
+    from ncframe.errors import ConfigError, PluginError
+    from ncframe.plugins import construct
+
+    def accepts_legacy(init):
+        @functools.wraps(init)
+        def wrapper(self, *args, legacy=None, **kwargs):
+            init(self, *args, **kwargs)
+        return wrapper
+
+    class Wrapped:
+        @accepts_legacy
+        def __init__(self, a=1):
+            self.a = a
+
+        def settings(self):
+            return {"a": self.a, "legacy": None}
+
+    assert construct(Wrapped, {"legacy": 1}, "w").a == 1  # the signature shown is the inner one, not what runs
+    with pytest.raises(ConfigError, match=r"w: bad settings \['b'\]"):
+        construct(Wrapped, {"b": 1}, "w")
+
+    class Buggy:
+        def __init__(self):
+            len(None)
+
+    with pytest.raises(PluginError, match="w could not be constructed"):
+        construct(Buggy, {}, "w")
+
+
 def test_wrong_type_marks_the_plugin_broken_and_keeps_the_rest():
     module = plugin_module("wrongtype", register_simulators=lambda register: register(Grow))
     reg = plugins.reset(extra_plugins=((module, "wrongtype"),))

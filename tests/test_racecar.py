@@ -376,6 +376,28 @@ def test_ctrl_c_in_any_command_exits_130_with_one_line(tmp_path, monkeypatch):
     assert "Aborted" not in out.output and not (tmp_path / "r.rrd").exists()
 
 
+@pytest.mark.parametrize("errno_, clean", [(28, True), (30, True), (2, False), (32, False)],
+                         ids=["disk-full", "read-only", "missing-file", "broken-pipe"])
+def test_only_a_full_disk_or_unwritable_folder_becomes_one_line(monkeypatch, errno_, clean):
+    """The user's to fix (ENOSPC, EROFS, EACCES, ...) is one line; any other OSError (a plugin's missing file, a
+    broken pipe) keeps its traceback, not advice about disk space."""
+    import os
+
+    from ncframe.cli import main
+
+    def fails(self, *args, **kwargs):
+        raise OSError(errno_, os.strerror(errno_), "some/file")
+
+    monkeypatch.setattr(RacecarSimulator, "evaluate", fails)
+    out = CliRunner().invoke(main, ["simulate", "--reference"])
+    assert out.exit_code == 1
+    if clean:
+        assert "could not read or write some/file" in out.output and "free space" in out.output
+    else:  # a traceback (missing file), or click's own quiet exit for a closed pipe
+        assert "free space" not in out.output and "could not read or write" not in out.output
+        assert isinstance(out.exception, OSError) or errno_ == 32
+
+
 def test_simulate_command(tmp_path):
     import json
 

@@ -506,6 +506,38 @@ def test_a_simulator_drawing_from_the_global_random_state_is_refused_before_a_ru
     assert not (tmp_path / "run").exists()
 
 
+class _NeedsFour(Steer):
+    name: ClassVar[str] = "needs-four"
+
+    def evaluate(self, policy, *, seeds, record=False):
+        if len(seeds) < 4:
+            raise ValueError("needs a batch of 4")
+        return super().evaluate(policy, seeds=seeds, record=record)
+
+
+class _MissingTable(Steer):
+    name: ClassVar[str] = "missing-table"
+
+    def evaluate(self, policy, *, seeds, record=False):
+        open("/nonexistent/track_table.csv")  # a plugin's bug: not the user's disk or folder
+
+
+def test_a_simulator_failing_in_the_probe_is_named_and_a_plugins_missing_file_keeps_its_traceback(tmp_path):
+    class More:
+        @hookimpl
+        def register_simulators(self, register):
+            register(_NeedsFour)
+            register(_MissingTable)
+
+    plugins.reset(extra_plugins=((_TestPlugins(), "run-cmd-test-plugins"), (More(), "probe-plugins")))
+    code, output = run("--task", "needs-four", "--generations", "1", "--population", "4", "--out", str(tmp_path / "a"))
+    assert code == 1 and "failed in ncframe's reproducibility probe" in output, output
+    assert "ValueError: needs a batch of 4" in output
+    code, output = run("--task", "missing-table", "--generations", "1", "--population", "4", "--out", str(tmp_path / "b"))
+    assert code == 1 and "FileNotFoundError" in output and "track_table.csv" in output, output
+    assert "free space" not in output  # a plugin's missing file is not taken for a full disk or a read-only folder
+
+
 class _Raises(Steer):
     name: ClassVar[str] = "raises-on-construction"
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import signal
 import threading
 from collections.abc import Iterator
@@ -56,6 +57,10 @@ def out_folder(ctx: click.Context, param: click.Parameter, value: str | None) ->
     return path
 
 
+#: what a full disk, a read-only or immutable folder or missing permissions raise: the user's to fix
+_STORAGE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM}
+
+
 class NcframeGroup(click.Group):
     """A click group that reports ncframe's own errors as one clean line, not a traceback."""
 
@@ -65,6 +70,8 @@ class NcframeGroup(click.Group):
         except NcframeError as exc:
             raise click.ClickException(str(exc)) from exc
         except OSError as exc:  # a full disk, a read-only or immutable folder: what to fix, not a traceback
+            if exc.errno not in _STORAGE_ERRNOS:  # a plugin's bug, a missing file, a broken pipe: as before
+                raise
             where = f" {exc.filename}" if exc.filename else ""
             raise click.ClickException(
                 f"could not read or write{where}: {exc.strerror or exc}. Whatever was finished before is kept: free "
