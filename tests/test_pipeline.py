@@ -523,36 +523,33 @@ def test_fresh_removes_the_report_of_the_discarded_results(tmp_path):
     assert not (out / "report.md").exists() and not (out / "table1.csv").exists() and not (out / "figures").exists()
 
 
-def test_a_damaged_page_behind_an_intact_footer_is_found(tmp_path):
-    config = load_pipeline(str(write_pipeline(tmp_path)))
-    reference, out = tmp_path / "reference", tmp_path / "out"
-    run_pipeline(config, reference, LocalExecutor(workers=1))
-    run_pipeline(config, out, LocalExecutor(workers=1))
-    part = out / "generations" / "wide-r001-s0.parquet"
-    data = bytearray(part.read_bytes())
+def _flip_pages(data: bytearray) -> str:
     data[60:300] = bytes(b ^ 0x55 for b in data[60:300])  # inside the first column's pages; footer untouched
-    part.write_bytes(bytes(data))
-    pq.read_metadata(part)  # the footer still reads
-    loud = io.StringIO()
-    assert run_pipeline(config, out, LocalExecutor(workers=1), stream=loud).ran == 1
-    assert "generations/wide-r001-s0.parquet (unreadable)" in loud.getvalue()
-    pd.testing.assert_frame_equal(read(reference, "generations"), read(out, "generations"))
+    return "unreadable"
 
 
-def test_a_damaged_column_name_in_a_footer_is_an_unreadable_part_not_a_traceback(tmp_path):
-    """One flipped bit in a column name makes it no longer UTF-8: pyarrow reads the file, then fails to decode
-    the name (found by flipping single bits at random)."""
+def _flip_a_column_name(data: bytearray) -> str:
+    # one flipped bit makes a name in the footer's schema no longer UTF-8: pyarrow reads the file, then fails
+    # to decode the name (found by flipping single bits at random)
+    data[data.find(b"lineage_generation")] ^= 0x80
+    return "unreadable (a column name in its footer is damaged)"
+
+
+@pytest.mark.parametrize("damage", [_flip_pages, _flip_a_column_name], ids=["page", "column-name"])
+def test_a_damaged_part_whose_file_still_opens_is_found(tmp_path, damage):
     config = load_pipeline(str(write_pipeline(tmp_path)))
     reference, out = tmp_path / "reference", tmp_path / "out"
     run_pipeline(config, reference, LocalExecutor(workers=1))
     run_pipeline(config, out, LocalExecutor(workers=1))
     part = out / "generations" / "wide-r001-s0.parquet"
     data = bytearray(part.read_bytes())
-    data[data.find(b"lineage_generation")] ^= 0x80  # its first occurrence, in the footer's schema
+    said = damage(data)
     part.write_bytes(bytes(data))
+    if damage is _flip_pages:
+        pq.read_metadata(part)  # the footer still reads
     loud = io.StringIO()
     assert run_pipeline(config, out, LocalExecutor(workers=1), stream=loud).ran == 1
-    assert "generations/wide-r001-s0.parquet (unreadable (a column name in its footer is damaged))" in loud.getvalue()
+    assert f"generations/wide-r001-s0.parquet ({said})" in loud.getvalue()
     pd.testing.assert_frame_equal(read(reference, "generations"), read(out, "generations"))
 
 
