@@ -114,15 +114,20 @@ def _disturb_global_rngs(k: int) -> None:
     random.seed(1000 + k)
 
 
+def _probe_batch(n_in: int, n_out: int) -> tuple[CompiledNetwork, np.ndarray, list[np.random.SeedSequence]]:
+    """Three random n_in-2-n_out networks and three seeds: what a simulator is checked on."""
+    compiled = CompiledNetwork(layered_network(n_in, [2], n_out))
+    params = np.random.default_rng(7).normal(0.0, 1.0, size=(3, compiled.n_params))
+    return compiled, params, [np.random.SeedSequence(99, spawn_key=(i,)) for i in range(3)]
+
+
 def probe_reproducible(simulator: Simulator, *, where: str) -> None:
     """Evaluate three random networks twice on the same seeds, the global RNGs reseeded in between (and put back
     after): a simulator that draws from numpy's or Python's global random state gives other results the second
     time, which would make a run irreproducible without a word. Called before a run starts (``ncframe pipeline``,
     ``ncframe run``); cheap, and only a probe: :func:`check_simulator` checks more."""
     n_in, n_out = int(simulator.n_inputs), int(simulator.n_outputs)
-    compiled = CompiledNetwork(layered_network(n_in, [2], n_out))
-    params = np.random.default_rng(7).normal(0.0, 1.0, size=(3, compiled.n_params))
-    seeds = [np.random.SeedSequence(99, spawn_key=(i,)) for i in range(3)]
+    compiled, params, seeds = _probe_batch(n_in, n_out)
     saved = np.random.get_state(), random.getstate()  # noqa: NPY002 - restored below
     try:
         runs = []
@@ -254,10 +259,7 @@ def check_simulator(cls: type, **settings: Any) -> None:
         labels = getattr(simulator, attr, ())
         if labels and len(labels) != size:
             raise _fail(cls, f"{attr} has {len(labels)} entries; expected {size} (or none)")
-    network = layered_network(n_in, [2], n_out)
-    compiled = CompiledNetwork(network)
-    params = np.random.default_rng(7).normal(0.0, 1.0, size=(3, compiled.n_params))
-    seeds = [np.random.SeedSequence(99, spawn_key=(i,)) for i in range(3)]
+    compiled, params, seeds = _probe_batch(n_in, n_out)
     results = []
     for k in range(2):
         _disturb_global_rngs(k)

@@ -41,14 +41,10 @@ def elsewhere_hint(path: Path) -> str:
 def _check_readable(path: Path) -> None:
     """Read every message of the file: one cut short keeps its header, and the viewer would then open on
     nothing (its error only in its own log)."""
-    import warnings
-
-    from rerun.chunk import RrdReader
+    from ..racecar.recording import read_fully
 
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # "no footer": what a cut file lacks; the read below says more
-            RrdReader(str(path)).recordings()
+        read_fully(path)
     except Exception as exc:  # rerun raises its own types (and ValueError) for a damaged stream
         raise click.ClickException(f"{path} is a damaged Rerun recording ({exc}); was it cut short (a copy "
                                    "or a run that stopped while writing)? Write it again: `ncframe report DIR` "

@@ -160,20 +160,26 @@ def saved_recording(path: Path, application_id: str, name: str, blueprint: Any) 
         Path(tmp).unlink(missing_ok=True)
 
 
-def _check_written(tmp: Path, path: Path) -> None:
-    """Read a just-written recording back in full: Rerun's file sink reports a failed write (a full disk) only
-    in its log, and a file cut short must not replace ``path``."""
+def read_fully(path: str | os.PathLike) -> None:
+    """Read an .rrd file's messages; raises what Rerun's reader raises for a damaged one (a file cut short keeps
+    its header, and the viewer opens it on nothing, its error only in its own log). A file without its footer,
+    as a cut one is, is scanned message by message; an empty but whole recording reads."""
     import warnings
 
     from rerun.chunk import RrdReader
 
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "no footer": what a cut file lacks; the scan says more
+        RrdReader(str(path)).recordings()
+
+
+def _check_written(tmp: Path, path: Path) -> None:
+    """Read a just-written recording back in full: Rerun's file sink reports a failed write (a full disk) only
+    in its log, and a file cut short must not replace ``path``."""
     from ..errors import NcframeError
 
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            for _ in RrdReader(str(tmp)).stream().to_chunks():
-                pass
+        read_fully(tmp)
     except Exception as exc:
         raise NcframeError(f"could not write the recording {path}: it came out damaged ({exc}); is the disk full? "
                            f"{path} was left as it was") from None
