@@ -419,6 +419,19 @@ class Trainer(ABC):
     ) -> TrainingResult:
         """Train ``network``'s parameters; ``warm_start`` keeps its weights as the starting point."""
 
+    def check_network(self, network: Network, simulator: Simulator) -> None:
+        """Refuse a network this trainer cannot train on ``simulator``, before anything runs.
+
+        ``ncframe run`` and pipelines call it on every topology they are given, so that a bad network stops the
+        command at once instead of failing its stage, maybe hours into a run. The default is the simulator's
+        check plus the compiled form's (feed-forward networks only): what a trainer following the recipe above
+        needs. A trainer that trains recurrent networks its own way overrides it.
+        """
+        from .compiled import CompiledNetwork  # numba-backed: imported when first needed
+
+        simulator.check_network(network)
+        CompiledNetwork(network)
+
     def settings(self) -> dict[str, Any]:
         return {}
 

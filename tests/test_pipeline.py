@@ -360,6 +360,21 @@ def test_bad_pipeline_files_are_refused_before_anything_runs(tmp_path, change, m
     assert not (tmp_path / "out").exists()
 
 
+def test_a_recurrent_topology_is_refused_before_anything_runs(tmp_path):
+    """The GA compiles feed-forward networks only: the trainer's check refuses the arm's file at load time,
+    not its stage after the other arms' stages have run."""
+    path = write_pipeline(tmp_path, text=PIPELINE.format(repeats=2, generations=3).replace("wide.json", "loop.json"))
+    loop = json.loads(layered_network(3, [], 1).to_json())
+    loop["feed_forward"] = False
+    loop["connections"].append({"source": 3, "target": 3, "weight": 0.5, "enabled": True, "innovation": 9})
+    (tmp_path / "loop.json").write_text(json.dumps(loop))
+    result = CliRunner().invoke(main, ["pipeline", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code != 0
+    assert f"arms[1] (wide).topology ({tmp_path / 'loop.json'}): this network is recurrent" in result.output, \
+        result.output
+    assert not (tmp_path / "out").exists()
+
+
 def test_presets_overrides_and_listing(tmp_path):
     path = write_pipeline(tmp_path)
     assert load_pipeline(str(path), preset="tiny").trainer_settings["generations"] == 1

@@ -637,17 +637,44 @@ def test_report_and_pipeline_name_an_ncframe_run_folder_for_what_it_is(tmp_path:
     assert pipeline.exit_code != 0 and "holds an `ncframe run` (summary.json), not a pipeline's run" in pipeline.output
 
 
-def test_a_run_refused_once_it_starts_leaves_no_folder_behind(tmp_path: Path) -> None:
-    """A recurrent network passes the file checks but not the compiler: the folder made for it goes again."""
+def _recurrent_start(folder: Path) -> Path:
     text = json.loads(layered_network(5, [], 2).to_json())
     text["feed_forward"] = False
     text["connections"].append({"source": 5, "target": 6, "weight": 0.5, "enabled": True, "innovation": 99})
     text["connections"].append({"source": 6, "target": 5, "weight": 0.5, "enabled": True, "innovation": 100})
-    (tmp_path / "loop.json").write_text(json.dumps(text))
+    (folder / "loop.json").write_text(json.dumps(text))
+    return folder / "loop.json"
+
+
+def test_a_recurrent_topology_is_refused_with_its_file_before_anything_is_made(tmp_path: Path) -> None:
+    """The GA trains compiled (feed-forward) networks only: the trainer's check refuses the file up front."""
+    loop = _recurrent_start(tmp_path)
     out = tmp_path / "new" / "run"
-    code, output = run("--task", "racecar", "--topology", str(tmp_path / "loop.json"), "--generations", "1",
-                       "--population", "2", "--out", str(out))
-    assert code != 0 and "recurrent" in output, output
+    code, output = run("--task", "racecar", "--topology", str(loop), "--generations", "1", "--population", "2",
+                       "--out", str(out))
+    assert code != 0 and f"--topology {loop}: this network is recurrent" in output, output
+    assert not (tmp_path / "new").exists()
+
+
+class _FailsAtOnce(GATrainer):
+    name: ClassVar[str] = "fails-at-once"
+
+    def train(self, network, simulator, *, seed, warm_start=False, progress=None):
+        raise SimulationError("the task's server went away")
+
+
+def test_a_run_refused_once_it_starts_leaves_no_folder_behind(tmp_path: Path) -> None:
+    """A failure after the checks, before anything is written: the folder made for the run goes again."""
+    class More:
+        @hookimpl
+        def register_trainers(self, register):
+            register(_FailsAtOnce)
+
+    plugins.reset(extra_plugins=((_TestPlugins(), "run-cmd-test-plugins"), (More(), "fails-plugin")))
+    out = tmp_path / "new" / "run"
+    code, output = run("--task", "steer", "--trainer", "fails-at-once", "--generations", "1", "--population", "2",
+                       "--out", str(out))
+    assert code != 0 and "server went away" in output, output
     assert not out.exists()
 
 

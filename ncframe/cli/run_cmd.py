@@ -153,14 +153,6 @@ def make_plan(
         if steps is not None and steps < 0:
             raise ConfigError(f"--steps must be a non-negative integer, got {steps}")
         network = load_topology(topology or "start")
-        try:
-            simulator.check_network(network)
-        except NcframeError as exc:
-            if topology is None:  # the default is the racecar's starting network
-                raise ConfigError(f"{exc}. The default --topology start is the racecar's starting network; give "
-                                  f"--topology FILE.json with a network for task {task!r}") from None
-            raise ConfigError(f"--topology {topology}: {exc}") from None
-        topology = topology or "start"
         settings = dict(trainer_settings or {})
         flags = {k: v for k, v in (("generations", generations), ("population", population)) if v is not None}
         twice = sorted(set(flags) & set(settings))
@@ -169,6 +161,14 @@ def make_plan(
                               "give it once")
         settings.update(flags)
         trainer = construct(get_trainer(trainer_name), settings, f"trainer {trainer_name!r}")
+        try:
+            trainer.check_network(network, simulator)
+        except NcframeError as exc:
+            if topology is None:  # the default is the racecar's starting network
+                raise ConfigError(f"{exc}. The default --topology start is the racecar's starting network; give "
+                                  f"--topology FILE.json with a network for task {task!r}") from None
+            raise ConfigError(f"--topology {topology}: {exc}") from None
+        topology = topology or "start"
         label = Path(topology).stem if topology.endswith(".json") else topology
         if strategy_obj is None:
             out = out or Path("runs") / f"{task}-{label}-seed{seed}"

@@ -469,7 +469,7 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
         except NcframeError as exc:  # names the file
             raise ConfigError(f"{where}: {key}.topology: {exc}") from None
         try:
-            simulator_obj.check_network(network)
+            trainer_obj.check_network(network, simulator_obj)
         except NcframeError as exc:
             raise ConfigError(f"{where}: {key}.topology ({topology}): {exc}") from None
     paper_label = raw.get("paper_label")
