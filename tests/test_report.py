@@ -607,6 +607,21 @@ def test_overshoot_of_a_known_route():
     # swinging off the track: clipped at the edge (2 units from the centreline) and flagged
     off = by_turn(route(1, 2.0, 5.0, -6.0))[(1, 1)]
     assert off["overshoot"] == pytest.approx(TRACK.width / 2) and off["off_track"]
+    assert off["excursion"] == pytest.approx(6.0 - TRACK.width / 2)  # how far beyond the edge: not clipped
+    assert wide[(1, 1)]["excursion"] == 0.0
+    # a loop outside the corner itself (running on 6 units along the straight before it, +x, and back) is no
+    # overshoot on the straight after it, but it is an excursion 4 units beyond the outer edge at that turn
+    cs = TRACK.corner_s[0]
+    at = int(np.searchsorted(s, cs))
+    corner = TRACK.point_at(cs)[0]
+    out_and_back = np.concatenate([np.arange(0.1, 6.0, 0.1), np.arange(6.0, 0.0, -0.1)])
+    loop = corner + np.column_stack([out_and_back, np.zeros_like(out_and_back)])
+    pts = np.concatenate([centre[:at], loop, centre[at:]])
+    looped = {"x": pts[:, 0], "y": pts[:, 1],
+              "section": np.concatenate([section[:at], np.full(len(loop), section[at - 1]), section[at:]])}
+    turn = overshoot(looped, TRACK)
+    assert turn["turns"][0]["overshoot"] < 1e-9 and turn["turns"][0]["excursion"] == pytest.approx(4.0)
+    assert turn["off_track"] == 1 and turn["max_excursion"] == pytest.approx(4.0)
     # a car that never reached turn 2 is not measured after it
     traj = route(1, 2.0, 5.0, -0.8)
     stuck = {k: v[s < TRACK.corner_s[1] - 2] for k, v in traj.items()}
@@ -618,6 +633,19 @@ def test_overshoot_of_a_known_route():
     steady_fast = by_turn(coarse)[(1, 1)]
     assert steady_fast["settled"] == pytest.approx(-0.5) and steady_fast["overshoot"] < 1e-9
     assert len(by_turn(coarse)) == len(by_turn(route(1, 0.0, 11.0, -0.5)))  # no turn left unmeasured
+
+
+def test_the_fig8_fig9_sentence_says_how_far_each_car_left_the_track():
+    """The clipped overshoot cannot show a poor car looping outside every corner: the report says it apart."""
+    from ncframe.report.figures import _left_track, _off_track
+
+    good = {"overshoot": {"n": 12, "off_track": 0, "max_excursion": 0.0}}
+    poor = {"overshoot": {"n": 12, "off_track": 12, "max_excursion": 7.8}}
+    text = _off_track(good, poor)
+    assert "the good controller left the track at none of its 12 turns" in text
+    assert "the poor one at 12 of its 12 turns, at most 7.80 units beyond the edge" in text
+    assert _off_track(good, good) == ""
+    assert _left_track(poor["overshoot"]) == "12 (7.80)" and _left_track(good["overshoot"]) == "0"
 
 
 def test_fig8_and_fig9_are_a_pair_whose_drives_both_finish(tmp_path):

@@ -143,10 +143,9 @@ def route_section(run: RunData, drives: dict[str, Any], folder: Path) -> tuple[l
             blocks.append(Para(
                 f"Overshoot after a turn ({good['overshoot']['definition']}): the good controller "
                 f"{gm:.3f} on average over {good['overshoot']['n']} turns, the poor one {pm:.3f} over "
-                f"{poor['overshoot']['n']} turns{_off_track(good, poor)}: the poor controller overshoots "
-                f"{ratio:.2f} times as much, "
+                f"{poor['overshoot']['n']} turns: the poor controller overshoots {ratio:.2f} times as much, "
                 f"{verdict}. Their fitness on these drives differs by a factor {fit_ratio:.2f} "
-                "(the paper's pair: a factor 2, overshoot more than twice)."))
+                f"(the paper's pair: a factor 2, overshoot more than twice).{_off_track(good, poor)}"))
         else:
             blocks.append(Para("Overshoot could not be compared: one of the controllers passed no turn "
                                f"(good: {good['overshoot']['n']} turns, poor: {poor['overshoot']['n']})."))
@@ -165,13 +164,13 @@ def route_section(run: RunData, drives: dict[str, Any], folder: Path) -> tuple[l
         d = drives["drives"][(c.arm, c.repeat, c.step)]
         o = d["overshoot"]
         rows.append([d["label"], c.role, str(c.repeat), f"{d['stored_fitness']:.3g}", f"{d['fitness']:.3g}",
-                     f"{d['laps']:.0f}", d["reason"], str(o["n"]), str(o["off_track"]), _ov({"overshoot": o["mean"]}),
+                     f"{d['laps']:.0f}", d["reason"], str(o["n"]), _left_track(o), _ov({"overshoot": o["mean"]}),
                      _ov({"overshoot": o["max"]})])
     if rows:
         blocks.append(Para("Every arm's best and worst final controller, driven once on the same seed "
                            "(also recorded for Rerun below)" + _drive_caveat(run) + ":"))
         blocks.append(Table(["controller", "role", "repeat", "final fitness", "this drive", "laps", "end",
-                             "turns", "off the track", "mean overshoot", "max overshoot"], rows))
+                             "turns", "off the track (furthest)", "mean overshoot", "max overshoot"], rows))
     return blocks, data
 
 
@@ -191,9 +190,19 @@ def overshoot_relation(outcomes: list[dict[str, Any]], minimum: int = 5) -> dict
 
 
 def _off_track(good: dict, poor: dict) -> str:
-    """' (swinging off the track after N and M of them)' when either car left the track after a turn."""
-    g, p = good["overshoot"]["off_track"], poor["overshoot"]["off_track"]
-    return f" (swinging off the track after {g} and {p} of them)" if g or p else ""
+    """How often, and how far, each car left the track at its turns, when either did: the overshoot is clipped at
+    the edge and starts after the corner, so it cannot show a car looping outside a corner."""
+    g, p = good["overshoot"], poor["overshoot"]
+    if not (g["off_track"] or p["off_track"]):
+        return ""
+
+    def left(o: dict) -> str:
+        return (f"{o['off_track']} of its {o['n']} turns, at most {o['max_excursion']:.2f} units beyond the edge"
+                if o["off_track"] else f"none of its {o['n']} turns")
+
+    return (" The overshoot is clipped at the track's edge and starts at the corner square's exit, so how far a car "
+            "leaves the track is counted apart, from the corner square's entry to the next straight's midpoint: the "
+            f"good controller left the track at {left(g)}, the poor one at {left(p)}.")
 
 
 def _drive_caveat(run: RunData) -> str:
@@ -207,6 +216,11 @@ def _drive_caveat(run: RunData) -> str:
     by = ", ".join(dict.fromkeys(describe_code(code) for code in made)) or "unrecorded code"
     return (f"; these drives ran on ncframe {describe_code(here)}, the run on {by}: where the code's arithmetic "
             "changed in between, a drive can differ from the run's episodes")
+
+
+def _left_track(o: dict[str, Any]) -> str:
+    """'3 (6.21)': the turns at which a drive left the track, and how far beyond the edge it got at most."""
+    return f"{o['off_track']} ({o['max_excursion']:.2f})" if o["off_track"] else "0"
 
 
 def _ov(t: dict[str, Any] | None) -> str:

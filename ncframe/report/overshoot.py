@@ -10,7 +10,10 @@ a left turn) beyond that line over the straight's first half (from the corner sq
 the midpoint), in paper units, 0 if it never did. Cutting the corner on the infield side is not
 overshoot, nor is a steady line off the centre. Offsets are clipped at the track's edges (2 units
 either side of the centreline): a car that leaves the track over the outer edge has overshot by
-as much as the track allows, and the turn is flagged ``off_track``. Where the car is on the lap
+as much as the track allows. How far a car leaves the track is measured separately, since the clipped
+overshoot cannot show it and a car that loops outside a corner does so before the straight begins: a turn's
+*excursion* is the largest distance beyond the track's edge (either edge, not clipped) from the corner square's
+entry to the next straight's midpoint, and the turn is flagged ``off_track`` when it is above 0. Where the car is on the lap
 is read from the simulator's in-order section count (the ``section`` column of a recorded
 trajectory), so a car that never made the turn is not measured on the straight after it; the
 windows themselves are cut by the centreline arc length of the nearest track point.
@@ -27,6 +30,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+
+from ..racecar.track import edge_margin
 
 #: Points per recorded interval of the interpolated route (40 ms / 10 = 4 ms apart at the default control rate).
 DENSIFY = 10
@@ -86,12 +91,15 @@ def overshoot(traj: dict[str, np.ndarray], track) -> dict[str, Any]:
                 settled = float(np.median(np.clip(lateral[second], -h, h))) if second.sum() >= DENSIFY else 0.0
                 outward = settled - np.clip(lateral[first], -h, h)  # how far outside the settled line
                 i = int(np.argmax(outward))
+                entry = lap * n + int(np.floor((cs - h) / L))  # the section holding the corner square's entry
+                at_turn = (p >= entry) & (p <= mid) & ((arc - (cs - h)) % track.length <= length / 2 + h)
+                excursion = float(max(0.0, -edge_margin(track, xy[at_turn]).min())) if at_turn.any() else 0.0
                 turns.append({
                     "lap": lap + 1, "turn": k + 1, "corner": [float(corner[0]), float(corner[1])],
                     "overshoot": float(max(outward[i], 0.0)), "settled": settled,
                     "peak_lateral": float(lateral[first][i]),
                     "where": [float(xy[first][i, 0]), float(xy[first][i, 1])],
-                    "off_track": bool(np.any(lateral[first] < -h)),
+                    "excursion": excursion, "off_track": excursion > 0.0,
                     "complete": bool(p.max() > mid),
                 })
     values = [t["overshoot"] for t in turns]
@@ -101,8 +109,11 @@ def overshoot(traj: dict[str, np.ndarray], track) -> dict[str, Any]:
         "mean": float(np.mean(values)) if values else None,
         "max": float(np.max(values)) if values else None,
         "off_track": sum(t["off_track"] for t in turns),
+        "max_excursion": max((t["excursion"] for t in turns), default=None),
         "definition": "how far (paper units) the car swung outwards beyond its settled line over the first half of "
                       "the next straight, after each turn; clipped at the track's edge",
+        "excursion_definition": "the largest distance (paper units) beyond the track's edge from the corner square's "
+                                "entry to the next straight's midpoint, not clipped",
     }
 
 
