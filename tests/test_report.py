@@ -873,6 +873,10 @@ def test_non_finite_final_fitness_is_left_out_everywhere_and_said(tmp_path):
     report = make_report(tmp_path, figures=False, routes=False)
     step1 = next(c for c in report.tests.steps if c.a == ("complexity", 1))
     assert step1.n_a == 3 and report.tests.best is not None
+    md = write_report(tmp_path, figures=False, routes=False).read_text()  # said at the top, not only at the end
+    head = md[:md.index("## Table 1")]
+    assert "**1 stage without a usable final fitness** (not a finite number: complexity r0 s1)" in head
+    assert "Fewer than the run's 4 repeats (n): Complexification step 1 (3)" in md
 
 
 def test_an_odd_manifest_config_does_not_stop_the_report(tmp_path):

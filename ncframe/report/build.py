@@ -167,6 +167,11 @@ def _intro(doc: Document, run: RunData) -> None:
         doc.add(Para(f"How the lineages start: {shared_start_note(run.shared_starts)}."))
     if not run.finished or run.missing_stages or run.missing_arms or run.corrupted:
         doc.add(Para("**This is a partial dataset**: see *What this report could not use* at the end."))
+    if run.without_fitness:
+        n = len(run.without_fitness)
+        doc.add(Para(f"**{n} stage{'' if n == 1 else 's'} without a usable final fitness** (not a finite number: "
+                     f"{', '.join(run.without_fitness)}): left out of Table 1 and the tests, whose rows then have "
+                     "fewer repeats; see *What this report could not use* at the end."))
 
 
 def _table1_section(doc: Document, run: RunData, t1: pd.DataFrame, tests: Tests) -> None:
@@ -178,6 +183,10 @@ def _table1_section(doc: Document, run: RunData, t1: pd.DataFrame, tests: Tests)
                     + ([_f(r.paper_min), _f(r.paper_mean), _f(r.paper_max), _f(r.paper_sd)] if paper else []))
     doc.add(Table(["Method", "n", "min", "mean", "max", "sd"]
                   + (["paper min", "paper mean", "paper max", "paper sd"] if paper else []), rows))
+    short = [f"{r.label} ({r.n})" for r in t1.itertuples() if run.repeats is not None and r.n < run.repeats]
+    if short:
+        doc.add(Para(f"Fewer than the run's {run.repeats} repeats (n): {', '.join(short)}: stages missing, or with a "
+                     "final fitness that is not a finite number (*What this report could not use*)."))
     if run.is_paper_task:
         doc.add(Para("Fitness = (sections + 32 x laps) / time. sd is the sample standard deviation (n - 1). "
                      "Paper cells are empty where the paper has no row (NEAT; the trained starting network that "

@@ -71,6 +71,12 @@ class RunData:
         return self.stages[~copied]
 
     @property
+    def without_fitness(self) -> list[str]:
+        """Stages whose final fitness was not a finite number (NaN once read): left out of Table 1 and the tests."""
+        rows = self.own_stages[self.own_stages["final_fitness"].isna()]
+        return [f"{a} r{r} s{st}" for a, r, st in rows[["arm", "repeat", "step"]].itertuples(index=False)]
+
+    @property
     def stages_read(self) -> int:
         return len(self.own_stages)
 
