@@ -431,6 +431,44 @@ def test_changes_equal_up_to_rounding_get_no_paired_test():
                 b_label="X step 0")
     add_paired(c, a, b, "x")
     assert c.paired is None and c.n_pairs == 3
+    # the paired test is a within row's only test: why it was not made is in tests.csv's columns too
+    assert (c.skip_reason, c.paired_skip_reason) == ("no_spread", "no_spread")
+    assert c.skipped == "no paired test: every pair differs by the same amount, so there is no spread to test"
+
+
+def test_two_arms_equal_repeat_by_repeat_say_why_they_have_no_paired_test():
+    from ncframe.report.stats import add_paired, compare, frame, significance_sentence
+
+    a, b = pd.Series([0.5, 0.7, 0.9]), pd.Series([0.5, 0.7, 0.9])  # both lineages of each repeat ended alike
+    c = compare(a.to_numpy(), b.to_numpy(), family="steps", a_key=("complexity", 2), b_key=("random", 2),
+                a_label="Complexification step 2", b_label="Randomised evolution step 2")
+    add_paired(c, a, b, "start")
+    assert c.paired is None and c.skip_reason is None and c.paired_skip_reason == "no_spread"
+    assert ("no paired test by repeat (both lineages of a repeat grow start's trained network): every pair "
+            "differs by the same amount") in significance_sentence(c)
+    assert frame([c])["paired_skip_reason"].tolist() == ["no_spread"]
+
+
+def test_rounding_noise_is_no_change_and_rank_tests_say_when_they_cannot_reach_5_percent():
+    from ncframe.report.stats import TTest, add_paired, compare, paired_mean, significance_sentence, within_sentence
+
+    assert paired_mean(TTest(0.1, 1.0, 0.9, -0.05 - 6.9e-18, 0.05 - 6.9e-18)) == 0.0
+    assert paired_mean(TTest(2.0, 1.0, 0.1, 0.1, 0.3)) == pytest.approx(0.2)
+    a, b = pd.Series([1.0, 1.2]), pd.Series([1.1, 1.1])
+    c = compare(a.to_numpy(), b.to_numpy(), family="within", a_key=("x", 1), b_key=("x", 0), a_label="X step 1",
+                b_label="X step 0", two_sample=False)
+    add_paired(c, a, b, "x")
+    c.wilcoxon_p = 1.0
+    text = within_sentence(c)
+    assert "final fitness is unchanged on average over 2 lineages" in text, text
+    assert "Wilcoxon signed-rank p = 1 (with these repeats it cannot go below 0.5)" in text
+    two = compare(np.array([5.0, 5.1]), np.array([1.0, 1.2]), family="steps", a_key=("c", 2), b_key=("r", 2),
+                  a_label="C step 2", b_label="R step 2")
+    assert "by ranks (Mann-Whitney), p = 0.333 (with these repeats it cannot go below 0.333)" in \
+        significance_sentence(two)
+    many = compare(np.arange(6.0), np.arange(6.0) + 10, family="steps", a_key=("c", 2), b_key=("r", 2),
+                   a_label="C step 2", b_label="R step 2")
+    assert "cannot go below" not in significance_sentence(many)  # 2 / C(12, 6) = 0.0022: 5 % is reachable
 
 
 def test_one_repeat_says_no_test_for_a_claim_the_paper_tested(tmp_path):

@@ -21,7 +21,8 @@ from .load import RunData, shared_start_note
 from .paper import PAPER_REPEATS, PAPER_STEP2_GAIN_PCT
 from .reproduce import pipeline_command
 from .render import Bullets, Code, Document, Heading, Para, Table
-from .stats import ALPHA, Comparison, Tests, TTest, paired_mean, run_tests, significance_sentence, within_sentence
+from .stats import (ALPHA, Comparison, Tests, TTest, paired_mean, run_tests, same_means, significance_sentence,
+                    within_sentence)
 from .stats import format_p as _p
 from .tables import table1
 
@@ -349,6 +350,10 @@ def _tests_section(doc: Document, run: RunData, tests: Tests, *, paper: bool = T
         doc.add(Para(inert))
     if tests.steps:
         doc.add(_comparison_table(tests.steps, paper=paper))
+        doc.add(Para("\"Significant at 5 % (Welch)\" reads Welch's p before any correction, in this table and the "
+                     "next: the paper's 5 % comparison names neither a variant nor a correction, and Welch's test "
+                     "does not assume the equal spreads our arms lack. The Holm columns say whether it survives the "
+                     "correction; where both lineages of a repeat grow one network, the paired test is beside it."))
         doc.add(Bullets([significance_sentence(c) for c in tests.steps]))
         paper_rows = [c for c in tests.steps if c.paper]
         if paper_rows:
@@ -429,7 +434,7 @@ def _comparison_table(comparisons: list[Comparison], *, paper: bool = True, pct_
     for c in comparisons:
         w, s, d = c.welch, c.student, c.paired
         rows.append([
-            f"{c.a_label} vs {c.b_label}", f"{c.n_a} / {c.n_b}", f"{_f(c.mean_a)} / {_f(c.mean_b)}", _f(c.diff),
+            f"{c.a_label} vs {c.b_label}", f"{c.n_a} / {c.n_b}", f"{_f(c.mean_a)} / {_f(c.mean_b)}", "0" if same_means(c) else _f(c.diff),
             _pct(c.pct_of_b)] + ([_pct(c.pct_of_a)] if pct_of_a else []) + [
             f"{_f(w.ci_low)} to {_f(w.ci_high)}" if w else "-",
             f"{w.t:.2f} ({w.df:.1f})" if w else "-", _p(w.p) if w else "-",
@@ -443,7 +448,7 @@ def _comparison_table(comparisons: list[Comparison], *, paper: bool = True, pct_
                   "95 % CI (Welch)",
                   "Welch t (df)", "Welch p", "Holm", "Student p", "Holm", "Mann-Whitney p"]
                  + (["paired p (Holm)"] if paired else []) + ["Cohen's d",
-                  "significant at 5 %"] + (["paper Student p"] if paper else []), rows)
+                  "significant at 5 % (Welch)"] + (["paper Student p"] if paper else []), rows)
 
 
 def _sig(c: Comparison) -> str:

@@ -77,6 +77,7 @@ class Comparison:
     #: non-significant result here could have shown the paper's effect at all (power for the observed effect cannot)
     power_for_paper_difference: float | None = None
     wilcoxon_p: float | None = None  # Wilcoxon signed-rank test of the pairs (the "within" family: ranks, no normality)
+    paired_skip_reason: str | None = None  # why no paired test although pairs exist: "few_repeats" or "no_spread"
 
     @property
     def tested(self) -> bool:
@@ -138,8 +139,30 @@ def pooled_sd(c: Comparison) -> float:
 
 
 def paired_mean(test: TTest) -> float:
-    """The mean paired difference of a paired test: its t interval is symmetric about it."""
-    return (test.ci_low + test.ci_high) / 2
+    """The mean paired difference of a paired test: its t interval is symmetric about it. A midpoint that is
+    rounding noise beside the interval's width (the same values summed in another order) is 0."""
+    mid = (test.ci_low + test.ci_high) / 2
+    return 0.0 if abs(mid) <= 1e-12 * max(1.0, abs(test.ci_high - test.ci_low)) else mid
+
+
+def same_means(c: Comparison) -> bool:
+    """The two means differ by rounding only (the same values summed in another order): a - b is printed as 0."""
+    return abs(c.diff) <= 1e-12 * max(1.0, abs(c.mean_a), abs(c.mean_b))
+
+
+def mann_whitney_floor(n_a: int, n_b: int) -> float:
+    """The smallest two-sided p the exact Mann-Whitney test can give with groups of n_a and n_b (no ties)."""
+    return min(1.0, 2.0 / math.comb(n_a + n_b, n_a))
+
+
+def wilcoxon_floor(n: int) -> float:
+    """The smallest two-sided p the exact Wilcoxon signed-rank test can give with n pairs (no ties, no zeros)."""
+    return min(1.0, 2.0 / 2.0**n)
+
+
+def rank_floor_note(floor: float) -> str:
+    """' (it cannot go below 0.333 with these repeats)' where a rank test could not reach 5 % whatever the data."""
+    return f" (with these repeats it cannot go below {format_p(floor)})" if floor >= ALPHA else ""
 
 
 def no_spread(x: np.ndarray) -> bool:
@@ -155,6 +178,10 @@ def add_paired(c: Comparison, a: pd.Series, b: pd.Series, source: str) -> np.nda
     d = (both["a"] - both["b"]).to_numpy(float)
     c.n_pairs, c.paired_by = int(d.size), source
     if d.size < 2 or no_spread(d):
+        c.paired_skip_reason = "few_repeats" if d.size < 2 else "no_spread"
+        if c.family == "within" and c.skip_reason is None:  # the paired test is this row's only test
+            c.skip_reason = c.paired_skip_reason
+            c.skipped = "no paired test: " + _paired_skip_words(c)
         return d
     stats = DescrStatsW(d)
     t, p, df = stats.ttest_mean(0.0, alternative="two-sided")
@@ -344,6 +371,14 @@ def _within_lineages(run: RunData, fitness: dict[tuple[str, int], np.ndarray], b
     return out
 
 
+def _paired_skip_words(c: Comparison) -> str:
+    """Why a comparison with pairs has no paired test, in words."""
+    pairs = c.n_pairs or 0
+    if pairs < 2:
+        return f"{pairs} pair{'' if pairs == 1 else 's'} of repeats, at least 2 needed"
+    return "every pair differs by the same amount, so there is no spread to test"
+
+
 def within_sentence(c: Comparison) -> str:
     """One within-lineage comparison in words: the paired change from the step before."""
     d = c.paired
@@ -353,13 +388,15 @@ def within_sentence(c: Comparison) -> str:
                "every lineage changed by the same amount, so there is no spread to test")
         return f"{c.a_label} vs {c.b_label}: no paired test ({why})."
     change = paired_mean(d)
-    direction = "rises" if change > 0 else "falls" if change < 0 else "stays"
+    direction = (f"rises by {abs(change):.3g}" if change > 0 else f"falls by {abs(change):.3g}" if change < 0
+                 else "is unchanged")
     holm_text = (f", Holm-adjusted {_p(d.p_holm)} ({'significant' if d.p_holm < ALPHA else 'not significant'})"
                  if d.p_holm is not None else "")
-    return (f"From step {c.b[1]} to step {c.a[1]} of {run_arm_label(c)}, final fitness {direction} by "
-            f"{abs(change):.3g} on average over {c.n_pairs} lineages (95 % CI of the change {d.ci_low:.3g} to "
+    floor = rank_floor_note(wilcoxon_floor(c.n_pairs or 0))
+    return (f"From step {c.b[1]} to step {c.a[1]} of {run_arm_label(c)}, final fitness {direction} on average "
+            f"over {c.n_pairs} lineages (95 % CI of the change {d.ci_low:.3g} to "
             f"{d.ci_high:.3g}): {'significant' if d.p < ALPHA else 'not significant'} at 5 % by the paired t-test "
-            f"(p = {_p(d.p)}{holm_text}); Wilcoxon signed-rank p = {_p(c.wilcoxon_p)}.")
+            f"(p = {_p(d.p)}{holm_text}); Wilcoxon signed-rank p = {_p(c.wilcoxon_p)}{floor}.")
 
 
 def run_arm_label(c: Comparison) -> str:
@@ -384,7 +421,7 @@ def significance_sentence(c: Comparison) -> str:
     w, s = c.welch, c.student
     sig_w = w.p < ALPHA
     sig_s = s.p < ALPHA
-    if abs(c.diff) <= 1e-12 * max(1.0, abs(c.mean_a), abs(c.mean_b)):  # the same values summed in another order
+    if same_means(c):
         lead = f"{c.a_label} has the same mean final fitness as {c.b_label} ("
     else:
         direction = "higher" if c.diff > 0 else "lower"
@@ -401,11 +438,15 @@ def significance_sentence(c: Comparison) -> str:
         text += (f"The tests disagree: significant at 5 % by {which} test, not by {other} "
                  f"(Welch p = {_p(w.p)}, Student p = {_p(s.p)})")
     if c.mann_whitney_p is not None:
-        text += f"; by ranks (Mann-Whitney), p = {_p(c.mann_whitney_p)}"
+        text += (f"; by ranks (Mann-Whitney), p = {_p(c.mann_whitney_p)}"
+                 f"{rank_floor_note(mann_whitney_floor(c.n_a, c.n_b))}")
     if c.paired is not None:
         holm_text = f", Holm-adjusted {_p(c.paired.p_holm)}" if c.paired.p_holm is not None else ""
         text += (f"; paired by repeat (both lineages of a repeat grow {c.paired_by}'s trained network; "
                  f"{c.n_pairs} pairs), p = {_p(c.paired.p)}{holm_text}")
+    elif c.paired_skip_reason is not None:
+        text += (f"; no paired test by repeat (both lineages of a repeat grow {c.paired_by}'s trained network): "
+                 f"{_paired_skip_words(c)}")
     if w.p_holm is not None and c.family == "steps":
         text += f"; Holm-adjusted across the steps, Welch p = {_p(w.p_holm)} ({'significant' if w.p_holm < ALPHA else 'not significant'})"
     elif w.p_holm is not None:
@@ -466,7 +507,7 @@ def frame(comparisons: list[Comparison]) -> pd.DataFrame:
                 row[f"{name}_{key}"] = getattr(test, key) if test else math.nan
         # appended after the columns above, so that scripts reading them by position keep working
         row.update({"sd_a": c.sd_a, "sd_b": c.sd_b, "pct_of_a": c.pct_of_a, "paired_by": c.paired_by,
-                    "skip_reason": c.skip_reason})
+                    "skip_reason": c.skip_reason, "paired_skip_reason": c.paired_skip_reason})
         for key in PAPER_COLUMNS:  # the same test on the paper's Table 1 numbers (n = 15 each), where it has them
             row[f"paper_{key}"] = (c.paper or {}).get(key, math.nan)
         rows.append(row)
