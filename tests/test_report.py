@@ -917,6 +917,24 @@ def test_non_finite_final_fitness_is_left_out_everywhere_and_said(tmp_path):
     assert "Fewer than the run's 4 repeats (n): Complexification step 1 (3)" in md
 
 
+def test_rewriting_a_report_removes_what_the_earlier_one_wrote_and_this_one_did_not(tmp_path):
+    """Figures and recordings of other data beside a new report would be read as this report's: a rewrite with
+    --no-figures --no-routes (or as Markdown after HTML) removes them; files of the user's own stay."""
+    fake_run(tmp_path, repeats=3)
+    for name in ("figures/fig6_old.png", "routes/x-best.rrd", "routes/x-best.json", "report.html",
+                 "routes/my-network.json", "figures/notes.txt"):
+        (tmp_path / name).parent.mkdir(exist_ok=True)
+        (tmp_path / name).write_text("from an earlier report")
+    result = CliRunner().invoke(main, ["report", str(tmp_path), "--no-figures", "--no-routes"])
+    assert result.exit_code == 0, result.output
+    assert not any((tmp_path / name).exists() for name in ("figures/fig6_old.png", "routes/x-best.rrd",
+                                                           "routes/x-best.json", "report.html"))
+    assert (tmp_path / "routes/my-network.json").exists() and (tmp_path / "figures/notes.txt").exists()
+    (tmp_path / "figures/fig7_old.png").write_text("from an earlier report")
+    write_report(tmp_path, format="html", figures=False, routes=False)  # the Python API does the same
+    assert not (tmp_path / "figures/fig7_old.png").exists() and (tmp_path / "report.html").exists()
+
+
 def test_an_odd_manifest_config_does_not_stop_the_report(tmp_path):
     fake_run(tmp_path, repeats=3)
     manifest = json.loads((tmp_path / "manifest.json").read_text())

@@ -18,9 +18,10 @@ from . import out_folder
 @click.option("--format", "fmt", type=click.Choice(["md", "html"]), default="md", show_default=True,
               help="report.md, or also a self-contained report.html (figures embedded).")
 @click.option("--json", "as_json", is_flag=True, help="Print the report's content as JSON on stdout.")
-@click.option("--figures/--no-figures", default=True, show_default=True, help="Draw the PNG figures.")
+@click.option("--figures/--no-figures", default=True, show_default=True, help="Draw the PNG figures (--no-figures: an earlier report's are removed).")
 @click.option("--routes/--no-routes", default=True, show_default=True,
-              help="Re-simulate the best and worst controllers (racecar): route figures and Rerun recordings.")
+              help="Re-simulate the best and worst controllers (racecar): route figures and Rerun recordings "
+                   "(--no-routes: an earlier report's are removed).")
 @click.option("--compare", metavar="TREATMENT:BASELINE", default=None,
               help="The two growth arms tested step by step (default: the pipeline's [report] compare, else the "
                    "arms named complexity and random).")
@@ -50,14 +51,13 @@ def command(run_dirs: tuple[Path, ...], out: Path | None, fmt: str, as_json: boo
     if out is not None and len(run_dirs) == 1 and out.resolve() == run_dirs[0].resolve():
         out = None  # `--out DIR` for DIR itself: the run's own report
     target = out if out is not None else run_dirs[0]
-    before = report_files(out) if out is not None else {}
+    before = report_files(target)  # what an earlier report left: removed below unless this one rewrites it
     report = make_report(target, figures=figures, routes=routes, compare=pair,
                          combine=run_dirs if out is not None else ())
     files = write_files(report, target)
     if fmt == "html":
         files["html"] = str(atomic_write_text(target / "report.html", to_html(report.doc)))
-    if out is not None:  # a combined report's folder holds report files only
-        remove_stale_report_files(out, before)
+    remove_stale_report_files(target, before)  # an old report.html, figures under --no-figures: not this report's
     if as_json:
         doc = report_json(report)
         doc["files"] = files

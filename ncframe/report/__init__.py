@@ -21,7 +21,7 @@ from typing import Any
 
 from ..atomic import atomic_write_text
 from .build import Report, build_report
-from .combine import combine_runs, mark_report_folder
+from .combine import combine_runs, mark_report_folder, remove_stale_report_files, report_files
 from .jsonsafe import json_safe
 from .load import ReportError, RunData, load_run
 from .render import to_html, to_markdown
@@ -75,14 +75,14 @@ def write_report(out_dir: str | Path, *, format: str = "md", figures: bool = Tru
     if format not in FORMATS:
         raise ReportError(f"unknown report format {format!r}; choose one of {', '.join(FORMATS)}")
     out = Path(out_dir)
+    before = report_files(out)
     report = make_report(out, figures=figures, routes=routes)
     write_files(report, out)
-    md = out / "report.md"
+    path = out / "report.md"
     if format == "html":
-        html_path = out / "report.html"
-        atomic_write_text(html_path, to_html(report.doc))
-        return html_path
-    return md
+        path = atomic_write_text(out / "report.html", to_html(report.doc))
+    remove_stale_report_files(out, before)  # what an earlier report wrote and this one did not: it describes other data
+    return path
 
 
 def write_files(report: Report, out: Path) -> dict[str, str]:
