@@ -245,7 +245,7 @@ def test_a_stage_of_another_config_is_refused_not_mixed_in(tmp_path):
 
 
 def test_table1_is_also_written_as_latex_with_labels_escaped(tmp_path):
-    from ncframe.report.tables import latex_escape
+    from ncframe.report.tables import latex_escape, to_latex
 
     fake_run(tmp_path, repeats=3)
     write_report(tmp_path, figures=False, routes=False)
@@ -256,6 +256,9 @@ def test_table1_is_also_written_as_latex_with_labels_escaped(tmp_path):
     first = t1.iloc[0]
     assert rows[0].split(" & ")[:4] == [latex_escape(first.label), str(first.n), f"{first['min']:.2f}",
                                         f"{first['mean']:.2f}"]
+    small = t1.iloc[:1].assign(sd=0.0029, min=0.0, paper_mean=float("nan"))
+    assert to_latex(small).splitlines()[-3].split(" & ")[2:6] == ["0.00", f"{first['mean']:.2f}",
+                                                                  f"{first['max']:.2f}", "0.0029 \\\\"]
     assert latex_escape("50% & a_b #1 {x} $y$ ~^\\") == (r"50\% \& a\_b \#1 \{x\} \$y\$ \textasciitilde{}"
                                                       r"\textasciicircum{}\textbackslash{}")
 

@@ -79,11 +79,15 @@ def latex_escape(text: str) -> str:
 def to_latex(table: pd.DataFrame) -> str:
     """Table 1 as a LaTeX ``tabular`` (booktabs rules), ours beside the paper's, for a paper of one's own.
 
-    Two decimals as the paper prints them; "--" where a value is undefined (sd of one repeat, no paper row).
+    Two decimals as the paper prints them, two significant digits below 0.01 (an sd of 0.0029 is not the 0.00 of
+    equal repeats), as the Markdown table does; "--" where a value is undefined (sd of one repeat, no paper row).
+    Ours with min and max, the paper's mean and sd only (its min and max are in table1.csv).
     """
 
     def num(value: float) -> str:
-        return "--" if value is None or not np.isfinite(value) else f"{value:.2f}"
+        if value is None or not np.isfinite(value):
+            return "--"
+        return f"{value:.2f}" if abs(value) >= 0.01 or value == 0 else f"{value:.2g}"
 
     paper = bool(table["paper_mean"].notna().any())  # no paper columns for another task
     lines = [
