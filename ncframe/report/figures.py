@@ -270,7 +270,9 @@ def learning_curves(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any]
     if any(a.kind == "growth" for a in run.arms):
         axes[0].plot([], [], color="0.4", ls=":", lw=0.8, label="structural change (growth step)")
     axes[0].legend(loc="upper left", fontsize=8)
-    fig.suptitle("Fig. 7: learning speed of the different networks")
+    repeats = f"{run.repeats} repeats" if run.repeats else "the repeats"
+    fig.suptitle(f"Fig. 7: learning speed of the different networks\nline: mean over {repeats} of each arm; band: "
+                 "mean ± 1 sd, within the repeats' min and max", fontsize=11)
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)
@@ -343,9 +345,11 @@ def network_drawings(run: RunData, path: Path) -> tuple[Path, list[dict[str, Any
                          fontsize=9)
             chosen.append({"arm": arm.name, "repeat": repeat, "step": step, "hidden": len(net.hidden),
                            "connections": len(net.enabled_connections), "fitness": float(r["final_fitness"])})
-    fig.suptitle(f"Fig. 6: randomly evolved networks (top) and complexified networks (bottom), {_steps_text(run)}"
-                 if [a.strategy for a in growth_arms] == ["random", "complexity"]
-                 else f"Fig. 6: grown networks, {_steps_text(run)}")
+    title = (f"Fig. 6: randomly evolved networks (top) and complexified networks (bottom), {_steps_text(run)}"
+             if [a.strategy for a in growth_arms] == ["random", "complexity"]
+             else f"Fig. 6: grown networks, {_steps_text(run)}")
+    fig.suptitle(title + "\nneurons: inputs grey, hidden orange, outputs green; connections: blue positive, red "
+                 "negative weight, wider for larger |weight|", fontsize=11)
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)
@@ -447,12 +451,14 @@ def route_figure(path: Path, track, drive: dict[str, Any], title: str) -> Path:
         if m.any():
             ax.plot(x[m], y[m], color=colour(k), lw=1.4, zorder=5,
                     label=f"lap {k + 1}" if k < 3 else ("later" if k == 3 else None))
-    ax.plot(x[:1], y[:1], "k>", ms=8, zorder=6)
+    ax.plot(x[:1], y[:1], "k>", ms=8, zorder=6, label="start")
     if len(x):  # a car that left the track stays in the picture
         (olo, ohi) = track.outer
         ax.set_xlim(min(olo[0], np.nanmin(x)) - 2.5, max(ohi[0], np.nanmax(x)) + 2.5)  # room for the turn labels
         ax.set_ylim(min(olo[1], np.nanmin(y)) - 1, max(ohi[1], np.nanmax(y)) + 1)
     _overshoot_labels(ax, track, drive["overshoot"]["turns"], colour)
+    if any(t["overshoot"] is not None for t in drive["overshoot"]["turns"]):
+        ax.plot([], [], "o", color="white", mec="black", mew=0.6, ms=4.5, label="overshoot's peak (lap colour)")
     ov = drive["overshoot"]
     mean = "n/a" if ov["mean"] is None else f"{ov['mean']:.2f}"
     t = np.asarray(drive["trajectory"].get("time", []), dtype=float)
