@@ -8,7 +8,9 @@ guide tells the reader to run: ``ncframe plugins --json``, the example's own con
 The fresh venv stands in for "pip install ncframe": it sees the test runner's site-packages
 (ncframe and its dependencies, already installed) through a ``.pth`` file, so nothing but the
 example's build backend is fetched. (``python -m venv --system-site-packages`` from a venv's
-python would expose the *base* interpreter's packages, not the venv's.)
+python would expose the *base* interpreter's packages, not the venv's.) The runner's bundled
+plugins (``plugins/growth_*``) are hidden from it: the fresh venv gets those the guide's install
+step names, and only those, so a guide that forgets one fails here as it would for its reader.
 """
 
 from __future__ import annotations
@@ -26,6 +28,18 @@ import pytest
 GUIDE = Path(__file__).resolve().parents[1] / "docs" / "plugin-guide.md"
 BLOCK = re.compile(r"^```(\w+) file=(\S+)\n(.*?)^```$", re.S | re.M)
 NCFRAME = "import sys; from ncframe.cli import main; sys.argv[0] = 'ncframe'; main()"
+
+
+REPO = GUIDE.parents[1]
+BUNDLED = re.compile(r"ncframe[_-]growth[_-](random|complexity|neat)", re.I)  # their dist-info and editable hooks
+
+
+def guide_bundled_plugins() -> list[str]:
+    """The ``-e path/to/ncframe/plugins/...`` arguments of the guide's install step, pointing at this checkout."""
+    line = re.search(r"^pip install -e path/to/ncframe .*$", GUIDE.read_text(encoding="utf-8"), re.M)
+    assert line, "the guide's install step (pip install -e path/to/ncframe ...)"
+    paths = re.findall(r"-e path/to/ncframe/(plugins/\S+)", line.group(0))
+    return [arg for path in paths for arg in ("-e", str(REPO / path))]
 
 
 def guide_files() -> dict[str, str]:
@@ -56,13 +70,17 @@ def sprout_env(tmp_path_factory):
     python = venv / "bin" / "python"
     site = Path(subprocess.check_output([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                                         text=True).strip())
-    (site / "_ncframe_runner_site.pth").write_text(
-        f"import site; site.addsitedir({sysconfig.get_paths()['purelib']!r})\n", encoding="utf-8"
-    )
+    runner = root / "runner-site"  # the runner's site-packages without its bundled plugins
+    runner.mkdir()
+    for entry in Path(sysconfig.get_paths()["purelib"]).iterdir():
+        if not BUNDLED.search(entry.name):
+            (runner / entry.name).symlink_to(entry)
+    (site / "_ncframe_runner_site.pth").write_text(f"import site; site.addsitedir({str(runner)!r})\n",
+                                                   encoding="utf-8")
     env = {**os.environ, "PIP_DISABLE_PIP_VERSION_CHECK": "1", "PYTHONNOUSERSITE": "1"}
     env.pop("PYTHONPATH", None)
     install = subprocess.run(
-        [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps",
+        [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps", *guide_bundled_plugins(),
          "-e", str(root / "ncframe-growth-sprout"), "-e", str(root / "ncframe-task-lead"),
          "-e", str(root / "ncframe-trainer-hill")],
         capture_output=True, text=True, env=env,
