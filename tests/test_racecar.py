@@ -376,6 +376,28 @@ def test_ctrl_c_in_any_command_exits_130_with_one_line(tmp_path, monkeypatch):
     assert "Aborted" not in out.output and not (tmp_path / "r.rrd").exists()
 
 
+def test_the_command_starts_without_the_numerical_libraries_and_ctrl_c_while_they_load_exits_130(monkeypatch):
+    """`import ncframe` and the `ncframe` command import numpy, numba, pyarrow... only for the command that runs:
+    `ncframe --version` takes a fraction of a second, and a Ctrl-C while a command's libraries load is reported
+    as one during the command (before, it was a traceback from inside an import)."""
+    import subprocess
+    import sys
+
+    import ncframe.cli
+    from ncframe.cli import main
+
+    probe = ("import sys, ncframe, ncframe.cli; "
+             "print(sorted({'numpy', 'numba', 'pyarrow', 'scipy', 'mujoco', 'rerun', 'pandas'} & set(sys.modules)))")
+    assert subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout == "[]\n"
+
+    def interrupted(name, package=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ncframe.cli.importlib, "import_module", interrupted)
+    out = CliRunner().invoke(main, ["plugins"])
+    assert out.exit_code == 130 and "ncframe: interrupted (Ctrl-C)" in out.output, out.output
+
+
 @pytest.mark.parametrize("errno_, clean", [(28, True), (30, True), (2, False), (32, False)],
                          ids=["disk-full", "read-only", "missing-file", "broken-pipe"])
 def test_only_a_full_disk_or_unwritable_folder_becomes_one_line(monkeypatch, errno_, clean):

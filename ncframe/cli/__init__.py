@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+import importlib
 import signal
 import threading
 from collections.abc import Iterator
@@ -61,8 +62,28 @@ def out_folder(ctx: click.Context, param: click.Parameter, value: str | None) ->
 _STORAGE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM}
 
 
+#: command name -> its module in this package, imported when the command is run or listed (``ncframe --version``
+#: and a command's first moments then need none of the others' imports: numpy, numba, pyarrow, rerun)
+COMMANDS = {"plugins": "plugins_cmd", "run": "run_cmd", "pipeline": "pipeline_cmd", "complexity": "complexity_cmd",
+            "report": "report_cmd", "view": "view_cmd", "simulate": "simulate_cmd"}
+
+
 class NcframeGroup(click.Group):
-    """A click group that reports ncframe's own errors as one clean line, not a traceback."""
+    """A click group that reports ncframe's own errors as one clean line, not a traceback, and imports each
+    command's module only when that command is needed."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name not in COMMANDS:
+            return None
+        try:
+            module = importlib.import_module(f".{COMMANDS[cmd_name]}", __name__)
+        except KeyboardInterrupt:  # Ctrl-C while the command's libraries load: as during the command itself
+            click.echo("ncframe: interrupted (Ctrl-C)", err=True)
+            ctx.exit(130)
+        return module.command
 
     def invoke(self, ctx: click.Context):
         try:
@@ -90,12 +111,3 @@ class NcframeGroup(click.Group):
 def main() -> None:
     """Grow neural-network topologies and reproduce the racecar experiments."""
 
-
-def _add_commands() -> None:
-    from . import complexity_cmd, pipeline_cmd, plugins_cmd, report_cmd, run_cmd, simulate_cmd, view_cmd
-
-    for module in (plugins_cmd, run_cmd, pipeline_cmd, complexity_cmd, report_cmd, view_cmd, simulate_cmd):
-        main.add_command(module.command)
-
-
-_add_commands()
