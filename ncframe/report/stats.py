@@ -161,7 +161,7 @@ def wilcoxon_floor(n: int) -> float:
 
 
 def rank_floor_note(floor: float) -> str:
-    """' (it cannot go below 0.333 with these repeats)' where a rank test could not reach 5 % whatever the data."""
+    """' (with these repeats it cannot go below 0.333)' where a rank test could not reach 5 % whatever the data."""
     return f" (with these repeats it cannot go below {format_p(floor)})" if floor >= ALPHA else ""
 
 
@@ -507,9 +507,10 @@ def frame(comparisons: list[Comparison]) -> pd.DataFrame:
                 row[f"{name}_{key}"] = getattr(test, key) if test else math.nan
         # appended after the columns above, so that scripts reading them by position keep working
         row.update({"sd_a": c.sd_a, "sd_b": c.sd_b, "pct_of_a": c.pct_of_a, "paired_by": c.paired_by,
-                    "skip_reason": c.skip_reason, "paired_skip_reason": c.paired_skip_reason})
+                    "skip_reason": c.skip_reason})
         for key in PAPER_COLUMNS:  # the same test on the paper's Table 1 numbers (n = 15 each), where it has them
             row[f"paper_{key}"] = (c.paper or {}).get(key, math.nan)
+        row["paired_skip_reason"] = c.paired_skip_reason  # last, for the same reason
         rows.append(row)
     out = pd.DataFrame(rows)
     for counted in ("n_pairs", "n_for_power", "paper_n_for_power"):  # counts stay integers in the CSV ("15", not "15.0"), empty if none
