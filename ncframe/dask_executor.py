@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import logging
 import os
+import signal
 import sys
 import time
 from collections import deque
@@ -89,6 +90,8 @@ class DaskExecutor(Executor):
                     processes=True,
                     host="127.0.0.1",
                     dashboard_address=None,
+                    scheduler_kwargs={"dashboard_address": ":0"},  # its HTTP endpoints: any free port, no warning
+                    preload=[__name__],  # dask_setup below, in each worker
                 )
                 self._client = Client(self._cluster)
         return self._client
@@ -309,3 +312,11 @@ def _is_cluster_failure(exc: BaseException) -> bool:
     from distributed.client import FuturesCancelledError
 
     return isinstance(exc, (CancelledError, FuturesCancelledError, _comm_closed()))
+
+
+def dask_setup(worker: Any) -> None:
+    """Dask's preload hook, run in each worker of the local cluster: a Ctrl-C in the terminal reaches the whole
+    process group, and the workers would each print a KeyboardInterrupt traceback, then a warning per cancelled
+    stage; the pipeline stops them and says so itself."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    logging.getLogger("distributed.worker.state_machine").setLevel(logging.ERROR)

@@ -119,6 +119,20 @@ def test_same_results_with_one_worker_two_workers_and_dask(tmp_path):
         pd.testing.assert_frame_equal(one, read(tmp_path / "dask", table))
 
 
+def test_a_dask_worker_with_two_threads_gives_the_same_results(tmp_path):
+    """`dask worker ADDR` starts one thread per core: two racecar stages of one arm then run at once in one
+    process, and must not share a simulator (its MuJoCo batch). xor's simulator keeps no state: racecar here."""
+    from distributed import LocalCluster
+
+    config = load_pipeline("table1", preset="smoke", arms=["start", "benchmark1"])
+    run_pipeline(config, tmp_path / "one", LocalExecutor(workers=1))
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
+                      dashboard_address=None, scheduler_kwargs={"dashboard_address": ":0"}) as cluster:
+        run_with(DaskExecutor(scheduler=cluster.scheduler_address), config, tmp_path / "threads")
+    for table in ("stages", "generations"):
+        pd.testing.assert_frame_equal(read(tmp_path / "one", table), read(tmp_path / "threads", table))
+
+
 def test_resume_skips_finished_stages_and_refuses_other_configs(tmp_path):
     path = write_pipeline(tmp_path)
     out = tmp_path / "out"
@@ -1022,6 +1036,30 @@ def test_workers_do_not_outlive_a_killed_pipeline(tmp_path, sig, group):
     for pid in alive:
         os.kill(pid, signal.SIGKILL)
     assert not alive, f"worker processes outlived the pipeline: {described}"
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads child processes from /proc (Linux)")
+def test_ctrl_c_with_the_local_dask_cluster_prints_only_the_pipelines_message(tmp_path):
+    """The terminal's Ctrl-C reaches the cluster's worker processes too: they ignore it (dask_executor.dask_setup)
+    instead of each printing a KeyboardInterrupt traceback and a warning per cancelled stage."""
+    cmd = [sys.executable, "-m", "ncframe", "pipeline", "table1", "--preset", "smoke", "--arms", "start",
+           "--generations", "100000", "--out", str(tmp_path / "out"), "--executor", "dask", "--workers", "1",
+           "--no-report"]  # racecar stages of minutes: the Ctrl-C lands mid-stage (xor's showed no traceback)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 90
+        while not list((tmp_path / "out").glob("manifest.json")) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(4.0)  # the worker has started and runs a stage (or, on a loaded machine, still imports)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, stderr = proc.communicate(timeout=90)
+    finally:
+        proc.kill()
+    text = stderr.decode()
+    assert proc.returncode == 130 and "interrupted: the finished stages are kept" in text, text[-2000:]
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text and "CancelledError" not in text, text[-2000:]
+    assert "already in use" not in text  # the local scheduler's HTTP endpoints take a free port
 
 
 def _cmdline(pid: int) -> str:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import threading
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -60,19 +61,24 @@ def seed_label(seed: np.random.SeedSequence) -> str:
     return f"{seed.entropy}:{'/'.join(map(str, seed.spawn_key))}"
 
 
-_COMPONENTS: dict[tuple[str, str], tuple[Any, Any, Any]] = {}
+#: per thread, not per process: a simulator holds mutable state (the racecar's MuJoCo batches), and a Dask worker
+#: with several threads (`dask worker ADDR` starts one per core) runs two stages of one arm at once in one process
+_THREAD = threading.local()
 
 
 def _components(config: PipelineConfig, arm_name: str) -> tuple[Any, Any, Any]:
-    """Simulator, trainer and strategy of an arm, built once per worker process."""
+    """Simulator, trainer and strategy of an arm, built once per worker thread."""
+    if not hasattr(_THREAD, "components"):
+        _THREAD.components = {}
+    built: dict[tuple[str, str], tuple[Any, Any, Any]] = _THREAD.components
     key = (config.config_hash, arm_name)
-    if key not in _COMPONENTS:
+    if key not in built:
         arm = config.arm(arm_name)
         simulator = get_simulator(config.task)(**config.simulator_settings)
         trainer = get_trainer(config.trainer)(**config.trainer_settings)
         strategy = get_growth_strategy(arm.strategy)(**arm.strategy_settings) if arm.strategy else None
-        _COMPONENTS[key] = (simulator, trainer, strategy)
-    return _COMPONENTS[key]
+        built[key] = (simulator, trainer, strategy)
+    return built[key]
 
 
 def run_stage(task: StageTask) -> StageOutput:
