@@ -1388,6 +1388,11 @@ def test_a_scheduler_address_where_another_service_listens_is_refused_in_bounded
     assert "Traceback" not in done.stderr and not (tmp_path / "o").exists()
     with pytest.raises(ConfigError, match="--scheduler is empty; give the scheduler's address"):
         DaskExecutor(scheduler=" ")
+    # --workers with --scheduler did nothing, and the manifest recorded it as if it had
+    both = CliRunner().invoke(main, ["pipeline", "table1", "--preset", "smoke", "--executor", "dask", "--scheduler",
+                                     "tcp://127.0.0.1:1", "--workers", "4", "--out", str(tmp_path / "w")])
+    assert both.exit_code == 1 and "with --scheduler the cluster's own workers run the stages" in both.output
+    assert not (tmp_path / "w").exists()
 
 
 def _sleep_then(item: float) -> float:

@@ -29,7 +29,7 @@ DEFAULT_RUNS = Path("data") / "runs"
               "results as in the full run.")
 @click.option("--out", type=str, callback=out_folder, help="Run folder (default data/runs/NAME-PRESET).")
 @click.option("--executor", "executor_name", default="local", show_default=True, help="Executor plugin.")
-@click.option("--workers", type=int, help="Worker processes (local executor; default one per core).")
+@click.option("--workers", type=int, help="Worker processes (the local executor, or dask's local cluster without --scheduler; default one per core).")
 @click.option("--scheduler", help="Dask scheduler address (dask executor; default: a local cluster).")
 @click.option("--resume/--no-resume", default=None, help="Resume a run of the same config (the default when DIR holds one).")
 @click.option("--fresh", is_flag=True, help="Discard the run DIR holds (its manifest, part files and report files) and start over.")
@@ -71,6 +71,9 @@ def command(name, list_only, preset, repeats, generations, seed, arm_names, out,
     if executor_name != "dask" and workers is not None:  # any executor that takes workers (a plugin's too)
         settings["workers"] = workers
     if executor_name == "dask":
+        if scheduler is not None and workers is not None:
+            raise ConfigError("--workers sets the number of worker processes of a local cluster; with --scheduler the "
+                              "cluster's own workers run the stages (all of them are used): leave out --workers")
         settings = {"scheduler": scheduler, "workers": workers}
     elif scheduler is not None:
         raise ConfigError("--scheduler applies to --executor dask only")
