@@ -128,9 +128,11 @@ class DaskExecutor(Executor):
                                  "(docs/output-schema.md, \"Determinism\")")
         if refused:
             raise ExecutorError(
-                f"executor 'dask': {'; '.join(refused)}. Its stages could differ from a local run's, so no stage "
-                "goes to the cluster while it is there: install the same ncframe, plugins and libraries there as "
-                f"here (e.g. the same virtual environment and checkout), or stop that worker; {RESUME}")
+                f"executor 'dask': {'; '.join(refused)}. {'Its' if len(refused) == 1 else 'Their'} stages could "
+                f"differ from a local run's, so no stage goes to the cluster while "
+                f"{'it is' if len(refused) == 1 else 'they are'} there: install the same ncframe, plugins and "
+                "libraries there as here (e.g. the same virtual environment and checkout), or stop "
+                f"{'that worker' if len(refused) == 1 else 'those workers'}; {RESUME}")
 
     def _slots(self) -> int:
         """Threads of the workers now (0 while there is none: the pipeline waits), after checking those that
@@ -206,13 +208,15 @@ class DaskExecutor(Executor):
         what = describe_item(item) if item is not None else "a stage"
         if isinstance(failure, KilledWorker):
             raise ExecutorError(
-                f"executor 'dask': {what} ended the worker processes that ran it, again and again (dask gave up: "
-                f"{failure}); out of memory, or a crash in compiled code? {RESUME}"
+                f"executor 'dask': {what} ended the worker process that ran it, as many times as the cluster allows "
+                f"(its `allowed-failures`; dask gave up: {failure}); out of memory, or a crash in compiled code? "
+                f"{RESUME}"
             ) from None
         if _is_cluster_failure(failure):
             raise ExecutorError(
                 f"executor 'dask': the connection to the scheduler at {self.scheduler or 'the local cluster'} was "
-                f"lost ({type(failure).__name__}: {failure}); {RESUME} once the scheduler and workers are up"
+                f"lost ({type(failure).__name__}: {str(failure).splitlines()[0] if str(failure) else 'no details'}); "
+                f"{RESUME} once the scheduler and workers are up"
             ) from None
         raise failure
 

@@ -1157,7 +1157,7 @@ def test_a_stage_that_keeps_killing_dask_workers_is_an_executor_error_naming_it(
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
         executor = DaskExecutor(workers=1)
         try:
-            with pytest.raises(ExecutorError, match=r"executor 'dask': 1.5 ended the worker processes that ran it.*"
+            with pytest.raises(ExecutorError, match=r"executor 'dask': 1.5 ended the worker process that ran it.*"
                                                     r"run the same command again to resume"):
                 list(executor.run_chained(_die_always, [1.5], lambda r: []))
         finally:
