@@ -166,9 +166,12 @@ def test_the_manifest_records_every_session_and_warns_when_code_or_machine_chang
     assert here["processor"] == manifest["platform"]["processor"] and here["blas"] == manifest["platform"]["blas"]
     assert (here["executor"], here["workers"]) == ("local", 1)  # a resume may run on another executor
     done = io.StringIO()  # a finished run: nothing to run, no session added
+    (out / "figures").mkdir()
+    (out / "figures" / ".fig9_route_poor.png.x1y2z3.tmp").write_bytes(b"")  # a report killed while writing
     run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=done)
     assert "nothing to run" in done.getvalue()
     assert json.loads((out / "manifest.json").read_text()) == manifest
+    assert not list((out / "figures").iterdir())  # removed, as a resume with stages to run removes them
     quiet = io.StringIO()
     _drop_one_stage(out)  # each resume below has a stage to run
     run_pipeline(load_pipeline(str(path)), out, LocalExecutor(workers=1), stream=quiet)

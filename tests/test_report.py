@@ -1030,3 +1030,20 @@ def test_the_protocol_names_a_plugin_trainer_rather_than_describing_the_ga(tmp_p
     md = (tmp_path / "report.md").read_text()
     assert "trainer `es`'s trained network is the one it returned" in md and "the GA's trained network" not in md
     assert "for a network trained by `es` usually above" in md and "GA-trained" not in md
+
+
+def test_the_reproduce_command_names_the_file_a_run_read_even_a_copy_of_a_shipped_one(tmp_path):
+    """A copy of table1.toml that keeps `name = "table1"` but changes a setting: `ncframe pipeline table1` would be
+    another experiment, so the command names the copy; the shipped file itself is named by its name."""
+    from ncframe.pipeline.config import PIPELINE_DIR
+    from ncframe.report.reproduce import pipeline_name
+
+    shipped = PIPELINE_DIR / "table1.toml"
+    copy = tmp_path / "mytable1.toml"
+    copy.write_text(shipped.read_text().replace("[simulator]\n", "[simulator]\nnoise = 0.1\n", 1))
+    assert pipeline_name("table1", str(copy)) == str(copy)
+    assert pipeline_name("table1", str(shipped)) == "table1"
+    unchanged = tmp_path / "same.toml"
+    unchanged.write_bytes(shipped.read_bytes())
+    assert pipeline_name("table1", str(unchanged)) == "table1"  # the same bytes: the same experiment
+    assert pipeline_name("mine", str(copy)) == str(copy)

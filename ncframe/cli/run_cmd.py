@@ -354,8 +354,8 @@ def _prepare_resume(plan: Plan) -> None:
         changed = ", ".join(f"{k} {earlier_code.get(k)} -> {now.get(k)}" for k in sorted(set(earlier_code) | set(now))
                             if earlier_code.get(k) != now.get(k))
         click.echo(f"warning: resuming a lineage started by other code (source files of {changed}); stages run from "
-                   "here on may differ in the last bits from an uninterrupted run. Use --overwrite for a lineage "
-                   "made by one code version.", err=True)
+                   "here on may differ from an uninterrupted run (in the last bits, which later selection can amplify). "
+                   "Use --overwrite for a lineage made by one code version.", err=True)
     plan.start_step, plan.finished_rows = len(rows), rows
     if rows:  # growth goes on from the trained network of the last finished stage
         plan.network = Network.load(plan.out / "networks" / f"stage-{len(rows) - 1:02d}.json")

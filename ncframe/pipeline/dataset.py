@@ -270,7 +270,7 @@ class RunFolder:
         if fresh:
             self._remove_results()
             return []
-        self._remove_temporaries()
+        self.remove_temporaries()
         bad = self.unusable_parts(config_hash)
         marks = [m for m in dict.fromkeys(self.table_dir("stages") / p.name for p in bad) if m.exists()]
         moves = [(m, bad[m] if m in bad else _why_mark(why for p, why in bad.items() if p.name == m.name))
@@ -288,7 +288,8 @@ class RunFolder:
             done.append((path, target, why))
         return done
 
-    def _remove_temporaries(self) -> None:
+    def remove_temporaries(self) -> None:
+        """Remove what an interrupted write left (call with the folder locked)."""
         remove_temporaries(self.root, *(self.table_dir(table) for table in TABLES),
                            *(self.root / name for name in REPORT_FOLDERS))
 
@@ -299,7 +300,7 @@ class RunFolder:
         for table in TABLES:
             for path in self._parts(table):
                 path.unlink()
-        self._remove_temporaries()
+        self.remove_temporaries()
         for name in REPORT_FILES:  # made from the results just removed: stale from here on
             (self.root / name).unlink(missing_ok=True)
         for name in REPORT_FOLDERS:

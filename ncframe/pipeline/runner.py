@@ -116,8 +116,9 @@ def run_pipeline(
             and len(folder.finished()) == total:
         err.write(f"{out}: every stage of this run is finished; nothing to run\n")
         summary = RunSummary(Path(out), True, total, total, 0, 0.0)
-        if then is not None:
-            with folder.lock():
+        with folder.lock():
+            folder.remove_temporaries()  # a report killed while writing left its temporaries in figures/, routes/
+            if then is not None:
                 then(summary)
         return summary
     # a simulator drawing from the global random state would make every stage irreproducible without a word
@@ -329,8 +330,9 @@ def _warn_if_code_or_machine_changed(previous: dict, current: dict, stream: Text
     if changes:
         (stream or sys.stderr).write(
             "warning: resuming a run on other code or another machine than its last session's (" + "; ".join(changes)
-            + "). Stages run from here on may differ "
-            "in the last bits from an uninterrupted run; the manifest's `sessions` record both. "
+            + "). Stages run from here on may differ from an uninterrupted run's: in the last bits for the GA's, "
+            "entirely for an evolver's such as NEAT's, whose selection amplifies them; the manifest's `sessions` "
+            "record both. "
             "Use --fresh for a run made by one code version on one machine.\n"
         )
 

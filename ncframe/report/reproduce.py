@@ -16,9 +16,20 @@ from ..pipeline.config import PIPELINE_DIR, load_pipeline
 
 
 def pipeline_name(name: str | None, source: str | None) -> str:
-    """The pipeline as ``ncframe pipeline`` takes it: its name when shipped, else the file it was read from."""
+    """The pipeline as ``ncframe pipeline`` takes it: its name when it was the shipped file, else the file it was
+    read from (also a copy of a shipped file that kept its ``[pipeline] name``: the name would run the original)."""
     name = name or "NAME"
-    return source if source and not (PIPELINE_DIR / f"{name}.toml").is_file() else name
+    shipped = PIPELINE_DIR / f"{name}.toml"
+    if source and not (shipped.is_file() and _same_file(source, shipped)):
+        return source
+    return name
+
+
+def _same_file(a: str | Path, b: Path) -> bool:
+    try:
+        return Path(a).resolve() == b.resolve() or Path(a).read_bytes() == b.read_bytes()
+    except OSError:
+        return False
 
 
 def pipeline_command(manifest: dict[str, Any], folder: str | Path) -> str:
