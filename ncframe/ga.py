@@ -155,10 +155,10 @@ class GATrainer(Trainer):
             raise ConfigError(
                 f"trainer 'ga': elitism must be smaller than population ({self.population}), got {self.elitism}"
             )
-        self.tournament = _int(merged, "tournament", minimum=1)  # drawn with replacement: may exceed population
+        self.tournament = _int(merged, "tournament", minimum=1, maximum=1_000_000)  # drawn with replacement: may exceed population
         self.init_scale = _number(merged, "init_scale", minimum=0.0)
         self.warm_sigma = _number(merged, "warm_sigma", minimum=0.0)
-        self.final_episodes = _int(merged, "final_episodes", minimum=1)
+        self.final_episodes = _int(merged, "final_episodes", minimum=1, maximum=1_000_000)
         self.final_candidates = _int(merged, "final_candidates", minimum=1)
         if self.final_candidates > self.population:
             raise ConfigError(

@@ -377,6 +377,46 @@ def test_bad_pipeline_files_are_refused_before_anything_runs(tmp_path, change, m
     assert not (tmp_path / "out").exists()
 
 
+TINY_XOR = """{top}
+[pipeline]
+name = "shapes"
+task = "xor"
+repeats = 1
+seed = 1
+{trainer}
+{arms}
+[presets.tiny]
+trainer = {{ generations = 1 }}
+{preset}
+"""
+
+
+@pytest.mark.parametrize(("parts", "message"), [
+    ({"top": "arms = 5", "arms": ""}, r"'arms' must be a non-empty list of \[\[arms\]\] tables, got int"),
+    ({"top": "trainer = 5"}, r"trainer must be a table"),
+    ({"name": '["fixed"]'}, r"arms\[0\].name must be a non-empty string, got \['fixed'\]"),
+    ({"arm": 'strategy = "random"\nsteps = 9223372036854775807'},
+     r"arms\[0\] \(fixed\).steps must be <= 1,000 \(every step is a stage planned before the first runs\)"),
+    ({"preset": "description = 5"}, r"presets.tiny.description must be a string, got 5"),
+    ({"trainer": "[trainer]\nfinal_episodes = 9223372036854775807"}, r"final_episodes"),
+    ({"trainer": "[trainer]\ntournament = 100000000000"}, r"tournament"),
+], ids=["arms-not-a-list", "trainer-not-a-table", "arm-name-a-list", "steps-huge", "preset-description",
+        "final-episodes-huge", "tournament-huge"])
+def test_malformed_shapes_and_huge_counts_are_refused_before_anything_runs(tmp_path, parts, message):
+    """Shapes that a preset or --arms merged into crashed with a Python traceback; counts without a maximum
+    ran out of memory planning stages, or failed in the first stage after the manifest was written."""
+    layered_network(3, [2], 1).save(tmp_path / "xor.json")
+    fields = {"top": "", "trainer": "", "name": '"fixed"', "arm": "", "preset": "", **parts}
+    fields.setdefault("arms", f'[[arms]]\nname = {fields["name"]}\ntopology = "xor.json"\n{fields["arm"]}')
+    path = tmp_path / "shapes.toml"
+    path.write_text(TINY_XOR.format(**fields))
+    result = CliRunner().invoke(main, ["pipeline", str(path), "--preset", "tiny", "--arms", "fixed", "--out",
+                                       str(tmp_path / "out")])
+    assert result.exit_code == 1 and "Traceback" not in result.output, result.output
+    assert re.search(message, result.output), result.output
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_recurrent_topology_is_refused_before_anything_runs(tmp_path):
     """The GA compiles feed-forward networks only: the trainer's check refuses the arm's file at load time,
     not its stage after the other arms' stages have run."""

@@ -33,7 +33,7 @@ TOP_KEYS = {"pipeline", "simulator", "trainer", "arms", "presets", "report"}
 REPORT_KEYS = {"compare"}
 PRESET_KEYS = {"description", "pipeline", "simulator", "trainer", "arms"}
 ARM_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")  # arm names are part of the part files' names
-PIPELINE_NAME = re.compile(r"[^./\\\s][^/\\]{0,99}")  # one folder name: the default run folder's
+PIPELINE_NAME = re.compile(r"[^./\\\s\x00][^/\\\x00]{0,99}")  # one folder name: the default run folder's
 
 
 @dataclass(frozen=True)
@@ -198,6 +198,7 @@ def load_pipeline(
     _check_table(presets, where, "presets")
     base_pipeline = doc.get("pipeline", {})
     _check_table(base_pipeline, where, "pipeline")
+    _check_shapes(doc, where)  # before a preset or an override is merged into them
     preset = preset or base_pipeline.get("default_preset")
     if preset is not None and not isinstance(preset, str):
         raise ConfigError(f"{where}: pipeline.default_preset must be a preset name (a string), got {preset!r}")
@@ -225,6 +226,20 @@ def load_pipeline(
             raise ConfigError(f"preset {other!r} (checked with the rest of the file, although not used now): "
                               f"{exc}") from None
     return config
+
+
+def _check_shapes(doc: Mapping[str, Any], where: str) -> None:
+    """The tables a preset or an override merges into are tables, ``arms`` is a list and every arm's name a
+    string: what the merge and ``--arms`` rely on, checked before them."""
+    for section in ("simulator", "trainer", "report"):
+        if section in doc:
+            _check_table(doc[section], where, section)
+    if "arms" in doc and not isinstance(doc["arms"], list):
+        raise ConfigError(f"{where}: 'arms' must be a non-empty list of [[arms]] tables, got "
+                          f"{type(doc['arms']).__name__}")
+    for i, raw in enumerate(doc.get("arms") or []):
+        if isinstance(raw, dict) and "name" in raw and not isinstance(raw["name"], str):
+            raise ConfigError(f"{where}: arms[{i}].name must be a non-empty string, got {raw['name']!r}")
 
 
 def _select_arms(raw_arms: Any, wanted: Sequence[str], where: str) -> list[Any]:
@@ -258,6 +273,8 @@ def _read(path: Path) -> dict[str, Any]:
 def _apply_preset(merged: dict[str, Any], preset: Any, where: str, key: str) -> dict[str, Any]:
     _check_table(preset, where, key)
     _check_keys(preset, PRESET_KEYS, where, key)
+    if not isinstance(preset.get("description", ""), str):
+        raise ConfigError(f"{where}: {key}.description must be a string, got {preset['description']!r}")
     for section in ("pipeline", "simulator", "trainer"):
         if section in preset:
             _check_table(preset[section], where, f"{key}.{section}")
@@ -274,6 +291,8 @@ def _apply_preset(merged: dict[str, Any], preset: Any, where: str, key: str) -> 
                 f"{where}: {key}.arms.{arm_name}: no arm named {arm_name!r}; arms: {', '.join(map(str, arms_by_name))}"
             )
         _check_table(values, where, f"{key}.arms.{arm_name}")
+        if "name" in values and not isinstance(values["name"], str):
+            raise ConfigError(f"{where}: {key}.arms.{arm_name}.name must be a non-empty string, got {values['name']!r}")
         for field, value in values.items():
             if field == "strategy_settings" and isinstance(value, dict):
                 base = arms_by_name[arm_name].setdefault("strategy_settings", {})
@@ -443,7 +462,8 @@ def _arm(raw: dict[str, Any], name: str, where: str, key: str, trainer_obj: Any,
             if raw.get("start_from") and raw.get("steps") == 0:
                 raise ConfigError(f"{where}: {key}.steps must be >= 1 with start_from (step 0 is the other arm's "
                                   "stage, so a lineage of 0 steps would run nothing)")
-            steps = _int(raw, "steps", where, key, minimum=0)
+            steps = _int(raw, "steps", where, key, minimum=0, maximum=MAX_STEPS,
+                         why=" (every step is a stage planned before the first runs)")
             if topology is None:
                 raise ConfigError(f"{where}: {key}: a growth arm needs the 'topology' it starts from")
         else:  # pragma: no cover - the registry only holds these two kinds
@@ -610,5 +630,7 @@ def _int(table: Mapping[str, Any], field: str, where: str, key: str, *, minimum:
 
 #: At most this many repeats: every repeat is a set of stages planned up front, and far more than any study runs.
 MAX_REPEATS = 100_000
+#: At most this many growth steps per lineage (the paper grows 3).
+MAX_STEPS = 1_000
 #: Seeds are stored as int64 (as ``ncframe run --seed``).
 MAX_SEED = 2**63 - 1

@@ -82,8 +82,10 @@ def config_difference(old: Any, new: dict[str, Any]) -> str:
                 elif name not in old_arms:
                     out.append(f"arm {name!r} only in this config")
                 else:
-                    fields = sorted(k for k in set(old_arms[name]) | set(new_arms[name])
-                                    if old_arms[name].get(k) != new_arms[name].get(k))
+                    a, b = old_arms[name], new_arms[name]
+                    same_file = bool(a.get("topology_sha256")) and a.get("topology_sha256") == b.get("topology_sha256")
+                    fields = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k)
+                                    and not (k == "topology" and same_file))  # a path only: not in the hash
                     if fields:
                         out.append(f"arm {name!r}: {', '.join(fields)}")
         elif isinstance(old.get(key), dict) and isinstance(new.get(key), dict):  # e.g. trainer_settings: the keys
