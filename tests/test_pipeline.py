@@ -417,6 +417,19 @@ def test_malformed_shapes_and_huge_counts_are_refused_before_anything_runs(tmp_p
     assert not (tmp_path / "out").exists()
 
 
+def test_a_moved_project_folder_is_not_a_config_difference_but_the_real_one_is_named(tmp_path):
+    """Topology paths are not part of the hash: a folder copied elsewhere differs in every arm's path, which the
+    refusal listed first, hiding the real difference ("and 1 more")."""
+    from ncframe.pipeline.dataset import config_difference
+
+    old = load_pipeline(str(write_pipeline(tmp_path))).to_dict()
+    moved = json.loads(json.dumps(old))
+    for arm in moved["arms"]:
+        arm["topology"] = "/elsewhere/" + Path(arm["topology"]).name
+    moved["seed"] = 8
+    assert config_difference(old, moved) == "differs in seed: 7 there, 8 here"
+
+
 def test_a_recurrent_topology_is_refused_before_anything_runs(tmp_path):
     """The GA compiles feed-forward networks only: the trainer's check refuses the arm's file at load time,
     not its stage after the other arms' stages have run."""
