@@ -145,7 +145,7 @@ class GATrainer(Trainer):
         merged = {**DEFAULTS, **settings}
         # a bound far above any use (the paper: 25), so that a typo fails here and not as a 90 TiB allocation
         self.population = _int(merged, "population", minimum=2, maximum=1_000_000)
-        self.generations = _int(merged, "generations", minimum=0)
+        self.generations = _int(merged, "generations", minimum=0, maximum=10_000_000)  # far beyond any study
         self.crossover = _probability(merged, "crossover")
         self.mutation = _probability(merged, "mutation")
         self.sigma = _number(merged, "sigma", minimum=0.0)

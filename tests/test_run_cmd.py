@@ -685,6 +685,18 @@ def test_a_trainer_setting_given_twice_is_refused_not_silently_overridden(tmp_pa
     assert not (tmp_path / "o").exists()
 
 
+def test_a_setting_repeated_or_a_huge_step_count_is_refused(tmp_path: Path) -> None:
+    code, output = run("--task", "steer", "--generations", "1", "--population", "2", "--trainer-setting",
+                       "mutation=0.1", "--trainer-setting", "mutation=0.2", "--out", str(tmp_path / "o"))
+    assert code != 0 and "--trainer-setting mutation=... is given twice (0.1 and 0.2)" in output, output
+    code, output = run("--task", "steer", "--strategy", "split-first", "--steps", "9223372036854775807",
+                       "--generations", "1", "--population", "2", "--out", str(tmp_path / "o"))
+    assert code != 0 and "--steps must be an integer from 0 to 1,000" in output, output
+    code, output = run("--task", "steer", "--generations", str(10**12), "--population", "2", "--out", str(tmp_path / "o"))
+    assert code != 0 and "generations must be at most 10,000,000" in output, output
+    assert not (tmp_path / "o").exists()
+
+
 def test_an_interrupted_lineage_resumes_to_the_uninterrupted_result(tmp_path: Path) -> None:
     args = ["--task", "steer", "--topology", "start", "--strategy", "split-first", "--steps", "2",
             "--generations", "2", "--population", "4", "--seed", "3"]

@@ -40,6 +40,7 @@ from ..atomic import atomic_write_text, check_writable_folder, remove_temporarie
 from ..folderlock import LOCK, folder_lock
 from .progress import Progress
 from ..network import Network
+from ..pipeline.config import MAX_STEPS  # the same bound as a pipeline arm's steps
 from ..pipeline.dataset import MANIFEST, RUN_SUMMARY
 from ..plugins import construct, get_growth_strategy, get_simulator, get_trainer
 from ..testing import probe_reproducible
@@ -150,8 +151,8 @@ def make_plan(
             raise ConfigError("--evaluations applies to topology evolvers (e.g. --strategy neat) only")
         if steps is not None and strategy_obj is None:
             raise ConfigError("--steps needs --strategy NAME (the growth strategy that makes each step)")
-        if steps is not None and steps < 0:
-            raise ConfigError(f"--steps must be a non-negative integer, got {steps}")
+        if steps is not None and not 0 <= steps <= MAX_STEPS:
+            raise ConfigError(f"--steps must be an integer from 0 to {MAX_STEPS:,} (every step is a stage), got {steps}")
         network = load_topology(topology or "start")
         settings = dict(trainer_settings or {})
         flags = {k: v for k, v in (("generations", generations), ("population", population)) if v is not None}
@@ -564,6 +565,9 @@ def parse_settings(pairs: tuple[str, ...], option: str) -> dict[str, Any]:
             value: Any = json.loads(text)
         except json.JSONDecodeError:
             value = text
+        if key.strip() in settings:  # the last would win silently, as a typo in the first would pass
+            raise ConfigError(f"{option} {key.strip()}=... is given twice ({settings[key.strip()]!r} and {value!r}); "
+                              "give it once")
         settings[key.strip()] = value
     return settings
 
