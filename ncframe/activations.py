@@ -1,8 +1,10 @@
 """Activation functions by name, vectorised over numpy arrays.
 
 Networks store activations as names (so the JSON format stays plain). These numpy forms serve
-evaluators that work on whole arrays (the NEAT plugin's dense mode); the compiled form computes
-the same functions in its own kernel (``ncframe.forward``), and validates names here. Each
+evaluators that work on whole arrays (a plugin's own batched evaluator); the compiled form computes
+the same functions in its own kernel (``ncframe.forward``), and validates names here. numpy picks its
+SIMD loops by CPU, so these can round another way on another machine; the kernels do not (the NEAT
+plugin's dense mode moved to a kernel of its own for that reason). Each
 activation also has an in-place form
 (``get_activation(name, in_place=True)``) that overwrites its argument, a fresh float array
 the caller owns, and returns it: batched evaluators call them on the products they just

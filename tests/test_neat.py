@@ -646,9 +646,10 @@ def test_metered_draws_leave_the_generator_as_one_by_one_draws_would():
 
 
 def test_xor_runs_are_pinned_to_their_published_random_streams():
-    """Seeds 0-9 of the XOR benchmark, unchanged since the older-link rule (the figures in docs/neat.md). The
-    compiled operators draw the same numbers in the same order as the numpy code did; a change here changes
-    every NEAT figure in the docs and must be deliberate."""
+    """Seeds 0-9 of the XOR benchmark, unchanged since the older-link rule (the figures in docs/neat.md), also by
+    the compiled dense forward pass of session 14 (which changed 5 of seeds 0-99, 24 among them). The compiled
+    operators draw the same numbers in the same order as the numpy code did; a change here changes every NEAT
+    figure in the docs and must be deliberate."""
     runs = [NeatEvolver().evolve(XorSimulator(), seed=s, max_evaluations=15001).extra for s in range(10)]
     assert [(r["evaluations_to_solve"], r["hidden_neurons"]) for r in runs] == [
         (4800, 4), (6750, 4), (3000, 3), (2250, 4), (4200, 3), (3900, 2), (3450, 4), (7650, 3), (2400, 1), (1950, 2),
@@ -656,12 +657,12 @@ def test_xor_runs_are_pinned_to_their_published_random_streams():
 
 
 def test_ncframe_run_default_budget_is_the_benchmarks_hundred_generations(tmp_path):
-    """Seed 24 is the benchmark's one failure in seeds 0-99: all 100 generations of 150 run, as there."""
+    """Seed 402 is the first failure after the benchmark's seeds 0-99: all 100 generations of 150 run, as there."""
     from click.testing import CliRunner
 
     from ncframe.cli import main
 
-    result = CliRunner().invoke(main, ["run", "--task", "xor", "--strategy", "neat", "--seed", "24", "--json", "--quiet",
+    result = CliRunner().invoke(main, ["run", "--task", "xor", "--strategy", "neat", "--seed", "402", "--json", "--quiet",
                                        "--out", str(tmp_path / "xor")])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
@@ -695,8 +696,8 @@ def test_ncframe_run_takes_neat_settings_as_strategy_settings(tmp_path):
     ({"reference_disabling": True}, 1, (35, 5250, 4, 13, 14.528835789)),
     ({"evolve_bias": True, "weight_mutation_scheme": "reference"}, 2, (37, 5550, 1, 7, 14.855370569)),
     ({"complexity_guided": True, "population": 60}, 3, (32, 1920, 3, 12, 13.033626707)),
-    ({"refocus": "top_two"}, 24, (72, 10800, 4, 15, 15.991453691)),
-    ({}, 24, (100, None, 4, 18, 9.289722723)),  # refocused three times by super champions, never solved
+    ({"refocus": "top_two"}, 402, (80, 12000, 4, 15, 11.229335588)),
+    ({}, 402, (100, None, 6, 22, 9.115652974)),  # refocused by super champions, never solved
 ], ids=["reference-disabling", "biases-reference-weights", "complexity-guided", "top-two", "super-champions"])
 def test_other_settings_are_pinned_to_their_streams_too(settings, seed, expected):
     """The paths the default XOR runs do not take (the same numbers before and after the operators were compiled)."""
@@ -705,3 +706,25 @@ def test_other_settings_are_pinned_to_their_streams_too(settings, seed, expected
     got = (extra["generations"], extra["evaluations_to_solve"], extra["hidden_neurons"], extra["genes"],
            round(result.final_fitness, 9))
     assert got == expected
+
+
+NEAT_XOR_RUNS = """
+import json, sys
+from ncframe.xor import XorSimulator
+from ncframe_growth_neat import NeatEvolver
+runs = [NeatEvolver(max_generations=100).evolve(XorSimulator(), seed=s, max_evaluations=15001) for s in (24, 29, 43)]
+print(json.dumps([[r.extra["evaluations_to_solve"], r.network.to_json(), r.final_fitness] for r in runs]))
+"""
+
+
+def test_neat_runs_do_not_depend_on_what_numpy_picks_for_this_cpu(tmp_path):
+    """The dense forward pass is a compiled kernel with a fixed order: OpenBLAS's and numpy's per-CPU kernels
+    (as another machine would pick them) leave every run identical. With the batched numpy product they did not:
+    with numpy's AVX-512 and AVX2 loops off, each of these three (seeds whose runs the kernel changed) came out as
+    another network, the one the kernel now gives everywhere."""
+    from test_racecar import output_on_other_cpu_paths
+
+    script = tmp_path / "neat_xor.py"
+    script.write_text(NEAT_XOR_RUNS)
+    here, tried = output_on_other_cpu_paths(script)
+    assert tried == {name: here for name in tried}

@@ -469,20 +469,16 @@ print(digest.hexdigest())
 """
 
 
-def test_episodes_do_not_depend_on_what_numpy_picks_for_this_cpu(tmp_path):
-    """The evaluation avoids OpenBLAS's per-CPU kernels and numpy's per-CPU SIMD loops: forcing other
-    ones (as another machine would pick) leaves every fitness and every recorded route bit-identical."""
+def output_on_other_cpu_paths(script, *args: str) -> tuple[str, dict[str, str]]:
+    """What ``python script args`` prints here, and with OpenBLAS and numpy forced onto the kernels and SIMD loops
+    another machine would pick (each where this machine can imitate it; the test is skipped where it can do
+    neither)."""
     import os
     import subprocess
     import sys
-    from pathlib import Path
 
-    network = Path(__file__).resolve().parents[1] / "benchmarks" / "data" / "trained_complexity_step3.json"
-    script = tmp_path / "episodes.py"
-    script.write_text(PORTABLE_EPISODES)
-
-    def digest(**env: str) -> str | None:
-        done = subprocess.run([sys.executable, str(script), str(network)], capture_output=True, text=True,
+    def output(**env: str) -> str | None:
+        done = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
                               env={**os.environ, **env}, timeout=300)
         if done.returncode != 0:
             # this machine cannot imitate another CPU that way: numpy refuses the feature names, or the
@@ -494,14 +490,26 @@ def test_episodes_do_not_depend_on_what_numpy_picks_for_this_cpu(tmp_path):
             raise AssertionError(done.stderr)
         return done.stdout.strip()
 
-    here = digest()
+    here = output()
     others = {
-        "OpenBLAS Haswell kernels": digest(OPENBLAS_CORETYPE="Haswell"),
-        "numpy without AVX-512, AVX2, FMA": digest(NPY_DISABLE_CPU_FEATURES="AVX512_SPR AVX512_ICL X86_V4 X86_V3"),
+        "OpenBLAS Haswell kernels": output(OPENBLAS_CORETYPE="Haswell"),
+        "numpy without AVX-512, AVX2, FMA": output(NPY_DISABLE_CPU_FEATURES="AVX512_SPR AVX512_ICL X86_V4 X86_V3"),
     }
     tried = {name: value for name, value in others.items() if value is not None}
     if not tried:
         pytest.skip("neither OPENBLAS_CORETYPE nor NPY_DISABLE_CPU_FEATURES can be applied on this machine")
+    return here, tried
+
+
+def test_episodes_do_not_depend_on_what_numpy_picks_for_this_cpu(tmp_path):
+    """The evaluation avoids OpenBLAS's per-CPU kernels and numpy's per-CPU SIMD loops: forcing other
+    ones (as another machine would pick) leaves every fitness and every recorded route bit-identical."""
+    from pathlib import Path
+
+    network = Path(__file__).resolve().parents[1] / "benchmarks" / "data" / "trained_complexity_step3.json"
+    script = tmp_path / "episodes.py"
+    script.write_text(PORTABLE_EPISODES)
+    here, tried = output_on_other_cpu_paths(script, str(network))
     assert tried == {name: here for name in tried}
 
 
