@@ -104,6 +104,19 @@ def test_plugins() -> Iterator[None]:
     plugins.reset()
 
 
+def with_plugin(name: str, **hooks: list[type]) -> None:
+    """Register, beside the test plugins, a plugin ``name`` whose hooks (``register_simulators=[Cls]``, ...) register
+    the classes given (until the fixture resets the registry)."""
+    def hook(classes: list[type]):
+        def impl(self, register):
+            for cls in classes:
+                register(cls)
+        return hookimpl(impl)
+
+    extra = type("Extra", (), {hook_name: hook(classes) for hook_name, classes in hooks.items()})()
+    plugins.reset(extra_plugins=((_TestPlugins(), "run-cmd-test-plugins"), (extra, name)))
+
+
 def run(*args: str) -> tuple[int, str]:
     result = CliRunner().invoke(main, ["run", *args])
     return result.exit_code, result.output
@@ -325,12 +338,7 @@ def test_an_ncframe_error_from_a_plugins_own_call_names_the_plugin_and_its_line(
             doc["neurons"] = [n for n in doc["neurons"] if n["kind"] != "output"]
             return GrowthResult(Network.from_dict(doc), True, {})  # this line's frame is named
 
-    class More:
-        @hookimpl
-        def register_growth_strategies(self, register):
-            register(Builder)
-
-    plugins.reset(extra_plugins=((_TestPlugins(), "run-cmd-test-plugins"), (More(), "builder-plugin")))
+    with_plugin("builder-plugin", register_growth_strategies=[Builder])
     code, output = run("--task", "steer", "--strategy", "builder", "--steps", "1", "--generations", "1",
                        "--population", "2", "--out", str(tmp_path / "o"), "--quiet")
     assert code == 1 and "strategy 'builder'" in output and "NetworkError: " in output
@@ -486,12 +494,7 @@ def test_a_simulator_drawing_from_the_global_random_state_is_refused_before_a_ru
     from ncframe.pipeline import load_pipeline, run_pipeline
     from ncframe.executors import LocalExecutor
 
-    class More:
-        @hookimpl
-        def register_simulators(self, register):
-            register(_GlobalNoise)
-
-    plugins.reset(extra_plugins=((_TestPlugins(), "run-cmd-test-plugins"), (More(), "global-noise-plugin")))
+    with_plugin("global-noise-plugin", register_simulators=[_GlobalNoise])
     state = np.random.get_state()[1].copy()
     out = tmp_path / "o"
     code, output = run("--task", "global-noise", "--generations", "1", "--population", "2", "--out", str(out))
@@ -523,13 +526,7 @@ class _MissingTable(Steer):
 
 
 def test_a_simulator_failing_in_the_probe_is_named_and_a_plugins_missing_file_keeps_its_traceback(tmp_path):
-    class More:
-        @hookimpl
-        def register_simulators(self, register):
-            register(_NeedsFour)
-            register(_MissingTable)
-
-    plugins.reset(extra_plugins=((_TestPlugins(), "run-cmd-test-plugins"), (More(), "probe-plugins")))
+    with_plugin("probe-plugins", register_simulators=[_NeedsFour, _MissingTable])
     code, output = run("--task", "needs-four", "--generations", "1", "--population", "4", "--out", str(tmp_path / "a"))
     assert code == 1 and "failed in ncframe's reproducibility probe" in output, output
     assert "ValueError: needs a batch of 4" in output
@@ -548,12 +545,7 @@ class _Raises(Steer):
 def test_a_plugin_whose_constructor_raises_gets_a_clean_error_naming_it(tmp_path: Path) -> None:
     """A plugin's own exception while being built (a missing data file, a ValueError for a setting) is named
     with the plugin and its frame, not a traceback from ncframe's internals; nothing is written."""
-    class More:
-        @hookimpl
-        def register_simulators(self, register):
-            register(_Raises)
-
-    plugins.reset(extra_plugins=((_TestPlugins(), "run-cmd-test-plugins"), (More(), "raises-plugin")))
+    with_plugin("raises-plugin", register_simulators=[_Raises])
     out = tmp_path / "o"
     code, output = run("--task", "raises-on-construction", "--generations", "1", "--population", "2",
                        "--out", str(out))
@@ -570,12 +562,7 @@ class _TypeErrorInside(Steer):
 
 
 def test_a_type_error_inside_a_constructor_is_the_plugins_bug_not_bad_settings(tmp_path: Path) -> None:
-    class More:
-        @hookimpl
-        def register_simulators(self, register):
-            register(_TypeErrorInside)
-
-    plugins.reset(extra_plugins=((_TestPlugins(), "run-cmd-test-plugins"), (More(), "type-error-plugin")))
+    with_plugin("type-error-plugin", register_simulators=[_TypeErrorInside])
     code, output = run("--task", "type-error-inside", "--generations", "1", "--population", "2",
                        "--out", str(tmp_path / "o"))
     assert code == 1 and "could not be constructed" in output and "bad settings" not in output, output
@@ -665,12 +652,7 @@ class _FailsAtOnce(GATrainer):
 
 def test_a_run_refused_once_it_starts_leaves_no_folder_behind(tmp_path: Path) -> None:
     """A failure after the checks, before anything is written: the folder made for the run goes again."""
-    class More:
-        @hookimpl
-        def register_trainers(self, register):
-            register(_FailsAtOnce)
-
-    plugins.reset(extra_plugins=((_TestPlugins(), "run-cmd-test-plugins"), (More(), "fails-plugin")))
+    with_plugin("fails-plugin", register_trainers=[_FailsAtOnce])
     out = tmp_path / "new" / "run"
     code, output = run("--task", "steer", "--trainer", "fails-at-once", "--generations", "1", "--population", "2",
                        "--out", str(out))
