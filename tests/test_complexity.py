@@ -306,6 +306,21 @@ def test_cli_prints_n_integration_and_complexity(tmp_path):
     assert refused.exit_code != 0 and f"{loop}: " in refused.output and "spectral radius" in refused.output
 
 
+def test_an_estimate_beyond_a_day_is_said_once_in_words_with_what_to_change(monkeypatch, capsys):
+    """A 3,007-neuron network's ETA read "eta 3025497498366s": now also "... about 95,872 years; stop it"."""
+    from ncframe.cli import progress
+
+    clock = iter([0.0, 2.0, 4.0])
+    monkeypatch.setattr(progress.time, "monotonic", lambda: next(clock))
+    with progress.Progress(10**9, "C_N of 3007 neurons", hint="--samples 100 takes about a tenth") as bar:
+        bar.advance(1, "size 2")
+        bar.advance(1, "size 3")
+    err = capsys.readouterr().err
+    assert err.count("at this pace the rest takes about 63.4 years; stop it with Ctrl-C; --samples 100") == 1, err
+    assert [progress.duration(s) for s in (45, 720, 12600, 4 * 86400, 3e12)] == [
+        "45 s", "12.0 min", "3.5 h", "4.0 days", "95,064 years"]
+
+
 def test_a_large_network_shows_progress_on_stderr_only(tmp_path):
     path = layered_network(5, [30, 30], 2).save(tmp_path / "big.json")  # 67 neurons: sampled
     result = CliRunner().invoke(main, ["complexity", str(path), "--json", "--samples", "4"])

@@ -58,7 +58,10 @@ def command(network_file: str, weight: float, method: str, samples: int, seed: i
         shown = n >= PROGRESS_FROM_N and method != "exact"  # on stderr: stdout keeps only the result (--json)
         # A subset of k neurons costs about k^3 (its Cholesky factor): the progress counts that, so its ETA holds;
         # outside a terminal (a log) it is a line every ~10 %.
-        with Progress(sum(k**3 for k in range(2, n)), f"C_N of {n} neurons, subset sizes", quiet=not shown) as bar:
+        hint = (f"--samples {max(1, samples // 10)} takes about a tenth of the time (the standard error grows as "
+                "1 / sqrt(samples))" if method != "exact" else "")
+        with Progress(sum(k**3 for k in range(2, n)), f"C_N of {n} neurons, subset sizes", quiet=not shown,
+                      hint=hint) as bar:
             c_n = neural_complexity(cov, method, samples=samples, seed=seed,  # type: ignore[arg-type]
                                     progress=lambda done, total: bar.advance((done + 1) ** 3, f"size {done + 1}"))
     except ComplexityError as exc:  # e.g. a recurrent network at too large a weight: say which file
