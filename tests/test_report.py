@@ -921,21 +921,30 @@ def test_non_finite_final_fitness_is_left_out_everywhere_and_said(tmp_path):
 
 
 def test_rewriting_a_report_removes_what_the_earlier_one_wrote_and_this_one_did_not(tmp_path):
-    """Figures and recordings of other data beside a new report would be read as this report's: a rewrite with
-    --no-figures --no-routes (or as Markdown after HTML) removes them; files of the user's own stay."""
+    """Figures of other data beside a new report would be read as this report's: a rewrite with --no-figures (or
+    as Markdown after HTML) removes the earlier report's, which its report.json lists; files of the user's own
+    stay, PNGs in figures/ included."""
     fake_run(tmp_path, repeats=3)
-    for name in ("figures/fig6_old.png", "routes/x-best.rrd", "routes/x-best.json", "report.html",
-                 "routes/my-network.json", "figures/notes.txt"):
+    write_report(tmp_path, format="html", figures=True, routes=False)
+    first = json.loads((tmp_path / "report.json").read_text())["written"]
+    assert "figures/fig7_learning_curves.png" in first and "report.html" in first and "report.md" in first
+    for name in ("figures/my_own_plot.png", "routes/my-network.json", "figures/notes.txt"):
         (tmp_path / name).parent.mkdir(exist_ok=True)
-        (tmp_path / name).write_text("from an earlier report")
+        (tmp_path / name).write_text("the user's own")
     result = CliRunner().invoke(main, ["report", str(tmp_path), "--no-figures", "--no-routes"])
     assert result.exit_code == 0, result.output
-    assert not any((tmp_path / name).exists() for name in ("figures/fig6_old.png", "routes/x-best.rrd",
-                                                           "routes/x-best.json", "report.html"))
-    assert (tmp_path / "routes/my-network.json").exists() and (tmp_path / "figures/notes.txt").exists()
-    (tmp_path / "figures/fig7_old.png").write_text("from an earlier report")
-    write_report(tmp_path, format="html", figures=False, routes=False)  # the Python API does the same
-    assert not (tmp_path / "figures/fig7_old.png").exists() and (tmp_path / "report.html").exists()
+    assert not (tmp_path / "figures/fig7_learning_curves.png").exists() and not (tmp_path / "report.html").exists()
+    assert all((tmp_path / name).exists() for name in ("figures/my_own_plot.png", "routes/my-network.json",
+                                                       "figures/notes.txt"))
+    assert "figures/fig7_learning_curves.png" not in json.loads((tmp_path / "report.json").read_text())["written"]
+    # a report.json from before the list: nothing in figures/ is taken for the report's, the old report.html is
+    doc = json.loads((tmp_path / "report.json").read_text())
+    del doc["written"]
+    (tmp_path / "report.json").write_text(json.dumps(doc))
+    (tmp_path / "figures/fig6_networks.png").write_text("an earlier report's, or the user's: not told apart")
+    (tmp_path / "report.html").write_text("an earlier report's")
+    write_report(tmp_path, figures=False, routes=False)
+    assert (tmp_path / "figures/fig6_networks.png").exists() and not (tmp_path / "report.html").exists()
 
 
 def test_an_odd_manifest_config_does_not_stop_the_report(tmp_path):

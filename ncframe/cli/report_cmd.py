@@ -35,7 +35,8 @@ def command(run_dirs: tuple[Path, ...], out: Path | None, fmt: str, as_json: boo
     from ..report import make_report, report_json
     from ..report.render import to_html
     from ..report import write_files
-    from ..report.combine import folder_and_arms, remove_stale_report_files, report_files
+    from ..report.combine import folder_and_arms
+    from ..report.rewrite import WRITTEN, Rewrite
 
     pair = None
     if compare is not None:
@@ -51,13 +52,14 @@ def command(run_dirs: tuple[Path, ...], out: Path | None, fmt: str, as_json: boo
     if out is not None and len(run_dirs) == 1 and out.resolve() == run_dirs[0].resolve():
         out = None  # `--out DIR` for DIR itself: the run's own report
     target = out if out is not None else run_dirs[0]
-    before = report_files(target)  # what an earlier report left: removed below unless this one rewrites it
+    rewrite = Rewrite(target, report_only=out is not None)  # what an earlier report wrote: removed below unless rewritten
     report = make_report(target, figures=figures, routes=routes, compare=pair,
                          combine=run_dirs if out is not None else ())
+    written = report.data[WRITTEN] = rewrite.written(html=fmt == "html")
     files = write_files(report, target)
     if fmt == "html":
         files["html"] = str(atomic_write_text(target / "report.html", to_html(report.doc)))
-    remove_stale_report_files(target, before)  # an old report.html, figures under --no-figures: not this report's
+    rewrite.remove_stale(written)  # an old report.html, figures under --no-figures: not this report's
     if as_json:
         doc = report_json(report)
         doc["files"] = files

@@ -21,7 +21,8 @@ from typing import Any
 
 from ..atomic import atomic_write_text
 from .build import Report, build_report
-from .combine import combine_runs, mark_report_folder, remove_stale_report_files, report_files
+from .combine import combine_runs, mark_report_folder
+from .rewrite import WRITTEN, Rewrite
 from .jsonsafe import json_safe
 from .load import ReportError, RunData, load_run
 from .render import to_html, to_markdown
@@ -75,13 +76,14 @@ def write_report(out_dir: str | Path, *, format: str = "md", figures: bool = Tru
     if format not in FORMATS:
         raise ReportError(f"unknown report format {format!r}; choose one of {', '.join(FORMATS)}")
     out = Path(out_dir)
-    before = report_files(out)
+    rewrite = Rewrite(out)
     report = make_report(out, figures=figures, routes=routes)
+    written = report.data[WRITTEN] = rewrite.written(html=format == "html")
     write_files(report, out)
     path = out / "report.md"
     if format == "html":
         path = atomic_write_text(out / "report.html", to_html(report.doc))
-    remove_stale_report_files(out, before)  # what an earlier report wrote and this one did not: it describes other data
+    rewrite.remove_stale(written)  # what an earlier report wrote and this one did not: it describes other data
     return path
 
 

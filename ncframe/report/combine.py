@@ -71,24 +71,6 @@ def mark_report_folder(out: Path) -> None:
     (out / REPORT_MARK).touch()
 
 
-def report_files(out: Path) -> dict[Path, tuple[int, int]]:
-    """Every file a report wrote into ``out``, with its inode and modification time (to tell a rewritten one)."""
-    files = [out / name for name in REPORT_FILES if (out / name).is_file()]
-    files += [f for name in REPORT_FOLDERS for f in report_folder_files(out, name)]
-    return {f: (f.stat().st_ino, f.stat().st_mtime_ns) for f in files}
-
-
-def remove_stale_report_files(out: Path, before: dict[Path, tuple[int, int]]) -> None:
-    """Remove what an earlier report left in a combined report's folder and this one did not rewrite (every
-    write replaces the file): an old report.html, or the figures and recordings of arms no longer in it."""
-    for file, stamp in before.items():
-        if file.is_file() and (file.stat().st_ino, file.stat().st_mtime_ns) == stamp:
-            file.unlink()
-    for name in REPORT_FOLDERS:
-        if (out / name).is_dir() and not any((out / name).iterdir()):
-            (out / name).rmdir()
-
-
 def folder_and_arms(text: str | Path) -> tuple[Path, tuple[str, ...] | None]:
     """``DIR`` (every arm) or ``DIR:ARM,ARM`` (those arms); a folder whose name holds ':' is taken whole."""
     text = str(text)
