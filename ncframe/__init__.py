@@ -35,19 +35,21 @@ if TYPE_CHECKING:  # what type checkers and IDEs see; at run time __getattr__ im
     from .network import Connection, Network, Neuron, layered_network
 
 
-def __getattr__(name: str) -> Any:
-    """A public name, or a submodule (``ncframe.complexity``), imported when first asked for."""
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
-        globals()[name] = value  # once: later lookups are plain attribute reads
-        return value
-    if not name.startswith("_"):
-        try:
-            return importlib.import_module(f".{name}", __name__)
-        except ModuleNotFoundError as exc:
-            if exc.name != f"{__name__}.{name}":  # the submodule exists but an import inside it failed
-                raise
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+if not TYPE_CHECKING:  # hidden from type checkers: a module __getattr__ makes every ncframe.X typo pass as Any
+
+    def __getattr__(name: str) -> Any:
+        """A public name, or a submodule (``ncframe.complexity``), imported when first asked for."""
+        if name in _EXPORTS:
+            value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+            globals()[name] = value  # once: later lookups are plain attribute reads
+            return value
+        if not name.startswith("_"):
+            try:
+                return importlib.import_module(f".{name}", __name__)
+            except ModuleNotFoundError as exc:
+                if exc.name != f"{__name__}.{name}":  # the submodule exists but an import inside it failed
+                    raise
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:

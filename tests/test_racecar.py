@@ -393,6 +393,8 @@ def test_the_command_starts_without_the_numerical_libraries_and_ctrl_c_while_the
     def interrupted(name, package=None):
         raise KeyboardInterrupt
 
+    typo = CliRunner().invoke(main, ["ru"])  # click suggests from the commands it holds: none, before they load
+    assert typo.exit_code == 2 and "Did you mean 'run'?" in typo.output, typo.output
     monkeypatch.setattr(ncframe.cli.importlib, "import_module", interrupted)
     out = CliRunner().invoke(main, ["plugins"])
     assert out.exit_code == 130 and "ncframe: interrupted (Ctrl-C)" in out.output, out.output

@@ -85,6 +85,12 @@ class NcframeGroup(click.Group):
             ctx.exit(130)
         return module.command
 
+    def resolve_command(self, ctx: click.Context, args: list[str]):
+        try:
+            return super().resolve_command(ctx, args)
+        except click.NoSuchCommand as exc:  # click suggests from self.commands, empty here: suggest from COMMANDS
+            raise click.NoSuchCommand(exc.command_name, possibilities=COMMANDS, ctx=ctx) from None
+
     def invoke(self, ctx: click.Context):
         try:
             return super().invoke(ctx)
