@@ -663,6 +663,18 @@ def test_overshoot_of_a_known_route():
     turn = overshoot(looped, TRACK)
     assert turn["turns"][0]["overshoot"] < 1e-9 and turn["turns"][0]["excursion"] == pytest.approx(4.0)
     assert turn["off_track"] == 1 and turn["max_excursion"] == pytest.approx(4.0)
+    # a drive that runs straight on past turn 2 (the straight before it runs up, +y) and ends off the track there:
+    # it never reached the straight after, so no overshoot, but it left the track at that turn
+    cs2 = TRACK.corner_s[1]
+    upto = s < cs2
+    corner2 = TRACK.point_at(cs2)[0]
+    on = corner2 + np.column_stack([np.zeros(60), np.arange(0.1, 6.05, 0.1)])
+    pts = np.concatenate([centre[upto], on])
+    ended = {"x": pts[:, 0], "y": pts[:, 1], "section": np.concatenate([section[upto], np.full(60, section[upto][-1])])}
+    result = overshoot(ended, TRACK)
+    second = [t for t in result["turns"] if t["turn"] == 2]
+    assert len(second) == 1 and second[0]["overshoot"] is None and second[0]["excursion"] == pytest.approx(4.0, abs=0.1)
+    assert (result["n"], result["turns_reached"], result["off_track"]) == (1, 2, 1)
     # a car that never reached turn 2 is not measured after it
     traj = route(1, 2.0, 5.0, -0.8)
     stuck = {k: v[s < TRACK.corner_s[1] - 2] for k, v in traj.items()}

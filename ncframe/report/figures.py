@@ -197,8 +197,9 @@ def _off_track(good: dict, poor: dict) -> str:
         return ""
 
     def left(o: dict) -> str:
-        return (f"{o['off_track']} of its {o['n']} turns, at most {o['max_excursion']:.2f} units beyond the edge"
-                if o["off_track"] else f"none of its {o['n']} turns")
+        reached = o.get("turns_reached", o["n"])
+        return (f"{o['off_track']} of its {reached} turns, at most {o['max_excursion']:.2f} units beyond the edge"
+                if o["off_track"] else f"none of its {reached} turns")
 
     return (" The overshoot is clipped at the track's edge and starts at the corner square's exit, so how far a car "
             "leaves the track is counted apart, from the corner square's entry to the next straight's midpoint: the "

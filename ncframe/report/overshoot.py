@@ -84,16 +84,20 @@ def overshoot(traj: dict[str, np.ndarray], track) -> dict[str, Any]:
                 end = lap * n + int(np.floor((cs + length - h) / L))  # ... the next corner square's entry
                 ahead = (arc - cs) % track.length  # distance past the corner along the lap
                 first = (p >= lo) & (p <= mid) & (ahead >= h) & (ahead <= length / 2)
+                entry = lap * n + int(np.floor((cs - h) / L))  # the section holding the corner square's entry
+                at_turn = (p >= entry) & (p <= mid) & ((arc - (cs - h)) % track.length <= length / 2 + h)
+                excursion = float(max(0.0, -edge_margin(track, xy[at_turn]).min())) if at_turn.any() else 0.0
                 if first.sum() < DENSIFY:  # less than one control step there: the drive ended, or barely began
+                    if excursion > 0.0:  # ... off the track at this corner: no overshoot, but it left the track
+                        turns.append({"lap": lap + 1, "turn": k + 1, "corner": [float(corner[0]), float(corner[1])],
+                                      "overshoot": None, "settled": None, "peak_lateral": None, "where": None,
+                                      "excursion": excursion, "off_track": True, "complete": False})
                     continue
                 second = (p >= mid) & (p <= end) & (ahead > length / 2) & (ahead <= length - h)
                 lateral = _lateral(xy, corner, u)  # left of travel (+) = the infield, the lap is CCW
                 settled = float(np.median(np.clip(lateral[second], -h, h))) if second.sum() >= DENSIFY else 0.0
                 outward = settled - np.clip(lateral[first], -h, h)  # how far outside the settled line
                 i = int(np.argmax(outward))
-                entry = lap * n + int(np.floor((cs - h) / L))  # the section holding the corner square's entry
-                at_turn = (p >= entry) & (p <= mid) & ((arc - (cs - h)) % track.length <= length / 2 + h)
-                excursion = float(max(0.0, -edge_margin(track, xy[at_turn]).min())) if at_turn.any() else 0.0
                 turns.append({
                     "lap": lap + 1, "turn": k + 1, "corner": [float(corner[0]), float(corner[1])],
                     "overshoot": float(max(outward[i], 0.0)), "settled": settled,
@@ -102,10 +106,11 @@ def overshoot(traj: dict[str, np.ndarray], track) -> dict[str, Any]:
                     "excursion": excursion, "off_track": excursion > 0.0,
                     "complete": bool(p.max() > mid),
                 })
-    values = [t["overshoot"] for t in turns]
+    values = [t["overshoot"] for t in turns if t["overshoot"] is not None]
     return {
         "turns": turns,
-        "n": len(values),
+        "n": len(values),  # turns with an overshoot (the car reached the straight after them)
+        "turns_reached": len(turns),  # ... and those it left the track at without reaching that straight
         "mean": float(np.mean(values)) if values else None,
         "max": float(np.max(values)) if values else None,
         "off_track": sum(t["off_track"] for t in turns),
