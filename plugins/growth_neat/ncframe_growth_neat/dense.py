@@ -219,7 +219,6 @@ def _layout(enabled, weight, bias, source, target, count, n_in, fixed, next_node
     ready = np.empty(n, dtype=np.int64)
     deepest = 1
     sizes = np.zeros(p, dtype=np.int64)
-    depths = np.ones(p, dtype=np.int64)
     order = np.zeros((p, n - n_in), dtype=np.int64)
     for i in range(p):
         m = fixed + first[i + 1] - first[i]
@@ -272,6 +271,5 @@ def _layout(enabled, weight, bias, source, target, count, n_in, fixed, next_node
             return weights, biases, -1, sizes, order
         sizes[i] = m
         for u in range(n_in, m):
-            depths[i] = max(depths[i], depth[u])
-        deepest = max(deepest, depths[i])
+            deepest = max(deepest, depth[u])
     return weights, biases, deepest, sizes, order
