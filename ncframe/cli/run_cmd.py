@@ -54,7 +54,6 @@ MAX_SEED = 2**63 - 1  # seeds are stored in int64 Parquet columns
 OVERWRITTEN = ".overwritten"  # OUT/.overwritten/: an earlier run's outputs while --overwrite runs
 
 
-# ------------------------------------------------------------------ progress
 # ------------------------------------------------------------------ the plan
 @dataclass
 class Plan:
